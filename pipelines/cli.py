@@ -1,0 +1,73 @@
+"""The ``fvrs`` command line.
+
+Each subcommand lives in its own module under ``pipelines/commands/`` and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` (called with the
+parsed arguments; it returns the exit code). Expected errors (:class:`FvrsError`)
+become one line on stderr and exit code 2; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import pkgutil
+import sys
+
+import pipelines.commands
+from sim.errors import FvrsError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand found in ``pipelines.commands``."""
+    parser = argparse.ArgumentParser(
+        prog="fvrs",
+        description="Plan-based Final-Volume-Preserving Reward Shaping: plans, shaped rewards, agents, reports.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks of errors")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details (INFO level)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for info in sorted(pkgutil.iter_modules(pipelines.commands.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"pipelines.commands.{info.name}")
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``fvrs`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except FvrsError as e:
+        if args.debug:
+            raise
+        print(f"fvrs {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fvrs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def parse_vec(text: str, n: int, name: str) -> tuple[float, ...]:
+    """Parse 'X,Y[,Z]' into n floats or raise a ConfigError naming the option."""
+    from sim.errors import ConfigError
+
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n:
+        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+if __name__ == "__main__":
+    sys.exit(main())

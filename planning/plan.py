@@ -1,0 +1,238 @@
+"""The :class:`Plan` value and its file format.
+
+A plan file is one ``.npz`` archive, readable with numpy alone (no pickle):
+
+- ``states``: float64 array, L x D, the plan p_0..p_{L-1} in the env's state layout;
+- ``metadata``: a 0-d unicode array holding one JSON object with the keys
+  ``schema_version``, ``task``, ``layout``, ``compared``, ``scene`` (the full scene
+  description, ``sim.scene.Scene.to_dict``), ``control_step_s``, ``planner``
+  (settings), ``seed``, ``timings_s``, ``versions`` and ``source``.
+
+``np.load(path)["states"]`` and ``json.loads(str(np.load(path)["metadata"]))``
+read it anywhere.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.errors import FvrsError
+from sim.layout import COMPARED, LAYOUTS, OBJ_POS, check_task
+from sim.scene import Scene
+
+SCHEMA_VERSION = 1
+STEP_TOLERANCE = 1e-9  # slack on the per-axis step limit, for floating-point round-off
+START_TOLERANCE = 1e-2  # how far p_0's positions may lie from the scene's start (settling, rounding)
+_REQUIRED = ("schema_version", "task", "layout", "compared", "scene", "control_step_s")
+
+
+class PlanError(FvrsError, ValueError):
+    """A plan file or plan value that cannot be used; the message names the file and the problem."""
+
+
+@dataclass
+class Plan:
+    """A noise-free approximate plan p_0..p_{L-1} for one scene, in the env's state layout.
+
+    ``compared`` names the coordinates the shaping distance d(s, p) uses (push: end
+    effector and object position; pick-and-place: also the grasp flag).
+    """
+
+    states: np.ndarray
+    scene: Scene
+    planner: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=dict)
+    source: str = "fvrs"
+
+    def __post_init__(self) -> None:
+        self.states = np.asarray(self.states, dtype=np.float64)
+
+    @property
+    def task(self) -> str:
+        return self.scene.task
+
+    @property
+    def layout(self) -> tuple[str, ...]:
+        return LAYOUTS[self.scene.task]
+
+    @property
+    def compared(self) -> tuple[str, ...]:
+        return COMPARED[self.scene.task]
+
+    @property
+    def compared_indices(self) -> np.ndarray:
+        """Indices of the compared coordinates in the state vector."""
+        return np.array([self.layout.index(n) for n in self.compared], dtype=np.intp)
+
+    @property
+    def control_step_s(self) -> float:
+        return self.scene.control.step_s
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    @property
+    def final_distance(self) -> float:
+        """Distance of the last planned object position to the goal."""
+        return float(np.linalg.norm(self.states[-1, OBJ_POS] - np.asarray(self.scene.goal_position)))
+
+    # -- validation ------------------------------------------------------
+    def validate(self, where: str = "plan") -> Plan:
+        """Raise :class:`PlanError` unless the states fit the task, stay within the step limit and end in the goal."""
+        s = self.states
+        names = self.layout
+        if s.ndim != 2 or s.shape[0] < 1:
+            raise PlanError(f"{where}: states must be an L x D array with L >= 1, got shape {s.shape}")
+        if s.shape[1] != len(names):
+            raise PlanError(
+                f"{where}: states have {s.shape[1]} columns but the {self.task} layout has {len(names)} "
+                f"({', '.join(names)})"
+            )
+        bad = ~np.isfinite(s)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise PlanError(f"{where}: non-finite state value at step {i}, coordinate {names[j]} ({s[i, j]})")
+        if len(s) > 1:
+            steps = np.abs(np.diff(s[:, 0:3], axis=0))
+            limit = self.scene.control.max_step + STEP_TOLERANCE
+            if steps.max() > limit:
+                i, j = np.unravel_index(np.argmax(steps), steps.shape)
+                raise PlanError(
+                    f"{where}: end-effector step {i}->{i + 1} moves {steps[i, j]:.6f} along {'xyz'[j]}, "
+                    f"more than the limit {self.scene.control.max_step} per control step"
+                )
+        start = np.array([*self.scene.example.ee_start, *self.scene.object_start_position])
+        off = float(np.abs(s[0, 0:6] - start).max())
+        if off > START_TOLERANCE:
+            raise PlanError(
+                f"{where}: p_0 is {off:.4f} away from the scene's start state (end effector "
+                f"{self.scene.example.ee_start}, object {self.scene.object_start_position})"
+            )
+        d = self.final_distance
+        if not d < self.scene.goal_tolerance:
+            raise PlanError(
+                f"{where}: the last state's object lies {d:.4f} from the goal {self.scene.goal_position}, "
+                f"outside the goal region (tolerance {self.scene.goal_tolerance})"
+            )
+        return self
+
+    # -- files -------------------------------------------------------------
+    def metadata(self) -> dict[str, Any]:
+        """The JSON metadata stored beside ``states``."""
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "task": self.task,
+            "layout": list(self.layout),
+            "compared": list(self.compared),
+            "scene": self.scene.to_dict(),
+            "control_step_s": self.control_step_s,
+            "planner": self.planner,
+            "seed": self.seed,
+            "timings_s": self.timings_s,
+            "versions": self.versions,
+            "source": self.source,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Validate and write the plan to ``path`` (.npz) atomically: a temporary file, then a rename."""
+        path = Path(path)
+        self.validate(str(path))
+        meta = json.dumps(self.metadata(), sort_keys=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, states=self.states, metadata=np.array(meta))
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Plan:
+        """Read and validate a plan file; raise :class:`PlanError` with the file and the problem otherwise."""
+        path = Path(path)
+        if not path.is_file():
+            raise PlanError(f"{path}: no such plan file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                keys = set(z.files)
+                if "states" not in keys or "metadata" not in keys:
+                    raise PlanError(f"{path}: not a plan file (needs arrays 'states' and 'metadata', found {sorted(keys)})")
+                states = np.array(z["states"])
+                meta_text = str(z["metadata"])
+        except PlanError:
+            raise
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            raise PlanError(f"{path}: unreadable plan file ({type(e).__name__}: {e})") from None
+        try:
+            meta = json.loads(meta_text)
+        except json.JSONDecodeError as e:
+            raise PlanError(f"{path}: metadata is not valid JSON ({e})") from None
+        return cls.from_arrays(states, meta, where=str(path))
+
+    @classmethod
+    def from_arrays(cls, states: np.ndarray, meta: dict[str, Any], where: str = "plan") -> Plan:
+        """Build and validate a plan from its ``states`` array and metadata dictionary."""
+        if not isinstance(meta, dict):
+            raise PlanError(f"{where}: metadata must be a JSON object")
+        missing = [k for k in _REQUIRED if k not in meta]
+        if missing:
+            raise PlanError(f"{where}: metadata lacks the field(s) {', '.join(missing)}")
+        version = meta["schema_version"]
+        if not isinstance(version, int) or version < 1:
+            raise PlanError(f"{where}: schema_version must be a positive integer, got {version!r}")
+        if version > SCHEMA_VERSION:
+            raise PlanError(
+                f"{where}: schema version {version} is newer than this fvrs reads ({SCHEMA_VERSION}); upgrade fvrs"
+            )
+        task = meta["task"]
+        try:
+            check_task(task)
+        except FvrsError as e:
+            raise PlanError(f"{where}: {e}") from None
+        if list(meta["layout"]) != list(LAYOUTS[task]):
+            raise PlanError(
+                f"{where}: state layout {meta['layout']} does not match the {task} layout {list(LAYOUTS[task])}"
+            )
+        if list(meta["compared"]) != list(COMPARED[task]):
+            raise PlanError(f"{where}: compared coordinates {meta['compared']} do not match {list(COMPARED[task])}")
+        try:
+            scene = Scene.from_dict(meta["scene"])
+        except FvrsError as e:
+            raise PlanError(f"{where}: {e}") from None
+        if scene.task != task:
+            raise PlanError(f"{where}: scene is for task {scene.task!r} but the plan says {task!r}")
+        if states.dtype.kind not in "fiu":
+            raise PlanError(f"{where}: states must be numeric, got dtype {states.dtype}")
+        plan = cls(
+            states=states,
+            scene=scene,
+            planner=dict(meta.get("planner") or {}),
+            seed=meta.get("seed"),
+            timings_s=dict(meta.get("timings_s") or {}),
+            versions=dict(meta.get("versions") or {}),
+            source=str(meta.get("source", "fvrs")),
+        )
+        return plan.validate(where)
+
+    def check_matches(self, scene: Scene, where: str = "plan") -> None:
+        """Raise :class:`PlanError` unless this plan was made for ``scene``'s task, start and goal."""
+        if scene.task != self.task:
+            raise PlanError(f"{where}: plan is for task {self.task!r}, the env is {scene.task!r}")
+        mine, theirs = self.scene.example, scene.example
+        for name in ("ee_start", "object_start", "goal"):
+            a, b = np.asarray(getattr(mine, name)), np.asarray(getattr(theirs, name))
+            if a.shape != b.shape or not np.allclose(a, b, atol=1e-6):
+                raise PlanError(f"{where}: plan's {name} {tuple(a)} does not match the env's {tuple(b)}")

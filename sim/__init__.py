@@ -1,0 +1,51 @@
+"""fvrs.sim: the scene description and the noisy SAPIEN 3 push and pick-and-place Gymnasium environments.
+
+Importing this package registers ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+
+from sim.layout import COMPARED, LAYOUTS, PICK_PLACE_LAYOUT, PUSH_LAYOUT, compared_indices, layout
+from sim.scene import EXAMPLES, Example, Scene, make_scene
+
+# SAPIEN warns at import when no system Vulkan loader exists; physics needs none.
+warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
+
+ENV_IDS = {"push": "fvrs/Push-v0", "pick-place": "fvrs/PickPlace-v0"}
+MAX_EPISODE_STEPS = 300
+
+if "fvrs/Push-v0" not in gym.registry:
+    gym.register("fvrs/Push-v0", entry_point="sim.push:PushEnv", max_episode_steps=MAX_EPISODE_STEPS)
+    gym.register("fvrs/PickPlace-v0", entry_point="sim.pick_place:PickPlaceEnv", max_episode_steps=MAX_EPISODE_STEPS)
+
+
+def make_env(scene: Scene, *, terminate_on_success: bool = False, max_episode_steps: int = MAX_EPISODE_STEPS, **kw):
+    """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's)."""
+    return gym.make(
+        ENV_IDS[scene.task],
+        scene=scene,
+        terminate_on_success=terminate_on_success,
+        max_episode_steps=max_episode_steps,
+        **kw,
+    )
+
+
+__all__ = [
+    "COMPARED",
+    "ENV_IDS",
+    "EXAMPLES",
+    "LAYOUTS",
+    "MAX_EPISODE_STEPS",
+    "PICK_PLACE_LAYOUT",
+    "PUSH_LAYOUT",
+    "Example",
+    "Scene",
+    "compared_indices",
+    "layout",
+    "make_env",
+    "make_scene",
+]

@@ -1,0 +1,94 @@
+"""Builds a physics-only SAPIEN 3 scene (``PhysxCpuSystem``, no renderer) from a :class:`~sim.scene.Scene`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+from sim.scene import BoxObject, Scene
+
+# The cylinder's axis is x in SAPIEN; this turns it upright so that the disk actor's
+# identity orientation is the disk lying flat on the table.
+_CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
+
+
+@dataclass
+class PhysicsScene:
+    """The SAPIEN objects of one task scene."""
+
+    scene: sapien.Scene
+    table: sapien.Entity
+    ee: sapien.Entity
+    ee_body: sapien.physx.PhysxRigidDynamicComponent
+    obj: sapien.Entity
+    obj_body: sapien.physx.PhysxRigidDynamicComponent
+
+
+def _material(friction: float) -> sapien.physx.PhysxMaterial:
+    return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
+
+
+def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
+    """Create the table (static), the object (dynamic) and the end effector (kinematic) of ``desc``.
+
+    Bodies are placed at the example's start; nothing is stepped. With ``renderer``
+    the scene also gets a render system and visual shapes (needs a Vulkan device).
+    """
+    systems: list = [sapien.physx.PhysxCpuSystem()]
+    if renderer:
+        systems.append(sapien.render.RenderSystem())
+    scene = sapien.Scene(systems)
+    scene.set_timestep(desc.control.dt_s)
+
+    t = desc.table
+    b = scene.create_actor_builder()
+    half = [t.size_x / 2, t.size_y / 2, t.thickness / 2]
+    b.add_box_collision(half_size=half, material=_material(t.friction))
+    if renderer:
+        b.add_box_visual(half_size=half, material=[0.8, 0.8, 0.8, 1.0])
+    b.set_physx_body_type("static")
+    table = b.build(name="table")
+    table.set_pose(sapien.Pose([0.0, 0.0, -t.thickness / 2]))
+
+    o = desc.object
+    b = scene.create_actor_builder()
+    if isinstance(o, BoxObject):
+        half = [o.size_x / 2, o.size_y / 2, o.size_z / 2]
+        volume = o.size_x * o.size_y * o.size_z
+        b.add_box_collision(half_size=half, material=_material(o.friction), density=o.mass_kg / volume)
+        if renderer:
+            b.add_box_visual(half_size=half, material=[0.3, 0.3, 0.3, 1.0])
+    else:
+        volume = np.pi * o.radius**2 * o.height
+        b.add_cylinder_collision(
+            pose=_CYLINDER_UPRIGHT,
+            radius=o.radius,
+            half_length=o.height / 2,
+            material=_material(o.friction),
+            density=o.mass_kg / volume,
+        )
+        if renderer:
+            b.add_cylinder_visual(
+                pose=_CYLINDER_UPRIGHT, radius=o.radius, half_length=o.height / 2, material=[0.3, 0.3, 0.3, 1.0]
+            )
+    obj = b.build(name=o.kind)
+    obj.set_pose(sapien.Pose(list(desc.object_start_position)))
+
+    b = scene.create_actor_builder()
+    b.add_sphere_collision(radius=desc.ee.radius, material=_material(desc.ee.friction))
+    if renderer:
+        b.add_sphere_visual(radius=desc.ee.radius, material=[0.1, 0.1, 0.1, 1.0])
+    b.set_physx_body_type("kinematic")
+    ee = b.build(name="end_effector")
+    ee.set_pose(sapien.Pose(list(desc.example.ee_start)))
+
+    return PhysicsScene(
+        scene=scene,
+        table=table,
+        ee=ee,
+        ee_body=ee.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent),
+        obj=obj,
+        obj_body=obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent),
+    )

@@ -1,0 +1,66 @@
+"""fvrs/PickPlace-v0: pick up a disk and put it down at a goal (paper App. A.4, Fig. 6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import sapien
+
+from sim.tabletop_env import TabletopEnv
+
+
+class PickPlaceEnv(TabletopEnv):
+    """Pick up a disk (radius 0.2, height 0.1) and put it down at the goal.
+
+    **Task**: grasp the disk from above in its grasp region, carry it, put it down
+    within 0.1 of the goal. **Randomisation**: none at reset; noisy steps as in push.
+    **Success**: 3-D distance of the disk centre to the goal (resting on the table)
+    < 0.1, so the disk must be put down.
+
+    Grasp ("sticky contact"): after every physics substep, if the end effector is
+    within ``grasp.radius_xy`` of the disk's axis and 0 < ee_z - disk_z <
+    ``grasp.max_dz``, the disk attaches: it becomes kinematic and follows the end
+    effector at the offset it had at the grasp, upright, from then on. There is no
+    release; the flag stays 1 until reset. While the disk is held, the end
+    effector cannot go lower than the height that puts the disk on the table.
+
+    State (11-D, ``sim.layout.PICK_PLACE_LAYOUT``): the push state for the disk,
+    then the grasp flag (0 or 1).
+    """
+
+    task = "pick-place"
+
+    def _reset_task_state(self) -> None:
+        self._grasped = False
+        self._offset = np.zeros(3)
+
+    def _ee_low_z(self) -> float:
+        low = float(self._ws_low[2])
+        if self._grasped:
+            return max(low, self.desc.object.rest_z + float(self._offset[2]))
+        return low
+
+    def _after_substep(self) -> None:
+        ee = self._ee
+        if self._grasped:
+            self.physics.obj_body.set_kinematic_target(sapien.Pose(ee - self._offset))
+            return
+        g = self.desc.grasp
+        p = self.physics.obj.pose.p
+        dz = ee[2] - p[2]
+        if (ee[0] - p[0]) ** 2 + (ee[1] - p[1]) ** 2 < g.radius_xy**2 and 0.0 < dz < g.max_dz:
+            self._grasped = True
+            self._offset = ee - np.asarray(p, dtype=np.float64)
+            body = self.physics.obj_body
+            body.set_linear_velocity([0.0, 0.0, 0.0])
+            body.set_angular_velocity([0.0, 0.0, 0.0])
+            body.set_kinematic(True)
+            self.physics.obj.set_pose(sapien.Pose(p))
+            body.set_kinematic_target(sapien.Pose(ee - self._offset))
+
+    def _extra_obs(self) -> list[float]:
+        return [1.0 if self._grasped else 0.0]
+
+    @property
+    def grasped(self) -> bool:
+        """Whether the disk is attached to the end effector."""
+        return self._grasped

@@ -1,0 +1,320 @@
+"""The scene description: one source of truth for geometry, physics, limits and examples.
+
+World frame: the table top is the plane z = 0, the table centred on the origin.
+Both the SAPIEN scenes (``sim.builder``) and the planner's kinematic model
+(``planning.model``) are built from a :class:`Scene`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from sim.errors import ConfigError
+from sim.layout import check_task
+
+
+@dataclass(frozen=True)
+class Table:
+    """The table: a box whose top face is z = 0."""
+
+    size_x: float = 3.0
+    size_y: float = 3.0
+    thickness: float = 0.1
+    friction: float = 1.0
+
+
+@dataclass(frozen=True)
+class BoxObject:
+    """The push task's box (full side lengths in metres)."""
+
+    size_x: float = 0.4
+    size_y: float = 0.4
+    size_z: float = 0.2
+    mass_kg: float = 1.0
+    friction: float = 0.1
+    kind: str = "box"
+
+    @property
+    def rest_z(self) -> float:
+        """Height of the centre when resting on the table."""
+        return self.size_z / 2
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the smallest circle around the footprint (any yaw)."""
+        return math.hypot(self.size_x, self.size_y) / 2
+
+
+@dataclass(frozen=True)
+class DiskObject:
+    """The pick-and-place disk (a cylinder with a vertical axis)."""
+
+    radius: float = 0.2
+    height: float = 0.1
+    mass_kg: float = 1.0
+    friction: float = 0.1
+    kind: str = "disk"
+
+    @property
+    def rest_z(self) -> float:
+        """Height of the centre when resting on the table."""
+        return self.height / 2
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the footprint."""
+        return self.radius
+
+
+@dataclass(frozen=True)
+class EndEffector:
+    """The spherical end effector ("finger"), moved kinematically."""
+
+    radius: float = 0.06
+    friction: float = 0.1
+
+
+@dataclass(frozen=True)
+class Control:
+    """Timing and action limits of one control step.
+
+    ``substeps`` physics steps of ``step_s / substeps`` seconds make one control
+    step; the commanded displacement is spread evenly over them. 10 substeps hold
+    the box displacement of a push within 0.5 % of the converged value with no
+    visible penetration (``fvrs bench env`` and ``tests/test_push_env.py``).
+    """
+
+    step_s: float = 0.5
+    substeps: int = 10
+    max_step: float = 0.1  # metres per axis per control step
+
+    @property
+    def dt_s(self) -> float:
+        """Physics time step."""
+        return self.step_s / self.substeps
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Bounds of the end-effector centre (world frame, metres).
+
+    x and y stop at the table's edges (the authors' code: 1.7, beyond the table);
+    the lowest z leaves the sphere 5 mm above the table (the authors': 30 mm
+    into it, which a kinematic sphere cannot feel).
+    """
+
+    x: tuple[float, float] = (-1.5, 1.5)
+    y: tuple[float, float] = (-1.5, 1.5)
+    z: tuple[float, float] = (0.065, 1.0)
+
+    @property
+    def low(self) -> tuple[float, float, float]:
+        return (self.x[0], self.y[0], self.z[0])
+
+    @property
+    def high(self) -> tuple[float, float, float]:
+        return (self.x[1], self.y[1], self.z[1])
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """The "sticky" grasp region of the pick-and-place disk (the red area, paper Fig. 6a).
+
+    A grasp happens at the end of a step when the end effector is within
+    ``radius_xy`` of the disk's axis and 0 < ee_z - disk_z < ``max_dz``.
+    """
+
+    radius_xy: float = 0.08
+    max_dz: float = 0.116
+
+
+@dataclass(frozen=True)
+class Example:
+    """A named start/goal: end-effector start (x, y, z), object start (x, y), goal (x, y)."""
+
+    name: str
+    ee_start: tuple[float, float, float]
+    object_start: tuple[float, float]
+    goal: tuple[float, float]
+    figure: str = ""
+
+
+PUSH_EXAMPLES: dict[str, Example] = {
+    "paper": Example("paper", (-0.6, 0.5, 0.09), (-0.6, -0.3), (1.0, 0.7), "paper Fig. 2"),
+    "easy": Example("easy", (-1.0, 0.0, 0.09), (-0.5, 0.0), (0.6, 0.0), "paper Fig. 5a-c (the very simple example)"),
+    "hard": Example(
+        "hard", (0.9, 0.9, 0.09), (0.3, -0.2), (-0.9, 0.8), "paper Fig. 5d-f (move around the box, then two pushes)"
+    ),
+}
+PICK_PLACE_EXAMPLES: dict[str, Example] = {
+    "paper": Example("paper", (-0.8, -0.3, 0.09), (0.5, -0.6), (1.0, 0.7), "paper Fig. 6e/f"),
+    "second": Example("second", (0.8, 0.9, 0.09), (-0.6, 0.5), (0.7, -0.8), "paper Fig. 6a-c"),
+}
+EXAMPLES: dict[str, dict[str, Example]] = {"push": PUSH_EXAMPLES, "pick-place": PICK_PLACE_EXAMPLES}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything that defines one task instance: geometry, physics, limits, noise and start/goal."""
+
+    task: str
+    example: Example
+    table: Table = field(default_factory=Table)
+    object: BoxObject | DiskObject = field(default_factory=BoxObject)
+    ee: EndEffector = field(default_factory=EndEffector)
+    control: Control = field(default_factory=Control)
+    workspace: Workspace = field(default_factory=Workspace)
+    grasp: Grasp | None = None
+    noise_p: float = 0.1  # probability that a step's displacement is replaced by a random one
+    goal_tolerance: float = 0.1  # success: 3-D object-goal distance below this
+
+    @property
+    def goal_position(self) -> tuple[float, float, float]:
+        """3-D goal of the object's centre: the goal xy, resting on the table."""
+        return (*self.example.goal, self.object.rest_z)
+
+    @property
+    def object_start_position(self) -> tuple[float, float, float]:
+        return (*self.example.object_start, self.object.rest_z)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary; :meth:`from_dict` inverts it."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Scene:
+        """Rebuild a scene from :meth:`to_dict`'s output, validating it."""
+        try:
+            obj_d = dict(d["object"])
+            obj_cls = {"box": BoxObject, "disk": DiskObject}[obj_d.get("kind", "box")]
+            ws = {k: tuple(v) for k, v in d["workspace"].items()}
+            ex = dict(d["example"])
+            ex["ee_start"] = tuple(ex["ee_start"])
+            ex["object_start"] = tuple(ex["object_start"])
+            ex["goal"] = tuple(ex["goal"])
+            scene = cls(
+                task=d["task"],
+                example=Example(**ex),
+                table=Table(**d["table"]),
+                object=obj_cls(**obj_d),
+                ee=EndEffector(**d["ee"]),
+                control=Control(**d["control"]),
+                workspace=Workspace(**ws),
+                grasp=Grasp(**d["grasp"]) if d.get("grasp") else None,
+                noise_p=float(d["noise_p"]),
+                goal_tolerance=float(d["goal_tolerance"]),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"malformed scene description: {type(e).__name__}: {e}") from None
+        validate(scene)
+        return scene
+
+
+def make_scene(
+    task: str,
+    example: str | None = "paper",
+    *,
+    ee_start: tuple[float, float, float] | None = None,
+    object_start: tuple[float, float] | None = None,
+    goal: tuple[float, float] | None = None,
+    noise_p: float | None = None,
+    substeps: int | None = None,
+    step_s: float | None = None,
+) -> Scene:
+    """Build and validate a scene for ``task`` from a named example and/or explicit coordinates.
+
+    Explicit coordinates override the example's; with ``example=None`` all three
+    (``ee_start``, ``object_start``, ``goal``) must be given.
+    """
+    check_task(task)
+    if example is not None:
+        if example not in EXAMPLES[task]:
+            raise ConfigError(
+                f"unknown {task} example {example!r}: expected one of {', '.join(EXAMPLES[task])}"
+            )
+        ex = EXAMPLES[task][example]
+    else:
+        missing = [n for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal)) if v is None]
+        if missing:
+            raise ConfigError(f"without an example, give {', '.join(missing)}")
+        ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    if ee_start is not None or object_start is not None or goal is not None:
+        ex = Example(
+            "custom",
+            _vec(ee_start, 3, "ee_start") if ee_start is not None else ex.ee_start,
+            _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
+            _vec(goal, 2, "goal") if goal is not None else ex.goal,
+        )
+    control = Control()
+    if substeps is not None or step_s is not None:
+        control = replace(
+            control,
+            substeps=int(substeps) if substeps is not None else control.substeps,
+            step_s=float(step_s) if step_s is not None else control.step_s,
+        )
+    pick = task == "pick-place"
+    scene = Scene(
+        task=task,
+        example=ex,
+        object=DiskObject() if pick else BoxObject(),
+        control=control,
+        grasp=Grasp() if pick else None,
+        noise_p=0.1 if noise_p is None else float(noise_p),
+    )
+    validate(scene)
+    return scene
+
+
+def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be {n} numbers, got {v!r}") from None
+    if len(out) != n or not all(math.isfinite(x) for x in out):
+        raise ConfigError(f"{name} must be {n} finite numbers, got {v!r}")
+    return out
+
+
+def sphere_object_distance(scene: Scene, ee: tuple[float, ...], obj_xy: tuple[float, ...]) -> float:
+    """Signed distance between the end-effector sphere and the upright, axis-aligned object resting at obj_xy."""
+    o = scene.object
+    dx, dy, dz = ee[0] - obj_xy[0], ee[1] - obj_xy[1], ee[2] - o.rest_z
+    if isinstance(o, BoxObject):
+        hx, hy, hz = o.size_x / 2, o.size_y / 2, o.size_z / 2
+        q = (abs(dx) - hx, abs(dy) - hy, abs(dz) - hz)
+        outside = math.sqrt(sum(max(c, 0.0) ** 2 for c in q))
+        inside = min(max(q), 0.0)
+        return outside + inside - scene.ee.radius
+    r = math.hypot(dx, dy) - o.radius
+    h = abs(dz) - o.height / 2
+    outside = math.hypot(max(r, 0.0), max(h, 0.0))
+    return outside + min(max(r, h), 0.0) - scene.ee.radius
+
+
+def validate(scene: Scene) -> None:
+    """Raise a ConfigError naming the problem if the scene's start/goal or parameters are unusable."""
+    check_task(scene.task)
+    ex, ws, t = scene.example, scene.workspace, scene.table
+    if not 0.0 <= scene.noise_p <= 1.0:
+        raise ConfigError(f"noise probability must lie in [0, 1], got {scene.noise_p}")
+    if scene.control.substeps < 1:
+        raise ConfigError(f"substeps must be at least 1, got {scene.control.substeps}")
+    if not scene.control.step_s > 0:
+        raise ConfigError(f"control step must be positive, got {scene.control.step_s} s")
+    for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
+        if not lo <= v <= hi:
+            raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+    r = scene.object.footprint_radius
+    for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
+        if abs(x) + r > t.size_x / 2 or abs(y) + r > t.size_y / 2:
+            raise ConfigError(
+                f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
+                f"{r:.3f} inside the {t.size_x} x {t.size_y} table"
+            )
+    d = sphere_object_distance(scene, ex.ee_start, ex.object_start)
+    if d <= 0.0:
+        raise ConfigError(
+            f"end-effector start {ex.ee_start} overlaps the object at {ex.object_start} (signed distance {d:.3f})"
+        )

@@ -1,0 +1,242 @@
+"""The shared machinery of fvrs's tabletop tasks: a kinematic sphere moving an object on a table.
+
+Tasks (``sim.push``, ``sim.pick_place``) subclass :class:`TabletopEnv` and override
+a few hooks: ``_after_substep`` (grasping), ``_ee_low_z`` (workspace floor) and
+``_extra_obs`` (the grasp flag).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import sapien
+
+from sim.builder import build_physics_scene
+from sim.errors import InvalidActionError
+from sim.layout import layout
+from sim.scene import Scene, make_scene
+
+logger = logging.getLogger(__name__)
+
+_SETTLE_STEPS = 20  # physics steps that let the object come to rest before the start state is stored
+_OBS_BOUND = 10.0  # observation bound of object positions; an object beyond it has long left the table
+
+
+class TabletopEnv(gym.Env):
+    """A noisy tabletop manipulation task in SAPIEN 3 (physics only, no renderer).
+
+    Action: the end effector's 3-D displacement for one control step, float32 in
+    [-max_step, max_step]^3 (clipped); a move that would leave the workspace stops
+    at its bound. With probability ``noise_p`` the commanded displacement is
+    replaced by a uniformly random one drawn from ``self.np_random``. The end
+    effector is kinematic: its displacement is spread over the physics substeps,
+    a kinematic target set before each.
+
+    Reward: 1.0 when the object's centre lies within ``goal_tolerance`` of the goal
+    (3-D), else 0.0. ``info`` has ``distance``, ``is_success`` and ``noise`` (whether
+    the step's action was replaced). Episodes are truncated cleanly, with
+    ``info["truncation_reason"]``, if the object leaves the table or the physics
+    yields non-finite values.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+    task: str = ""
+
+    def __init__(
+        self,
+        example: str | None = "paper",
+        *,
+        ee_start: tuple[float, float, float] | None = None,
+        object_start: tuple[float, float] | None = None,
+        goal: tuple[float, float] | None = None,
+        noise_p: float | None = None,
+        substeps: int | None = None,
+        terminate_on_success: bool = False,
+        scene: Scene | dict | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if scene is None:
+            scene = make_scene(
+                self.task,
+                example if (ee_start is None or object_start is None or goal is None) else None,
+                ee_start=ee_start,
+                object_start=object_start,
+                goal=goal,
+                noise_p=noise_p,
+                substeps=substeps,
+            )
+        elif isinstance(scene, dict):
+            scene = Scene.from_dict(scene)
+        if scene.task != self.task:
+            raise ValueError(f"scene is for task {scene.task!r}, this env is {self.task!r}")
+        self.desc: Scene = scene
+        self.terminate_on_success = bool(terminate_on_success)
+        self.render_mode = render_mode
+        self.state_names = layout(self.task)
+
+        c = scene.control
+        self._max_step = float(c.max_step)
+        self._substeps = int(c.substeps)
+        self._fractions = [(k + 1) / self._substeps for k in range(self._substeps)]
+        self._ws_low = np.array(scene.workspace.low, dtype=np.float64)
+        self._ws_high = np.array(scene.workspace.high, dtype=np.float64)
+        self._goal = np.array(scene.goal_position, dtype=np.float64)
+        self._half_table = (scene.table.size_x / 2, scene.table.size_y / 2)
+
+        self.action_space = gym.spaces.Box(-self._max_step, self._max_step, shape=(3,), dtype=np.float32)
+        low = np.full(len(self.state_names), -_OBS_BOUND, dtype=np.float32)
+        high = np.full(len(self.state_names), _OBS_BOUND, dtype=np.float32)
+        low[0:3], high[0:3] = self._ws_low, self._ws_high
+        low[6:10], high[6:10] = -1.0, 1.0
+        if len(low) > 10:
+            low[10:], high[10:] = 0.0, 1.0
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self._obs_low, self._obs_high = low.astype(np.float64), high.astype(np.float64)
+
+        self.physics = build_physics_scene(scene, renderer=render_mode == "rgb_array")
+        self._ee = np.array(scene.example.ee_start, dtype=np.float64)
+        for _ in range(_SETTLE_STEPS):
+            self.physics.ee_body.set_kinematic_target(sapien.Pose(self._ee))
+            self.physics.scene.step()
+        self._start_physics = self.physics.scene.physx_system.pack()
+        self._reset_task_state()
+        self._last_obs = self._observe()
+        self.start_state: np.ndarray = self._last_obs.copy()
+        self._camera = None
+
+    # -- hooks for tasks -------------------------------------------------
+    def _reset_task_state(self) -> None:
+        """Reset per-episode task state (e.g. the grasp)."""
+
+    def _ee_low_z(self) -> float:
+        """Lowest allowed end-effector z at this moment."""
+        return float(self._ws_low[2])
+
+    def _after_substep(self) -> None:
+        """Called after every physics substep (e.g. to detect a grasp)."""
+
+    def _extra_obs(self) -> list[float]:
+        """Task coordinates appended to the 10-D base state."""
+        return []
+
+    # -- Gymnasium API ---------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Restore the fixed start state (end effector, then object, settled); ``seed`` seeds the noise."""
+        super().reset(seed=seed)
+        self._reset_task_state()
+        self.physics.obj_body.set_kinematic(False)
+        self._ee = np.array(self.desc.example.ee_start, dtype=np.float64)
+        self.physics.ee.set_pose(sapien.Pose(self._ee))
+        self.physics.ee_body.set_kinematic_target(sapien.Pose(self._ee))
+        self.physics.scene.physx_system.unpack(self._start_physics)
+        obs = self._observe()
+        self._last_obs = obs
+        return obs.astype(np.float32), self._info(obs, noise=False)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        a = self._check_action(action)
+        noise = self.desc.noise_p > 0.0 and self.np_random.random() < self.desc.noise_p
+        if noise:
+            a = self.np_random.uniform(-self._max_step, self._max_step, size=3)
+        start = self._ee
+        low = self._ws_low.copy()
+        low[2] = self._ee_low_z()
+        target = np.minimum(np.maximum(start + a, low), self._ws_high)
+        delta = target - start
+        body, scene = self.physics.ee_body, self.physics.scene
+        for f in self._fractions:
+            p = start + f * delta
+            self._ee = p
+            body.set_kinematic_target(sapien.Pose(p))
+            self._after_substep()
+            scene.step()
+        self._ee = target
+
+        obs = self._observe()
+        info = self._info(obs, noise=noise)
+        truncated = False
+        if not np.all(np.isfinite(obs)):
+            obs, truncated = self._last_obs, True
+            info["truncation_reason"] = "physics returned non-finite values"
+            logger.warning("physics returned non-finite values; episode truncated")
+        elif self._object_left_table(obs):
+            truncated = True
+            info["truncation_reason"] = "object left the table"
+        self._last_obs = obs
+        reward = 1.0 if info["is_success"] else 0.0
+        terminated = bool(self.terminate_on_success and info["is_success"])
+        obs = np.clip(obs, self._obs_low, self._obs_high)
+        return obs.astype(np.float32), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (H x W x 3, uint8) with ``render_mode="rgb_array"``; needs a Vulkan device."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._camera is None:
+            self._camera = _add_camera(self.physics.scene)
+        self.physics.scene.update_render()
+        self._camera.take_picture()
+        rgba = self._camera.get_picture("Color")
+        return (np.clip(rgba[..., :3], 0, 1) * 255).astype(np.uint8)
+
+    # -- helpers ---------------------------------------------------------
+    def _check_action(self, action: Any) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidActionError(f"action must be 3 numbers, got {action!r}") from None
+        if a.shape != (3,):
+            raise InvalidActionError(f"action must have shape (3,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InvalidActionError(f"action must be finite, got {a.tolist()}")
+        return np.clip(a, -self._max_step, self._max_step)
+
+    def _observe(self) -> np.ndarray:
+        p = self.physics.obj.pose
+        pos, q = p.p, p.q
+        ee = self._ee
+        return np.array(
+            [ee[0], ee[1], ee[2], pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], *self._extra_obs()],
+            dtype=np.float64,
+        )
+
+    def _info(self, obs: np.ndarray, noise: bool) -> dict:
+        d = float(math.dist(obs[3:6], self._goal))
+        return {"distance": d, "is_success": d < self.desc.goal_tolerance, "noise": bool(noise)}
+
+    def _object_left_table(self, obs: np.ndarray) -> bool:
+        x, y, z = obs[3], obs[4], obs[5]
+        return bool(z < -0.05 or abs(x) > self._half_table[0] or abs(y) > self._half_table[1])
+
+    def object_distance(self) -> float:
+        """Current 3-D distance of the object's centre to the goal."""
+        return float(math.dist(self.physics.obj.pose.p, self._goal))
+
+    @property
+    def goal(self) -> np.ndarray:
+        """3-D goal of the object's centre (world frame)."""
+        return self._goal.copy()
+
+    def close(self) -> None:
+        self._camera = None
+
+
+def _add_camera(scene: sapien.Scene):
+    scene.set_ambient_light([0.5, 0.5, 0.5])
+    scene.add_directional_light([0.3, 0.3, -1.0], [0.8, 0.8, 0.8])
+    cam = scene.add_camera("camera", 320, 240, 1.0, 0.05, 20.0)
+    # Looking at the table centre from the -y side, above.
+    eye = np.array([0.0, -3.2, 2.6])
+    fwd = -eye / np.linalg.norm(eye)
+    left = np.cross([0.0, 0.0, 1.0], fwd)
+    left /= np.linalg.norm(left)
+    up = np.cross(fwd, left)
+    mat = np.eye(4)
+    mat[:3, :3] = np.stack([fwd, left, up], axis=1)
+    mat[:3, 3] = eye
+    cam.entity.set_pose(sapien.Pose(mat))
+    return cam
