@@ -1,0 +1,26 @@
+"""``fvrs bench NAME``: speed benchmarks, each printing its figures and ending with one JSON line."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import pkgutil
+
+import pipelines.benchmarks
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="speed benchmarks (each ends with a JSON line)", description=__doc__)
+    bsub = p.add_subparsers(dest="benchmark", metavar="NAME", required=True)
+    for info in sorted(pkgutil.iter_modules(pipelines.benchmarks.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"pipelines.benchmarks.{info.name}")
+        bp = bsub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        module.add_arguments(bp)
+        bp.set_defaults(func=lambda args, m=module: _run(m, args))
+
+
+def _run(module, args: argparse.Namespace) -> int:
+    result = module.run(args)
+    print(json.dumps({"benchmark": module.NAME, **result}, sort_keys=True))
+    return 0
