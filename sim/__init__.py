@@ -20,10 +20,14 @@ MAX_EPISODE_STEPS = 300
 
 if "fvrs/Push-v0" not in gym.registry:
     gym.register("fvrs/Push-v0", entry_point="sim.push:PushEnv", max_episode_steps=MAX_EPISODE_STEPS)
-    gym.register("fvrs/PickPlace-v0", entry_point="sim.pick_place:PickPlaceEnv", max_episode_steps=MAX_EPISODE_STEPS)
+    gym.register(
+        "fvrs/PickPlace-v0", entry_point="sim.pick_place:PickPlaceEnv", max_episode_steps=MAX_EPISODE_STEPS
+    )
 
 
-def make_env(scene: Scene, *, terminate_on_success: bool = False, max_episode_steps: int = MAX_EPISODE_STEPS, **kw):
+def make_env(
+    scene: Scene, *, terminate_on_success: bool = False, max_episode_steps: int = MAX_EPISODE_STEPS, **kw
+):
     """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's)."""
     return gym.make(
         ENV_IDS[scene.task],

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
+from sim.errors import MissingDependencyError
 from sim.scene import BoxObject, Scene
 
 # The cylinder's axis is x in SAPIEN; this turns it upright so that the disk actor's
@@ -26,6 +27,20 @@ class PhysicsScene:
     obj_body: sapien.physx.PhysxRigidDynamicComponent
 
 
+VULKAN_HINT = (
+    "SAPIEN's renderer found no Vulkan device; on a machine without a GPU install Mesa 25 lavapipe "
+    "(apt-get install -t bookworm-backports mesa-vulkan-drivers libvulkan1), see the README"
+)
+
+
+def make_render_system() -> sapien.render.RenderSystem:
+    """A SAPIEN render system, or MissingDependencyError when no Vulkan device exists."""
+    try:
+        return sapien.render.RenderSystem()
+    except RuntimeError as e:
+        raise MissingDependencyError(f"{VULKAN_HINT} ({e})") from None
+
+
 def _material(friction: float) -> sapien.physx.PhysxMaterial:
     return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
 
@@ -38,7 +53,7 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     """
     systems: list = [sapien.physx.PhysxCpuSystem()]
     if renderer:
-        systems.append(sapien.render.RenderSystem())
+        systems.append(make_render_system())
     scene = sapien.Scene(systems)
     scene.set_timestep(desc.control.dt_s)
 
@@ -71,7 +86,10 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
         )
         if renderer:
             b.add_cylinder_visual(
-                pose=_CYLINDER_UPRIGHT, radius=o.radius, half_length=o.height / 2, material=[0.3, 0.3, 0.3, 1.0]
+                pose=_CYLINDER_UPRIGHT,
+                radius=o.radius,
+                half_length=o.height / 2,
+                material=[0.3, 0.3, 0.3, 1.0],
             )
     obj = b.build(name=o.kind)
     obj.set_pose(sapien.Pose(list(desc.object_start_position)))

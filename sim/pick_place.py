@@ -31,7 +31,8 @@ class PickPlaceEnv(TabletopEnv):
 
     def _reset_task_state(self) -> None:
         self._grasped = False
-        self._offset = np.zeros(3)
+        self._offset = (0.0, 0.0, 0.0)
+        self._held_pose = sapien.Pose()
 
     def _ee_low_z(self) -> float:
         low = float(self._ws_low[2])
@@ -40,22 +41,25 @@ class PickPlaceEnv(TabletopEnv):
         return low
 
     def _after_substep(self) -> None:
-        ee = self._ee
         if self._grasped:
-            self.physics.obj_body.set_kinematic_target(sapien.Pose(ee - self._offset))
+            (x, y, z), (ox, oy, oz) = self._ee, self._offset
+            self._held_pose.set_p([x - ox, y - oy, z - oz])
+            self.physics.obj_body.set_kinematic_target(self._held_pose)
             return
+        ee = np.asarray(self._ee)
         g = self.desc.grasp
         p = self.physics.obj.pose.p
         dz = ee[2] - p[2]
         if (ee[0] - p[0]) ** 2 + (ee[1] - p[1]) ** 2 < g.radius_xy**2 and 0.0 < dz < g.max_dz:
             self._grasped = True
-            self._offset = ee - np.asarray(p, dtype=np.float64)
+            self._offset = tuple((ee - np.asarray(p, dtype=np.float64)).tolist())
             body = self.physics.obj_body
             body.set_linear_velocity([0.0, 0.0, 0.0])
             body.set_angular_velocity([0.0, 0.0, 0.0])
             body.set_kinematic(True)
+            # Upright from now on: the authors reset the orientation at the grasp, too.
             self.physics.obj.set_pose(sapien.Pose(p))
-            body.set_kinematic_target(sapien.Pose(ee - self._offset))
+            body.set_kinematic_target(sapien.Pose(p))
 
     def _extra_obs(self) -> list[float]:
         return [1.0 if self._grasped else 0.0]

@@ -143,9 +143,15 @@ class Example:
 
 PUSH_EXAMPLES: dict[str, Example] = {
     "paper": Example("paper", (-0.6, 0.5, 0.09), (-0.6, -0.3), (1.0, 0.7), "paper Fig. 2"),
-    "easy": Example("easy", (-1.0, 0.0, 0.09), (-0.5, 0.0), (0.6, 0.0), "paper Fig. 5a-c (the very simple example)"),
+    "easy": Example(
+        "easy", (-1.0, 0.0, 0.09), (-0.5, 0.0), (0.6, 0.0), "paper Fig. 5a-c (the very simple example)"
+    ),
     "hard": Example(
-        "hard", (0.9, 0.9, 0.09), (0.3, -0.2), (-0.9, 0.8), "paper Fig. 5d-f (move around the box, then two pushes)"
+        "hard",
+        (0.9, 0.9, 0.09),
+        (0.3, -0.2),
+        (-0.9, 0.8),
+        "paper Fig. 5d-f (move around the box, then two pushes)",
     ),
 }
 PICK_PLACE_EXAMPLES: dict[str, Example] = {
@@ -236,7 +242,11 @@ def make_scene(
             )
         ex = EXAMPLES[task][example]
     else:
-        missing = [n for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal)) if v is None]
+        missing = [
+            n
+            for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal))
+            if v is None
+        ]
         if missing:
             raise ConfigError(f"without an example, give {', '.join(missing)}")
         ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))

@@ -84,7 +84,10 @@ class TabletopEnv(gym.Env):
         self._fractions = [(k + 1) / self._substeps for k in range(self._substeps)]
         self._ws_low = np.array(scene.workspace.low, dtype=np.float64)
         self._ws_high = np.array(scene.workspace.high, dtype=np.float64)
+        self._ws_low_t, self._ws_high_t = scene.workspace.low, scene.workspace.high
         self._goal = np.array(scene.goal_position, dtype=np.float64)
+        self._goal_t = tuple(scene.goal_position)
+        self._target_pose = sapien.Pose()
         self._half_table = (scene.table.size_x / 2, scene.table.size_y / 2)
 
         self.action_space = gym.spaces.Box(-self._max_step, self._max_step, shape=(3,), dtype=np.float32)
@@ -95,17 +98,16 @@ class TabletopEnv(gym.Env):
         if len(low) > 10:
             low[10:], high[10:] = 0.0, 1.0
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-        self._obs_low, self._obs_high = low.astype(np.float64), high.astype(np.float64)
 
         self.physics = build_physics_scene(scene, renderer=render_mode == "rgb_array")
-        self._ee = np.array(scene.example.ee_start, dtype=np.float64)
+        self._ee: tuple[float, float, float] = tuple(scene.example.ee_start)
         for _ in range(_SETTLE_STEPS):
-            self.physics.ee_body.set_kinematic_target(sapien.Pose(self._ee))
+            self.physics.ee_body.set_kinematic_target(sapien.Pose(list(self._ee)))
             self.physics.scene.step()
         self._start_physics = self.physics.scene.physx_system.pack()
         self._reset_task_state()
         self._last_obs = self._observe()
-        self.start_state: np.ndarray = self._last_obs.copy()
+        self.start_state: np.ndarray = np.array(self._last_obs, dtype=np.float32)
         self._camera = None
 
     # -- hooks for tasks -------------------------------------------------
@@ -129,37 +131,37 @@ class TabletopEnv(gym.Env):
         super().reset(seed=seed)
         self._reset_task_state()
         self.physics.obj_body.set_kinematic(False)
-        self._ee = np.array(self.desc.example.ee_start, dtype=np.float64)
-        self.physics.ee.set_pose(sapien.Pose(self._ee))
-        self.physics.ee_body.set_kinematic_target(sapien.Pose(self._ee))
         self.physics.scene.physx_system.unpack(self._start_physics)
+        self._ee = tuple(self.desc.example.ee_start)
+        self.physics.ee_body.set_kinematic_target(sapien.Pose(list(self._ee)))
         obs = self._observe()
         self._last_obs = obs
-        return obs.astype(np.float32), self._info(obs, noise=False)
+        return np.array(obs, dtype=np.float32), self._info(obs, noise=False)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
-        a = self._check_action(action)
+        ax, ay, az = self._check_action(action)
         noise = self.desc.noise_p > 0.0 and self.np_random.random() < self.desc.noise_p
         if noise:
-            a = self.np_random.uniform(-self._max_step, self._max_step, size=3)
-        start = self._ee
-        low = self._ws_low.copy()
-        low[2] = self._ee_low_z()
-        target = np.minimum(np.maximum(start + a, low), self._ws_high)
-        delta = target - start
-        body, scene = self.physics.ee_body, self.physics.scene
+            ax, ay, az = self.np_random.uniform(-self._max_step, self._max_step, size=3).tolist()
+        # Plain floats, not numpy: this loop runs once per substep and is the env's hot path.
+        x0, y0, z0 = self._ee
+        (lx, ly, lz), (hx, hy, hz) = self._ws_low_t, self._ws_high_t
+        lz = max(lz, self._ee_low_z())
+        dx = min(max(x0 + ax, lx), hx) - x0
+        dy = min(max(y0 + ay, ly), hy) - y0
+        dz = min(max(z0 + az, lz), hz) - z0
+        body, scene, pose = self.physics.ee_body, self.physics.scene, self._target_pose
         for f in self._fractions:
-            p = start + f * delta
-            self._ee = p
-            body.set_kinematic_target(sapien.Pose(p))
+            self._ee = (x0 + f * dx, y0 + f * dy, z0 + f * dz)
+            pose.set_p(self._ee)
+            body.set_kinematic_target(pose)
             self._after_substep()
             scene.step()
-        self._ee = target
 
         obs = self._observe()
         info = self._info(obs, noise=noise)
         truncated = False
-        if not np.all(np.isfinite(obs)):
+        if not all(map(math.isfinite, obs)):
             obs, truncated = self._last_obs, True
             info["truncation_reason"] = "physics returned non-finite values"
             logger.warning("physics returned non-finite values; episode truncated")
@@ -169,8 +171,10 @@ class TabletopEnv(gym.Env):
         self._last_obs = obs
         reward = 1.0 if info["is_success"] else 0.0
         terminated = bool(self.terminate_on_success and info["is_success"])
-        obs = np.clip(obs, self._obs_low, self._obs_high)
-        return obs.astype(np.float32), reward, terminated, truncated, info
+        out = np.array(obs, dtype=np.float32)
+        if truncated:  # only then can the object lie beyond the observation bounds
+            out = np.clip(out, self.observation_space.low, self.observation_space.high)
+        return out, reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H x W x 3, uint8) with ``render_mode="rgb_array"``; needs a Vulkan device."""
@@ -184,31 +188,29 @@ class TabletopEnv(gym.Env):
         return (np.clip(rgba[..., :3], 0, 1) * 255).astype(np.uint8)
 
     # -- helpers ---------------------------------------------------------
-    def _check_action(self, action: Any) -> np.ndarray:
+    def _check_action(self, action: Any) -> tuple[float, float, float]:
+        """The action clipped to the limits, as floats; InvalidActionError for a wrong shape or non-finite values."""
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
             raise InvalidActionError(f"action must be 3 numbers, got {action!r}") from None
         if a.shape != (3,):
             raise InvalidActionError(f"action must have shape (3,), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InvalidActionError(f"action must be finite, got {a.tolist()}")
-        return np.clip(a, -self._max_step, self._max_step)
+        m = self._max_step
+        x, y, z = a.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise InvalidActionError(f"action must be finite, got {[x, y, z]}")
+        return min(max(x, -m), m), min(max(y, -m), m), min(max(z, -m), m)
 
-    def _observe(self) -> np.ndarray:
+    def _observe(self) -> list[float]:
         p = self.physics.obj.pose
-        pos, q = p.p, p.q
-        ee = self._ee
-        return np.array(
-            [ee[0], ee[1], ee[2], pos[0], pos[1], pos[2], q[0], q[1], q[2], q[3], *self._extra_obs()],
-            dtype=np.float64,
-        )
+        return [*self._ee, *p.p.tolist(), *p.q.tolist(), *self._extra_obs()]
 
-    def _info(self, obs: np.ndarray, noise: bool) -> dict:
-        d = float(math.dist(obs[3:6], self._goal))
+    def _info(self, obs: list[float], noise: bool) -> dict:
+        d = math.dist(obs[3:6], self._goal_t)
         return {"distance": d, "is_success": d < self.desc.goal_tolerance, "noise": bool(noise)}
 
-    def _object_left_table(self, obs: np.ndarray) -> bool:
+    def _object_left_table(self, obs: list[float]) -> bool:
         x, y, z = obs[3], obs[4], obs[5]
         return bool(z < -0.05 or abs(x) > self._half_table[0] or abs(y) > self._half_table[1])
 
