@@ -1,0 +1,220 @@
+"""Plan-based shaped rewards (paper Sec. 5.2 and App. A.1), vectorised over batches of transitions.
+
+With a plan p_0..p_{L-1}, the distance d is Euclidean over the plan's compared
+coordinates (``sim.layout.COMPARED``: end effector and object position, never the
+orientation; pick-and-place adds the grasp flag, so a grasp mismatch adds 1 to d^2
+as in the authors' code), and k(s) = argmin_i d(p_i, s):
+
+- sparse reward R(s, a, s') = 1 if s' in B else 0, B = {object centre within
+  ``scene.goal_tolerance`` of ``scene.goal_position``, 3-D};
+- Gaussian potential Phi_FV(s) = 1/2 (k(s) + c)/L exp(-d(s, p_k(s))^2 / (2 sigma^2)),
+  c = 1 (the paper, ``index_convention="paper"``) or c = 0 (the authors' code,
+  ``"authors"``);
+- distance potential Phi_Dist(s) = -|obj(s) - obj(p_{L-1})|;
+- FV-RS: R~ = 1 if s' in B else Phi(s');
+- PB-RS: R~ = R + gamma~ K Phi(s') - K Phi(s);
+- none: R~ = R.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any, Literal
+
+import numpy as np
+
+from planning.plan import Plan
+from shaping.nearest import Method, NearestPlanPoint
+from sim.errors import ConfigError
+from sim.layout import OBJ_POS
+
+logger = logging.getLogger(__name__)
+
+Mode = Literal["fv", "pb", "none"]
+PotentialKind = Literal["gauss", "dist"]
+IndexConvention = Literal["paper", "authors"]
+
+MODES: tuple[str, ...] = ("fv", "pb", "none")
+POTENTIALS: tuple[str, ...] = ("gauss", "dist")
+INDEX_CONVENTIONS: tuple[str, ...] = ("paper", "authors")
+
+# PB-RS scale K of Phi_PB = K Phi (paper Sec. 5.2 and App. A.4; the authors' code agrees).
+DEFAULT_K: dict[str, float] = {"push": 50.0, "pick-place": 30.0}
+DEFAULT_SIGMA = 0.2
+DEFAULT_GAMMA = 0.9
+
+
+def _is_torch(x: Any) -> bool:
+    return type(x).__module__.split(".")[0] == "torch"
+
+
+class RewardShaper:
+    """Sparse, PB-RS and FV-RS rewards from one plan, for single states or batches.
+
+    Parameters
+    ----------
+    plan:
+        The plan p_0..p_{L-1}; its scene gives the goal region B.
+    mode:
+        ``"fv"`` (FV-RS), ``"pb"`` (PB-RS) or ``"none"`` (the sparse reward).
+    potential:
+        ``"gauss"`` (Phi_FV, the paper's choice) or ``"dist"`` (Phi_Dist, minus the object's
+        distance to its planned final position, in metres).
+    sigma:
+        Width of the Gaussian potential, in metres of the compared coordinates (paper: 0.2;
+        the authors' scripts: 0.1).
+    K:
+        PB-RS scale of Phi_PB = K Phi; ``None`` takes 50 for push and 30 for pick-and-place.
+    gamma:
+        PB-RS discount gamma~ in R + gamma~ Phi_PB(s') - Phi_PB(s) (paper: 0.9).
+    index_convention:
+        ``"paper"`` uses (k+1)/L, ``"authors"`` uses k/L (their code; the first plan point is worth 0).
+    method:
+        Nearest-plan-point method, see :mod:`shaping.nearest`.
+
+    States are arrays in the plan's state layout, (D,) or (B, D); any float dtype is
+    accepted and computed in float64. Results are float64 arrays of shape (B,), or
+    0-d for a single state. Torch tensors in give tensors out (computed via numpy).
+    """
+
+    def __init__(
+        self,
+        plan: Plan,
+        mode: Mode = "fv",
+        potential: PotentialKind = "gauss",
+        sigma: float = DEFAULT_SIGMA,
+        K: float | None = None,
+        gamma: float = DEFAULT_GAMMA,
+        index_convention: IndexConvention = "paper",
+        method: Method = "matmul",
+    ) -> None:
+        if mode not in MODES:
+            raise ConfigError(f"unknown shaping mode {mode!r}: expected one of {', '.join(MODES)}")
+        if potential not in POTENTIALS:
+            raise ConfigError(f"unknown potential {potential!r}: expected one of {', '.join(POTENTIALS)}")
+        if index_convention not in INDEX_CONVENTIONS:
+            raise ConfigError(
+                f"unknown index convention {index_convention!r}: expected one of {', '.join(INDEX_CONVENTIONS)}"
+            )
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise ConfigError(f"sigma must be a positive number, got {sigma}")
+        if not (math.isfinite(gamma) and 0.0 <= gamma <= 1.0):
+            raise ConfigError(f"gamma must lie in [0, 1], got {gamma}")
+        if K is not None and not math.isfinite(K):
+            raise ConfigError(f"K must be a finite number, got {K}")
+        self.plan = plan
+        self.mode: Mode = mode
+        self.potential_kind: PotentialKind = potential
+        self.sigma = float(sigma)
+        self.K = float(DEFAULT_K[plan.task] if K is None else K)
+        self.gamma = float(gamma)
+        self.index_convention: IndexConvention = index_convention
+        self.L = len(plan)
+        self.dim = len(plan.layout)
+        self.compared_indices = np.asarray(plan.compared_indices, dtype=np.intp)
+        self._nearest = NearestPlanPoint(plan.states[:, self.compared_indices], method=method)
+        self._offset = 1.0 if index_convention == "paper" else 0.0
+        self._inv_2sigma2 = 1.0 / (2.0 * self.sigma**2)
+        self._final_obj = plan.states[-1, OBJ_POS].copy()
+        scene = plan.scene
+        self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
+        self.goal_tolerance = float(scene.goal_tolerance)
+
+    def __repr__(self) -> str:
+        return (
+            f"RewardShaper(mode={self.mode!r}, potential={self.potential_kind!r}, sigma={self.sigma}, "
+            f"K={self.K}, gamma={self.gamma}, index_convention={self.index_convention!r}, L={self.L}, "
+            f"task={self.plan.task!r})"
+        )
+
+    # -- input handling ---------------------------------------------------
+    def _states(self, s: Any, name: str) -> tuple[np.ndarray, bool]:
+        """(B, D) float64 view of ``s`` and whether it was a single state."""
+        if _is_torch(s):
+            s = s.detach().cpu().numpy()
+        x = np.asarray(s, dtype=np.float64)
+        single = x.ndim == 1
+        if single:
+            x = x[None, :]
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise ValueError(
+                f"{name} must have shape ({self.dim},) or (B, {self.dim}) in the {self.plan.task} layout, "
+                f"got shape {tuple(x.shape)}"
+            )
+        return x, single
+
+    @staticmethod
+    def _out(v: np.ndarray, single: bool, like: Any) -> Any:
+        out = v[0] if single else v
+        if _is_torch(like):
+            import torch
+
+            return torch.as_tensor(np.asarray(out), device=like.device)
+        return np.asarray(out)
+
+    # -- the paper's functions -------------------------------------------
+    def nearest_index(self, s: Any) -> Any:
+        """k(s): index of the nearest plan point over the compared coordinates (int64)."""
+        x, single = self._states(s, "s")
+        k, _ = self._nearest(x[:, self.compared_indices])
+        return self._out(k, single, s)
+
+    def in_goal(self, s_next: Any) -> Any:
+        """Whether the object's 3-D centre lies strictly within ``goal_tolerance`` of the goal (bool)."""
+        x, single = self._states(s_next, "s_next")
+        return self._out(self._in_goal(x), single, s_next)
+
+    def sparse(self, s_next: Any) -> Any:
+        """R(s, a, s') = 1 if s' in B else 0 (float64)."""
+        x, single = self._states(s_next, "s_next")
+        return self._out(self._in_goal(x).astype(np.float64), single, s_next)
+
+    def potential(self, s: Any) -> Any:
+        """Phi(s), unscaled: Phi_FV (``"gauss"``) or Phi_Dist (``"dist"``); PB-RS uses K times this."""
+        x, single = self._states(s, "s")
+        return self._out(self._potential(x), single, s)
+
+    def reward(self, s: Any, a: Any, s_next: Any) -> Any:
+        """Shaped reward R~(s, a, s') of this shaper's mode for one transition or a batch.
+
+        ``a`` is unused by all three modes and may be ``None``; ``s`` may be ``None``
+        for ``"fv"`` and ``"none"``, which depend on s' only.
+        """
+        del a  # none of the paper's rewards depends on the action
+        xn, single = self._states(s_next, "s_next")
+        goal = self._in_goal(xn)
+        if self.mode == "none":
+            r = goal.astype(np.float64)
+        elif self.mode == "fv":
+            r = np.where(goal, 1.0, self._potential(xn))
+        else:
+            if s is None:
+                raise ValueError("PB-RS needs the state s of each transition, got None")
+            x, _ = self._states(s, "s")
+            if x.shape[0] != xn.shape[0]:
+                raise ValueError(f"s and s_next hold {x.shape[0]} and {xn.shape[0]} states")
+            r = (
+                goal.astype(np.float64)
+                + self.gamma * (self.K * self._potential(xn))
+                - self.K * self._potential(x)
+            )
+        return self._out(r, single, s_next)
+
+    def shaping_potential(self, s: Any) -> Any:
+        """The potential this mode uses: K Phi for ``"pb"``, Phi otherwise (the wrapper's ``info["potential"]``)."""
+        x, single = self._states(s, "s")
+        phi = self._potential(x)
+        return self._out(self.K * phi if self.mode == "pb" else phi, single, s)
+
+    # -- kernels ------------------------------------------------------------
+    def _in_goal(self, x: np.ndarray) -> np.ndarray:
+        diff = x[:, OBJ_POS] - self.goal_position
+        return np.einsum("ij,ij->i", diff, diff) < self.goal_tolerance**2
+
+    def _potential(self, x: np.ndarray) -> np.ndarray:
+        if self.potential_kind == "dist":
+            diff = x[:, OBJ_POS] - self._final_obj
+            return -np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        k, d2 = self._nearest(x[:, self.compared_indices])
+        return (0.5 / self.L) * (k + self._offset) * np.exp(-d2 * self._inv_2sigma2)
