@@ -17,11 +17,17 @@ def add_scene_arguments(parser: argparse.ArgumentParser, task_positional: bool =
         default=None,
         help=f"named start/goal ({', '.join(names)}; default: paper unless coordinates are given)",
     )
-    parser.add_argument("--ee-start", metavar="X,Y,Z", help="end-effector start (world frame, table top z = 0)")
+    parser.add_argument(
+        "--ee-start", metavar="X,Y,Z", help="end-effector start (world frame, table top z = 0)"
+    )
     parser.add_argument("--object-start", metavar="X,Y", help="object start on the table")
     parser.add_argument("--goal", metavar="X,Y", help="object goal on the table")
-    parser.add_argument("--noise", type=float, default=None, help="probability of a random step (default 0.1)")
-    parser.add_argument("--substeps", type=int, default=None, help="physics substeps per control step (default 10)")
+    parser.add_argument(
+        "--noise", type=float, default=None, help="probability of a random step (default 0.1)"
+    )
+    parser.add_argument(
+        "--substeps", type=int, default=None, help="physics substeps per control step (default 10)"
+    )
 
 
 def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene:
