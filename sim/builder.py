@@ -102,6 +102,18 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     ee = b.build(name="end_effector")
     ee.set_pose(sapien.Pose(list(desc.example.ee_start)))
 
+    if renderer:
+        # The goal region, drawn as a flat green disc of the goal tolerance's radius (no collision).
+        b = scene.create_actor_builder()
+        b.add_cylinder_visual(
+            pose=_CYLINDER_UPRIGHT,
+            radius=desc.goal_tolerance,
+            half_length=0.002,
+            material=[0.1, 0.8, 0.2, 1.0],
+        )
+        marker = b.build_kinematic(name="goal")
+        marker.set_pose(sapien.Pose([*desc.example.goal, 0.002]))
+
     return PhysicsScene(
         scene=scene,
         table=table,

@@ -230,7 +230,7 @@ class TabletopEnv(gym.Env):
 def _add_camera(scene: sapien.Scene):
     scene.set_ambient_light([0.5, 0.5, 0.5])
     scene.add_directional_light([0.3, 0.3, -1.0], [0.8, 0.8, 0.8])
-    cam = scene.add_camera("camera", 320, 240, 1.0, 0.05, 20.0)
+    cam = scene.add_camera("camera", 480, 360, 1.0, 0.05, 20.0)
     # Looking at the table centre from the -y side, above.
     eye = np.array([0.0, -3.2, 2.6])
     fwd = -eye / np.linalg.norm(eye)
