@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean vulkan
 
 $(BIN)/fvrs: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -27,3 +27,10 @@ bench: $(BIN)/fvrs
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+
+# Optional: a CPU Vulkan device (Mesa 25 lavapipe from Debian bookworm-backports) for `fvrs video`
+# on machines without a GPU. Debian 12's own Mesa 22 is too old for SAPIEN's renderer.
+vulkan:
+	echo "deb http://deb.debian.org/debian bookworm-backports main" > /etc/apt/sources.list.d/bookworm-backports.list
+	apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq -t bookworm-backports mesa-vulkan-drivers libvulkan1
