@@ -130,10 +130,14 @@ class RewardShaper:
 
     # -- input handling ---------------------------------------------------
     def _states(self, s: Any, name: str) -> tuple[np.ndarray, bool]:
-        """(B, D) float64 view of ``s`` and whether it was a single state."""
+        """(B, D) float array of ``s`` and whether it was a single state."""
         if _is_torch(s):
             s = s.detach().cpu().numpy()
-        x = np.asarray(s, dtype=np.float64)
+        x = np.asarray(s)
+        if x.dtype not in (np.float32, np.float64):
+            x = x.astype(np.float64)
+        # float32 stays float32 here (no copy of the whole batch); the kernels promote
+        # exactly to float64 where they mix it with the plan.
         single = x.ndim == 1
         if single:
             x = x[None, :]
@@ -157,7 +161,7 @@ class RewardShaper:
     def nearest_index(self, s: Any) -> Any:
         """k(s): index of the nearest plan point over the compared coordinates (int64)."""
         x, single = self._states(s, "s")
-        k, _ = self._nearest(x[:, self.compared_indices])
+        k, _ = self._nearest(x, self.compared_indices)
         return self._out(k, single, s)
 
     def in_goal(self, s_next: Any) -> Any:
@@ -216,5 +220,5 @@ class RewardShaper:
         if self.potential_kind == "dist":
             diff = x[:, OBJ_POS] - self._final_obj
             return -np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        k, d2 = self._nearest(x[:, self.compared_indices])
+        k, d2 = self._nearest(x, self.compared_indices)
         return (0.5 / self.L) * (k + self._offset) * np.exp(-d2 * self._inv_2sigma2)
