@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.atomic_file import atomic_open
 from sim.errors import FvrsError
 from sim.layout import COMPARED, LAYOUTS, OBJ_POS, check_task
 from sim.scene import Scene
@@ -148,15 +148,8 @@ class Plan:
         path = Path(path)
         self.validate(str(path))
         meta = json.dumps(self.metadata(), sort_keys=True)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, states=self.states, metadata=np.array(meta))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path, "wb") as f:
+            np.savez(f, states=self.states, metadata=np.array(meta))
         return path
 
     @classmethod
