@@ -1,5 +1,56 @@
-"""fvrs.planning: noise-free approximate plans (kinematic model, OMPL, CasADi, toppra) and plan files."""
+"""fvrs.planning: noise-free approximate plans (kinematic model, OMPL, CasADi, toppra) and plan files.
 
+Stages compose: :class:`KinematicModel` -> :class:`MotionPlanner` ->
+:class:`ContactOptimizer` -> :class:`Retimer` -> :class:`Plan`, with
+:class:`Planner` / :func:`plan_scene` running them all. The heavy stages import
+their libraries lazily, so ``from planning import Plan`` stays cheap.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from planning.errors import PlanningError
 from planning.plan import SCHEMA_VERSION, Plan, PlanError
 
-__all__ = ["SCHEMA_VERSION", "Plan", "PlanError"]
+if TYPE_CHECKING:
+    from planning.contact import ContactOptimizer
+    from planning.model import KinematicModel
+    from planning.motion import MotionPlanner
+    from planning.planner import Planner, PlannerSettings, plan_scene
+    from planning.replay import replay_open_loop
+    from planning.retime import Retimer
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "ContactOptimizer",
+    "KinematicModel",
+    "MotionPlanner",
+    "Plan",
+    "PlanError",
+    "Planner",
+    "PlannerSettings",
+    "PlanningError",
+    "Retimer",
+    "plan_scene",
+    "replay_open_loop",
+]
+
+_LAZY = {
+    "ContactOptimizer": "planning.contact",
+    "KinematicModel": "planning.model",
+    "MotionPlanner": "planning.motion",
+    "Planner": "planning.planner",
+    "PlannerSettings": "planning.planner",
+    "plan_scene": "planning.planner",
+    "replay_open_loop": "planning.replay",
+    "Retimer": "planning.retime",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'planning' has no attribute {name!r}")

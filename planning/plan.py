@@ -6,7 +6,10 @@ A plan file is one ``.npz`` archive, readable with numpy alone (no pickle):
 - ``metadata``: a 0-d unicode array holding one JSON object with the keys
   ``schema_version``, ``task``, ``layout``, ``compared``, ``scene`` (the full scene
   description, ``sim.scene.Scene.to_dict``), ``control_step_s``, ``planner``
-  (settings), ``seed``, ``timings_s``, ``versions`` and ``source``.
+  (settings), ``seed``, ``timings_s``, ``versions`` and ``source``, and optionally
+  ``phases``: a list of ``{"name", "kind", "start", "end"}`` objects naming the
+  plan's phases (``kind`` is ``free`` or ``contact``; ``start``/``end`` are the first
+  and last state index, neighbouring phases sharing their boundary state).
 
 ``np.load(path)["states"]`` and ``json.loads(str(np.load(path)["metadata"]))``
 read it anywhere.
@@ -25,7 +28,7 @@ import numpy as np
 
 from sim.atomic_file import atomic_open
 from sim.errors import FvrsError
-from sim.layout import COMPARED, LAYOUTS, OBJ_POS, check_task
+from sim.layout import COMPARED, GRASP, LAYOUTS, OBJ_POS, check_task
 from sim.scene import Scene
 
 SCHEMA_VERSION = 1
@@ -53,6 +56,7 @@ class Plan:
     timings_s: dict[str, float] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)
     source: str = "fvrs"
+    phases: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.states = np.asarray(self.states, dtype=np.float64)
@@ -102,6 +106,15 @@ class Plan:
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise PlanError(f"{where}: non-finite state value at step {i}, coordinate {names[j]} ({s[i, j]})")
+        if self.task == "pick-place":
+            flag = s[:, GRASP]
+            if not np.all((flag == 0.0) | (flag == 1.0)):
+                i = int(np.argmax((flag != 0.0) & (flag != 1.0)))
+                raise PlanError(f"{where}: grasp flag at step {i} is {flag[i]}, expected 0 or 1")
+            if np.any(np.diff(flag) < 0):
+                i = int(np.argmax(np.diff(flag) < 0))
+                raise PlanError(f"{where}: grasp flag drops from 1 to 0 at step {i}->{i + 1}; a grasp is never released")
+        self._validate_phases(where)
         if len(s) > 1:
             steps = np.abs(np.diff(s[:, 0:3], axis=0))
             limit = self.scene.control.max_step + STEP_TOLERANCE
@@ -126,6 +139,24 @@ class Plan:
             )
         return self
 
+    def _validate_phases(self, where: str) -> None:
+        if not isinstance(self.phases, list):
+            raise PlanError(f"{where}: phases must be a list, got {type(self.phases).__name__}")
+        last = len(self.states) - 1
+        expected_start = 0
+        for i, ph in enumerate(self.phases):
+            if not isinstance(ph, dict) or not {"name", "kind", "start", "end"} <= set(ph):
+                raise PlanError(f"{where}: phase {i} must be an object with name, kind, start and end, got {ph!r}")
+            if ph["kind"] not in ("free", "contact"):
+                raise PlanError(f"{where}: phase {i} ({ph['name']}) has kind {ph['kind']!r}, expected free or contact")
+            a, b = ph["start"], ph["end"]
+            if not (isinstance(a, int) and isinstance(b, int) and a == expected_start and a < b <= last):
+                raise PlanError(
+                    f"{where}: phase {i} ({ph['name']}) spans states {a!r}..{b!r}; expected consecutive phases "
+                    f"starting at {expected_start} and ending by the last state {last}"
+                )
+            expected_start = b
+
     # -- files -------------------------------------------------------------
     def metadata(self) -> dict[str, Any]:
         """The JSON metadata stored beside ``states``."""
@@ -141,6 +172,7 @@ class Plan:
             "timings_s": self.timings_s,
             "versions": self.versions,
             "source": self.source,
+            "phases": self.phases,
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -217,6 +249,7 @@ class Plan:
             timings_s=dict(meta.get("timings_s") or {}),
             versions=dict(meta.get("versions") or {}),
             source=str(meta.get("source", "fvrs")),
+            phases=list(meta.get("phases") or []),
         )
         return plan.validate(where)
 

@@ -1,0 +1,288 @@
+"""Contact phases optimised with CasADi (ipopt) in the kinematic model.
+
+Push (quasi-static): while the end effector pushes the centre of a face, the box
+translates with it along that face's normal, without rotating. Only axis-aligned
+faces are pushed, so the box goes from start to goal in one straight push when the
+goal lies along a face normal, else in two pushes (x then y, or y then x). For each
+candidate order a small NLP chooses the signed push lengths (so the pushed faces),
+and the stand-off of each pre-push position, keeping the box on the table and the
+pre-push positions inside the workspace while minimising end-effector travel; the
+cheapest candidate wins.
+
+Pick-and-place: the end effector comes down onto the disk's top face inside the
+grasp region; the carry is a trajectory optimisation (knots one control step
+apart, per-axis step bounds, vertical lift and lowering at the ends, the disk
+clear of the table in between, smoothness cost) that ends where the disk rests at
+the goal.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from planning.errors import PlanningError
+from sim.scene import BoxObject, DiskObject, Scene
+
+logger = logging.getLogger(__name__)
+
+_IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200}
+_SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """Settings of :class:`ContactOptimizer` (metres).
+
+    ``gap_max`` / ``gap_min``: stand-off between the end effector and the face it is
+    about to push (the NLP prefers ``gap_max`` and shrinks it only where the
+    workspace ends). ``aligned_tol``: a goal this close to a face normal's line is
+    reached by one push. ``grasp_depth``: how far below the grasp region's top the
+    grasp point lies (the end effector stays above the disk's top face).
+    ``carry_clearance``: height of the disk's bottom above the table while carried.
+    ``lift_steps``: knots of vertical lift (and lowering) at the carry's ends.
+    """
+
+    gap_max: float = 0.03
+    gap_min: float = 0.015
+    aligned_tol: float = 1e-6
+    pregrasp_height: float = 0.1
+    grasp_depth: float = 0.004
+    carry_clearance: float = 0.1
+    lift_steps: int = 2
+
+
+@dataclass(frozen=True)
+class PushSegment:
+    """One quasi-static push (world frame): the end effector goes from ``pre_push`` to ``end``.
+
+    It touches the face at ``contact`` (``gap`` after ``pre_push``); from there the
+    box translates with it along ``direction`` from ``box_start`` to ``box_end``.
+    """
+
+    direction: np.ndarray
+    box_start: np.ndarray
+    box_end: np.ndarray
+    gap: float
+    pre_push: np.ndarray
+    contact: np.ndarray
+    end: np.ndarray
+
+    def object_position(self, ee: np.ndarray) -> np.ndarray:
+        """Box position when the end effector is at ``ee`` on this push's line (the quasi-static model)."""
+        travel = float((np.asarray(ee) - self.contact) @ self.direction)
+        return self.box_start + self.direction * max(0.0, travel)
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """The pick: from ``pre_grasp`` straight down to ``grasp_point``; the disk then hangs ``offset`` below."""
+
+    pre_grasp: np.ndarray
+    grasp_point: np.ndarray
+    offset: np.ndarray
+
+
+class ContactOptimizer:
+    """Contact phases of a scene: push segments (box) or grasp and carry (disk)."""
+
+    def __init__(self, scene: Scene, settings: ContactSettings | None = None) -> None:
+        self.scene = scene
+        self.settings = settings or ContactSettings()
+
+    # -- push ------------------------------------------------------------------
+    def push_segments(self, ee_start: np.ndarray) -> list[PushSegment]:
+        """Pushes that take the box from the scene's start exactly to its goal, end effector starting at ``ee_start``."""
+        o = self.scene.object
+        if not isinstance(o, BoxObject):
+            raise PlanningError("push segments need a box object")
+        b0 = np.array(self.scene.example.object_start, dtype=float)
+        goal = np.array(self.scene.example.goal, dtype=float)
+        delta = goal - b0
+        tol = self.settings.aligned_tol
+        if np.all(np.abs(delta) <= tol):
+            return []
+        if abs(delta[1]) <= tol:
+            candidates = [(0,)]
+        elif abs(delta[0]) <= tol:
+            candidates = [(1,)]
+        else:
+            candidates = [(0, 1), (1, 0)]
+        best: tuple[float, list[PushSegment]] | None = None
+        errors = []
+        for axes in candidates:
+            try:
+                cost, segs = self._solve_push(axes, b0, goal, np.asarray(ee_start, float)[:2])
+            except PlanningError as e:
+                errors.append(str(e))
+                continue
+            logger.info("push order %s: cost %.3f", "".join("xy"[a] for a in axes), cost)
+            if best is None or cost < best[0]:
+                best = (cost, segs)
+        if best is None:
+            raise PlanningError("no feasible push sequence: " + "; ".join(errors))
+        return best[1]
+
+    def _solve_push(
+        self, axes: tuple[int, ...], b0: np.ndarray, goal: np.ndarray, ee0: np.ndarray
+    ) -> tuple[float, list[PushSegment]]:
+        sc, st = self.scene, self.settings
+        o = sc.object
+        assert isinstance(o, BoxObject)
+        half = (o.size_x / 2, o.size_y / 2)
+        reach = [half[a] + sc.ee.radius for a in (0, 1)]  # face-centre distance of the touching end effector
+        table_half = (sc.table.size_x / 2, sc.table.size_y / 2)
+        ws = (sc.workspace.x, sc.workspace.y)
+        k = len(axes)
+        unit = [ca.DM([1.0, 0.0]) if a == 0 else ca.DM([0.0, 1.0]) for a in axes]
+
+        opti = ca.Opti()
+        length = opti.variable(k)
+        gap = opti.variable(k)
+        box = [ca.DM(b0)]
+        for i in range(k):
+            box.append(box[-1] + length[i] * unit[i])
+        opti.subject_to(box[-1] == ca.DM(goal))
+        cost = 0
+        here = ca.DM(ee0)
+        for i, a in enumerate(axes):
+            sign = ca.tanh(length[i] / _SIGN_SCALE)
+            pre = box[i] - sign * (reach[a] + gap[i]) * unit[i]
+            end = box[i + 1] - sign * reach[a] * unit[i]
+            for j in (0, 1):
+                lim = table_half[j] - half[j]
+                opti.subject_to(opti.bounded(-lim, box[i + 1][j], lim))  # the box stays on the table
+                opti.subject_to(opti.bounded(ws[j][0], pre[j], ws[j][1]))
+            opti.subject_to(opti.bounded(st.gap_min, gap[i], st.gap_max))
+            cost += ca.sqrt(ca.sumsqr(pre - here) + 1e-9) + ca.sqrt(length[i] ** 2 + 1e-9)
+            cost += 10.0 * (st.gap_max - gap[i]) ** 2
+            here = end
+        opti.minimize(cost)
+        guess = [float(goal[a] - b0[a]) for a in axes]
+        opti.set_initial(length, guess)
+        opti.set_initial(gap, [st.gap_max] * k)
+        opti.solver("ipopt", _IPOPT)
+        try:
+            sol = opti.solve()
+        except RuntimeError as e:
+            raise PlanningError(
+                f"push order {''.join('xy'[a] for a in axes)} is infeasible ({opti.return_status()})"
+            ) from e
+        lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
+        gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
+        z = o.rest_z  # push at the box's mid-height: no tipping moment from the end effector
+        segs = []
+        pos = b0.copy()
+        for i, a in enumerate(axes):
+            d2 = np.zeros(2)
+            d2[a] = math.copysign(1.0, lengths[i])
+            nxt = pos + d2 * abs(lengths[i])
+            if i == k - 1:
+                nxt = goal.copy()  # aim exactly at the goal (the NLP meets it to ipopt's tolerance)
+            direction = np.array([d2[0], d2[1], 0.0])
+            box_start = np.array([pos[0], pos[1], z])
+            box_end = np.array([nxt[0], nxt[1], z])
+            contact = box_start - direction * reach[a]
+            segs.append(
+                PushSegment(
+                    direction=direction,
+                    box_start=box_start,
+                    box_end=box_end,
+                    gap=float(gaps[i]),
+                    pre_push=contact - direction * gaps[i],
+                    contact=contact,
+                    end=box_end - direction * reach[a],
+                )
+            )
+            pos = nxt
+        return float(sol.value(cost)), segs
+
+    # -- pick and place ----------------------------------------------------------
+    def grasp(self) -> Grasp:
+        """Pre-grasp point above the disk and the grasp point just above its top face, inside the grasp region."""
+        o, g = self.scene.object, self.scene.grasp
+        if not isinstance(o, DiskObject) or g is None:
+            raise PlanningError("a grasp needs a disk object and a grasp region")
+        disk = np.array(self.scene.object_start_position, dtype=float)
+        top_touch = o.height / 2 + self.scene.ee.radius  # ee centre height above the disk centre when touching
+        dz = g.max_dz - self.settings.grasp_depth
+        if dz <= top_touch:
+            raise PlanningError(
+                f"the grasp region (ee {g.max_dz} above the disk centre) cannot be reached without "
+                f"penetrating the disk (touching at {top_touch})"
+            )
+        grasp_point = disk + np.array([0.0, 0.0, dz])
+        pre = grasp_point + np.array([0.0, 0.0, self.settings.pregrasp_height])
+        return Grasp(pre_grasp=pre, grasp_point=grasp_point, offset=np.array([0.0, 0.0, dz]))
+
+    def carry(self, grasp: Grasp) -> np.ndarray:
+        """Knots (N x 3) of the end effector carrying the disk from the grasp to where it rests at the goal.
+
+        Knots are one control step apart at most (per-axis bound ``max_step``); the
+        first and last ``lift_steps`` moves are vertical; the knots in between keep
+        the disk's bottom ``carry_clearance`` above the table.
+        """
+        sc, st = self.scene, self.settings
+        o = sc.object
+        start = grasp.grasp_point
+        place = np.array(sc.goal_position, dtype=float) + grasp.offset
+        ws_low, ws_high = np.array(sc.workspace.low), np.array(sc.workspace.high)
+        high_z = start[2] + st.carry_clearance
+        if high_z > ws_high[2]:
+            raise PlanningError(f"carrying the disk {st.carry_clearance} above the table leaves the workspace")
+        m = max(1, st.lift_steps)
+        step = sc.control.max_step
+        lift_per = (high_z - start[2]) / m
+        if lift_per > step:
+            m = math.ceil((high_z - start[2]) / step)
+        horizontal = np.abs(place[:2] - start[:2]).max()
+        n_mid = max(2, math.ceil(horizontal / (0.8 * step)) + 1)
+        n = 2 * m + n_mid  # number of moves
+
+        opti = ca.Opti()
+        x = opti.variable(3, n + 1)
+        opti.subject_to(x[:, 0] == ca.DM(start))
+        opti.subject_to(x[:, n] == ca.DM(place))
+        for i in range(1, m + 1):
+            opti.subject_to(x[0:2, i] == ca.DM(start[:2]))
+            opti.subject_to(x[0:2, n - i] == ca.DM(place[:2]))
+        for i in range(m, n - m + 1):
+            opti.subject_to(x[2, i] >= high_z)  # the disk clear of the table
+        for i in range(n + 1):
+            opti.subject_to(opti.bounded(ca.DM(ws_low), x[:, i], ca.DM(ws_high)))
+            opti.subject_to(x[2, i] >= start[2])  # the disk never below the table top
+        dx = x[:, 1:] - x[:, :-1]
+        opti.subject_to(opti.bounded(-step, ca.vec(dx), step))
+        acc = dx[:, 1:] - dx[:, :-1]
+        opti.minimize(ca.sumsqr(acc) + 1e-2 * ca.sumsqr(dx))
+        opti.set_initial(x, _carry_guess(start, place, high_z, m, n))
+        opti.solver("ipopt", _IPOPT)
+        try:
+            sol = opti.solve()
+        except RuntimeError as e:
+            raise PlanningError(f"no carry trajectory for the disk ({opti.return_status()})") from e
+        knots = np.asarray(sol.value(x), dtype=float).T
+        knots[0], knots[-1] = start, place
+        knots[:, 2] = np.maximum(knots[:, 2], start[2])  # ipopt's tolerance must not put the disk into the table
+        logger.info("carry: %d knots, rest height %.3f", len(knots), o.rest_z)
+        return knots
+
+
+def _carry_guess(start: np.ndarray, place: np.ndarray, high_z: float, m: int, n: int) -> np.ndarray:
+    guess = np.zeros((3, n + 1))
+    for i in range(n + 1):
+        if i <= m:
+            p = start.copy()
+            p[2] = start[2] + (high_z - start[2]) * i / m
+        elif i >= n - m:
+            p = place.copy()
+            p[2] = place[2] + (high_z - place[2]) * (n - i) / m
+        else:
+            f = (i - m) / (n - 2 * m)
+            p = np.array([*(start[:2] + f * (place[:2] - start[:2])), high_z])
+        guess[:, i] = p
+    return guess

@@ -1,0 +1,63 @@
+"""How good is a plan: replay its end-effector displacements open-loop in the SAPIEN env, noise off.
+
+The paper's plans are approximate (made in a noise-free model, not executable in
+the noisy simulation). Replaying ours in the noise-free simulation measures how
+approximate: the object's final distance to the goal, and how far the simulated
+states drift from the planned ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning.plan import Plan
+from sim.layout import OBJ_POS
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Outcome of an open-loop replay: ``states`` (L x D, simulated), the object's final distance to the goal
+    (metres, 3-D), whether that is a success, and the largest object-position deviation from the plan."""
+
+    states: np.ndarray
+    final_distance: float
+    success: bool
+    max_object_deviation: float
+
+
+def replay_open_loop(plan: Plan, substeps: int | None = None) -> ReplayResult:
+    """Execute ``plan``'s end-effector displacements p_{k+1} - p_k in the env with noise off.
+
+    ``substeps`` overrides the scene's physics substeps per control step.
+    """
+    import sim  # SAPIEN is heavy; import it only when replaying
+
+    scene = dataclasses.replace(plan.scene, noise_p=0.0)
+    if substeps is not None:
+        scene = dataclasses.replace(scene, control=dataclasses.replace(scene.control, substeps=int(substeps)))
+    env = sim.make_env(scene, max_episode_steps=len(plan) + 1)
+    try:
+        obs, _ = env.reset(seed=0)
+        states = [np.asarray(obs, dtype=np.float64)]
+        actions = np.diff(plan.states[:, 0:3], axis=0)
+        info = {"distance": env.unwrapped.object_distance(), "is_success": False}
+        for a in actions:
+            obs, _, _, truncated, info = env.step(a)
+            states.append(np.asarray(obs, dtype=np.float64))
+            if truncated:
+                break
+        distance = float(env.unwrapped.object_distance())
+    finally:
+        env.close()
+    sim_states = np.stack(states)
+    n = len(sim_states)
+    deviation = float(np.linalg.norm(sim_states[:, OBJ_POS] - plan.states[:n, OBJ_POS], axis=1).max())
+    return ReplayResult(
+        states=sim_states,
+        final_distance=distance,
+        success=distance < plan.scene.goal_tolerance,
+        max_object_deviation=deviation,
+    )
