@@ -208,7 +208,9 @@ class ContactOptimizer:
         if not isinstance(o, DiskObject) or g is None:
             raise PlanningError("a grasp needs a disk object and a grasp region")
         disk = np.array(self.scene.object_start_position, dtype=float)
-        top_touch = o.height / 2 + self.scene.ee.radius  # ee centre height above the disk centre when touching
+        top_touch = (
+            o.height / 2 + self.scene.ee.radius
+        )  # ee centre height above the disk centre when touching
         dz = g.max_dz - self.settings.grasp_depth
         if dz <= top_touch:
             raise PlanningError(
@@ -233,7 +235,9 @@ class ContactOptimizer:
         ws_low, ws_high = np.array(sc.workspace.low), np.array(sc.workspace.high)
         high_z = start[2] + st.carry_clearance
         if high_z > ws_high[2]:
-            raise PlanningError(f"carrying the disk {st.carry_clearance} above the table leaves the workspace")
+            raise PlanningError(
+                f"carrying the disk {st.carry_clearance} above the table leaves the workspace"
+            )
         m = max(1, st.lift_steps)
         step = sc.control.max_step
         lift_per = (high_z - start[2]) / m
@@ -267,7 +271,9 @@ class ContactOptimizer:
             raise PlanningError(f"no carry trajectory for the disk ({opti.return_status()})") from e
         knots = np.asarray(sol.value(x), dtype=float).T
         knots[0], knots[-1] = start, place
-        knots[:, 2] = np.maximum(knots[:, 2], start[2])  # ipopt's tolerance must not put the disk into the table
+        knots[:, 2] = np.maximum(
+            knots[:, 2], start[2]
+        )  # ipopt's tolerance must not put the disk into the table
         logger.info("carry: %d knots, rest height %.3f", len(knots), o.rest_z)
         return knots
 

@@ -45,7 +45,11 @@ class KinematicModel:
         model = pin.Model()
         inertia = pin.Inertia.FromSphere(1.0, scene.ee.radius)
         parent = 0
-        for name, joint in (("ee_x", pin.JointModelPX()), ("ee_y", pin.JointModelPY()), ("ee_z", pin.JointModelPZ())):
+        for name, joint in (
+            ("ee_x", pin.JointModelPX()),
+            ("ee_y", pin.JointModelPY()),
+            ("ee_z", pin.JointModelPZ()),
+        ):
             parent = model.addJoint(parent, joint, pin.SE3.Identity(), name)
         model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
         ee_joint = parent
@@ -96,7 +100,9 @@ class KinematicModel:
         tail = [] if grasp is None else [float(grasp)]
         return np.concatenate([q[0:3], q[3:6], [w, x, y, z], tail])
 
-    def configuration_at(self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ) -> np.ndarray:
+    def configuration_at(
+        self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ
+    ) -> np.ndarray:
         """Configuration from an end-effector position, object position and (w, x, y, z) quaternion."""
         w, x, y, z = quat_wxyz
         return np.concatenate([np.asarray(ee, float), np.asarray(obj_pos, float), [x, y, z, w]])
@@ -104,7 +110,9 @@ class KinematicModel:
     # -- distances -----------------------------------------------------------
     def distances(self, q: np.ndarray) -> Distances:
         """Signed distances at configuration ``q`` (metres; negative = penetration depth)."""
-        pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, float))
+        pin.updateGeometryPlacements(
+            self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, float)
+        )
         pin.computeDistances(self.geometry, self.geometry_data)
         r = self.geometry_data.distanceResults
         return Distances(r[0].min_distance, r[1].min_distance, r[2].min_distance)

@@ -113,7 +113,9 @@ class Plan:
                 raise PlanError(f"{where}: grasp flag at step {i} is {flag[i]}, expected 0 or 1")
             if np.any(np.diff(flag) < 0):
                 i = int(np.argmax(np.diff(flag) < 0))
-                raise PlanError(f"{where}: grasp flag drops from 1 to 0 at step {i}->{i + 1}; a grasp is never released")
+                raise PlanError(
+                    f"{where}: grasp flag drops from 1 to 0 at step {i}->{i + 1}; a grasp is never released"
+                )
         self._validate_phases(where)
         if len(s) > 1:
             steps = np.abs(np.diff(s[:, 0:3], axis=0))
@@ -146,9 +148,13 @@ class Plan:
         expected_start = 0
         for i, ph in enumerate(self.phases):
             if not isinstance(ph, dict) or not {"name", "kind", "start", "end"} <= set(ph):
-                raise PlanError(f"{where}: phase {i} must be an object with name, kind, start and end, got {ph!r}")
+                raise PlanError(
+                    f"{where}: phase {i} must be an object with name, kind, start and end, got {ph!r}"
+                )
             if ph["kind"] not in ("free", "contact"):
-                raise PlanError(f"{where}: phase {i} ({ph['name']}) has kind {ph['kind']!r}, expected free or contact")
+                raise PlanError(
+                    f"{where}: phase {i} ({ph['name']}) has kind {ph['kind']!r}, expected free or contact"
+                )
             a, b = ph["start"], ph["end"]
             if not (isinstance(a, int) and isinstance(b, int) and a == expected_start and a < b <= last):
                 raise PlanError(
@@ -194,7 +200,9 @@ class Plan:
             with np.load(path, allow_pickle=False) as z:
                 keys = set(z.files)
                 if "states" not in keys or "metadata" not in keys:
-                    raise PlanError(f"{path}: not a plan file (needs arrays 'states' and 'metadata', found {sorted(keys)})")
+                    raise PlanError(
+                        f"{path}: not a plan file (needs arrays 'states' and 'metadata', found {sorted(keys)})"
+                    )
                 states = np.array(z["states"])
                 meta_text = str(z["metadata"])
         except PlanError:
@@ -232,7 +240,9 @@ class Plan:
                 f"{where}: state layout {meta['layout']} does not match the {task} layout {list(LAYOUTS[task])}"
             )
         if list(meta["compared"]) != list(COMPARED[task]):
-            raise PlanError(f"{where}: compared coordinates {meta['compared']} do not match {list(COMPARED[task])}")
+            raise PlanError(
+                f"{where}: compared coordinates {meta['compared']} do not match {list(COMPARED[task])}"
+            )
         try:
             scene = Scene.from_dict(meta["scene"])
         except FvrsError as e:

@@ -14,6 +14,7 @@ import importlib.metadata
 import logging
 import time
 from dataclasses import asdict, dataclass, field
+
 import numpy as np
 
 from planning.contact import ContactOptimizer, ContactSettings, PushSegment
@@ -187,7 +188,9 @@ class Planner:
             ee.append(ph.samples[1:])
             objs.append(ph.objects[1:])
             flags.append(ph.grasp[1:])
-            records.append({"name": ph.name, "kind": ph.kind, "start": index, "end": index + len(ph.samples) - 1})
+            records.append(
+                {"name": ph.name, "kind": ph.kind, "start": index, "end": index + len(ph.samples) - 1}
+            )
             index += len(ph.samples) - 1
         ee_a, obj_a, flag_a = np.concatenate(ee), np.concatenate(objs), np.concatenate(flags)
         quat = np.tile(np.array(IDENTITY_QUAT_WXYZ), (len(ee_a), 1))
@@ -224,4 +227,3 @@ def library_versions() -> dict[str, str]:
 def plan_scene(scene: Scene, seed: int = 0, settings: PlannerSettings | None = None) -> Plan:
     """Plan ``scene`` (start to goal) with the default stages; raises :class:`PlanningError` if no plan exists."""
     return Planner(scene, settings).plan(seed=seed)
-
