@@ -1,0 +1,104 @@
+"""The ``fvrs`` CLI as a user meets it: every command's --help, one-line errors, --debug tracebacks."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from pipelines.cli import build_parser
+
+
+def _fvrs(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _commands() -> list[list[str]]:
+    """Every command and subcommand path, e.g. ['plan'], ['bench', 'env']."""
+    out: list[list[str]] = []
+
+    def walk(parser: argparse.ArgumentParser, path: list[str]) -> None:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if path:
+            out.append(path)
+        for action in subs:
+            for name, child in action.choices.items():
+                walk(child, [*path, name])
+
+    walk(build_parser(), [])
+    return out
+
+
+COMMANDS = _commands()
+
+
+def test_the_documented_commands_exist():
+    names = {tuple(c) for c in COMMANDS}
+    for expected in [("demo",), ("plan-import",), ("bench",), ("bench", "env")]:
+        assert expected in names
+
+
+def _parser_for(path: list[str]) -> argparse.ArgumentParser:
+    parser = build_parser()
+    for name in path:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[name]
+    return parser
+
+
+@pytest.mark.parametrize("path", COMMANDS, ids=[" ".join(c) for c in COMMANDS])
+def test_every_command_explains_itself_and_every_option(path, capsys):
+    with pytest.raises(SystemExit) as e:
+        build_parser().parse_args([*path, "--help"])
+    assert e.value.code == 0
+    assert "usage: fvrs " + " ".join(path) in capsys.readouterr().out
+    parser = _parser_for(path)
+    assert parser.description, f"fvrs {' '.join(path)} has no description"
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) or action.dest == "help":
+            continue
+        assert action.help, (
+            f"fvrs {' '.join(path)}: option {action.option_strings or action.dest} has no help"
+        )
+
+
+def test_no_command_prints_help_and_fails():
+    r = _fvrs()
+    assert r.returncode == 2 and "usage: fvrs" in r.stdout
+
+
+def test_bad_option_value_is_one_line_and_nonzero():
+    r = _fvrs("demo", "--goal", "9,9")
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "off the table" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_malformed_coordinates_are_named():
+    r = _fvrs("demo", "--ee-start", "1,2")
+    assert r.returncode == 2 and "--ee-start must be 3 comma-separated numbers" in r.stderr
+
+
+def test_debug_shows_the_traceback():
+    r = _fvrs("--debug", "demo", "--example", "nope")
+    assert r.returncode != 0 and "Traceback" in r.stderr and "ConfigError" in r.stderr
+
+
+def test_demo_pushes_the_box_to_the_goal():
+    r = _fvrs("demo", "--example", "paper", "--noise", "0")
+    assert r.returncode == 0, r.stderr
+    assert "success: True" in r.stdout and "box path" in r.stdout
+
+
+def test_bench_env_ends_with_a_json_line():
+    import json
+
+    r = _fvrs("bench", "env", "--steps", "200", "--repeats", "1")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["benchmark"] == "env"
+    for task in ("push", "pick-place"):
+        assert result["envs"][task]["env_steps_per_s"] > 0 and 0 < result["envs"][task]["ratio"]
