@@ -103,6 +103,17 @@ class MotionPlanner:
             raise PlanningError("OMPL returned a path that penetrates the object (margin too small)")
         return path
 
+    def _shortcut(self, path: np.ndarray, obj_pos: np.ndarray) -> np.ndarray:
+        """Greedy, deterministic shortcutting: from each kept vertex jump to the farthest one in free sight."""
+        keep, i = [path[0]], 0
+        while i < len(path) - 1:
+            j = len(path) - 1
+            while j > i + 1 and not self.segment_clear(path[i], path[j], obj_pos, self.settings.margin):
+                j -= 1
+            keep.append(path[j])
+            i = j
+        return np.stack(keep)
+
     def _ompl(self, start: np.ndarray, goal: np.ndarray, obj_pos: np.ndarray) -> np.ndarray:
         space = ob.RealVectorStateSpace(3)
         bounds = ob.RealVectorBounds(3)
@@ -133,6 +144,6 @@ class MotionPlanner:
         if self.settings.simplify:
             ss.simplifySolution()
         states = ss.getSolutionPath().getStates()
-        path = np.array([[s[0], s[1], s[2]] for s in states], dtype=float)
+        path = self._shortcut(np.array([[s[0], s[1], s[2]] for s in states], dtype=float), obj_pos)
         logger.info("OMPL path with %d states from %s to %s", len(path), start.round(3), goal.round(3))
         return path

@@ -1,0 +1,39 @@
+"""``fvrs plan``: plan a scene (OMPL, CasADi, toppra in the kinematic model) and write the plan file."""
+
+from __future__ import annotations
+
+import argparse
+
+from pipelines.options import add_scene_arguments, scene_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="make a noise-free approximate plan for a start and goal and write it to a plan file",
+        description="Plans the end effector's motions (OMPL), the contact phases (CasADi: pushes, or grasp and "
+        "carry) and retimes them (toppra, at most 0.1 per axis per control step). Writes the plan (.npz), "
+        "prints its length, the time per stage and the final object distance to the goal.",
+    )
+    add_scene_arguments(p)
+    p.add_argument("-o", "--output", required=True, help="plan file to write (.npz)")
+    p.add_argument("--seed", type=int, default=0, help="seed of OMPL's sampling (default 0)")
+    p.add_argument("--plot", metavar="FILE.png", help="also draw a top view of the plan (paper Fig. 2b)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from planning.planner import plan_scene
+    from planning.summary import summary_lines
+
+    scene = scene_from_args(args)
+    plan = plan_scene(scene, seed=args.seed)
+    out = plan.save(args.output)
+    print(f"wrote {out}")
+    for line in summary_lines(plan):
+        print(line)
+    if args.plot:
+        from planning.plot import plot_top_view
+
+        print(f"wrote {plot_top_view(plan, args.plot)}")
+    return 0

@@ -1,0 +1,37 @@
+"""``fvrs plan-check``: validate a plan file, print its summary, optionally replay it in the simulator."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan-check",
+        help="validate a plan file and print its summary",
+        description="Loads and validates a plan file (schema, layout, finite states, step limit, start, goal "
+        "region) and prints its summary. --replay executes the plan's end-effector displacements open-loop in "
+        "the SAPIEN env with noise off and reports the object's final distance to the goal.",
+    )
+    p.add_argument("file", help="the plan file (.npz)")
+    p.add_argument("--replay", action="store_true", help="replay open-loop in the noise-free simulator")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from planning.plan import Plan
+    from planning.summary import summary_lines
+
+    plan = Plan.load(args.file)
+    print(f"{args.file}: valid plan")
+    for line in summary_lines(plan):
+        print(line)
+    if args.replay:
+        from planning.replay import replay_open_loop
+
+        r = replay_open_loop(plan)
+        print(
+            f"open-loop replay (noise off): final object distance to goal {r.final_distance:.4f}, "
+            f"success {r.success}, largest object deviation from the plan {r.max_object_deviation:.4f}"
+        )
+    return 0
