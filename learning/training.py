@@ -1,0 +1,272 @@
+"""Training one agent: the loop of paper Sec. 5.2, resumable.
+
+Read :func:`train_agent` top to bottom: draw a rollout length uniformly on
+1..300, run one rollout from the env's fixed start with the exploring policy,
+hand it to the algorithm, let it update; every E rollouts test the deterministic
+policy (:mod:`learning.evaluation`); stop at the rollout budget or once the agent
+is consistently successful. With an agent directory the loop appends metrics,
+checkpoints after every ``checkpoint_every`` rollouts and after every test, and
+continues from the last checkpoint when started again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from learning import rundir
+from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainConfig:
+    """The training schedule of one agent (paper Sec. 5.2)."""
+
+    rollouts: int = field(default=1500, metadata={"help": "rollout budget per agent (paper Fig. 2: 1500)"})
+    min_rollout_steps: int = field(
+        default=1,
+        metadata={"help": "shortest rollout; lengths are uniform on min..max (paper: 0..300; 0 is useless)"},
+    )
+    max_rollout_steps: int = field(default=300, metadata={"help": "longest rollout (paper: 300)"})
+    checkpoint_every: int = field(
+        default=1,
+        metadata={
+            "help": "checkpoint every this many rollouts (1: a kill loses at most the rollout in progress)"
+        },
+    )
+    tensorboard: bool = field(default=True, metadata={"help": "write TensorBoard event files"})
+
+
+class Algorithm(Protocol):
+    """What the loop needs from an algorithm (:class:`learning.ddpg.DDPG`, :class:`learning.ppo.PPO`)."""
+
+    def explore(self, obs: np.ndarray) -> np.ndarray: ...
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+    def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None: ...
+    def update(self, new_transitions: int) -> dict[str, float]: ...
+    def state_dict(self) -> dict[str, Any]: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@dataclass
+class TrainResult:
+    """What one agent's training produced."""
+
+    history: list[EvalRecord]
+    rollouts: int
+    transitions: int
+    rollouts_to_success: int | None
+    transitions_to_success: int | None
+    wall_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "history": [h.to_dict() for h in self.history],
+            "rollouts": self.rollouts,
+            "transitions": self.transitions,
+            "rollouts_to_success": self.rollouts_to_success,
+            "transitions_to_success": self.transitions_to_success,
+            "wall_s": self.wall_s,
+        }
+
+
+def collect_rollout(env: Any, algo: Algorithm, steps: int) -> dict[str, Any]:
+    """One rollout of at most ``steps`` steps from the env's fixed start with the exploring policy."""
+    obs, _ = env.reset()
+    obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
+    sparse = 0.0
+    for _ in range(steps):
+        action = algo.explore(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        obs_l.append(obs)
+        act_l.append(action)
+        rew_l.append(reward)
+        next_l.append(next_obs)
+        term_l.append(terminated)
+        sparse += float(info.get("sparse_reward", reward))
+        obs = next_obs
+        if terminated or truncated:
+            break
+    return {
+        "obs": np.asarray(obs_l, dtype=np.float32),
+        "actions": np.asarray(act_l, dtype=np.float32),
+        "rewards": np.asarray(rew_l, dtype=np.float32),
+        "next_obs": np.asarray(next_l, dtype=np.float32),
+        "terminated": np.asarray(term_l, dtype=np.float32),
+        # the last transition ends the rollout; PPO bootstraps from V(next_obs[-1]) unless terminated
+        "sparse_return": sparse,
+        "final_distance": float(info.get("distance", np.nan)),
+    }
+
+
+def train_agent(
+    algo: Algorithm,
+    train_env: Any,
+    test_env: Any,
+    train: TrainConfig | None = None,
+    evaluation: EvalConfig | None = None,
+    *,
+    seed: int = 0,
+    agent_dir: str | Path | None = None,
+) -> TrainResult:
+    """Train ``algo`` in ``train_env`` (shaped rewards), testing it in ``test_env`` (terminates on success).
+
+    ``seed`` seeds the rollout lengths and both envs' noise. With ``agent_dir`` the
+    run is checkpointed there and resumed from its checkpoint if one exists; a
+    ``done.json`` is written when the agent finishes.
+    """
+    train = train or TrainConfig()
+    evaluation = evaluation or EvalConfig()
+    seeds = np.random.SeedSequence(seed).spawn(3)
+    rng = np.random.default_rng(seeds[0])
+    train_env.reset(seed=int(seeds[1].generate_state(1)[0]))
+    test_env.reset(seed=int(seeds[2].generate_state(1)[0]))
+
+    adir = Path(agent_dir) if agent_dir is not None else None
+    history: list[EvalRecord] = []
+    rollouts = transitions = 0
+    rollouts_to_success: int | None = None
+    transitions_to_success: int | None = None
+    wall_before = 0.0
+    metrics = None
+    if adir is not None:
+        adir.mkdir(parents=True, exist_ok=True)
+        ckpt_path = adir / rundir.CHECKPOINT
+        metrics_path = adir / rundir.METRICS
+        if ckpt_path.exists():
+            ck = torch.load(ckpt_path, map_location=getattr(algo, "device", "cpu"), weights_only=False)
+            algo.load_state_dict(ck["algo"])
+            loop = ck["loop"]
+            rng.bit_generator.state = loop["rng"]
+            train_env.unwrapped.np_random.bit_generator.state = loop["train_env_rng"]
+            test_env.unwrapped.np_random.bit_generator.state = loop["test_env_rng"]
+            rollouts, transitions = loop["rollouts"], loop["transitions"]
+            rollouts_to_success, transitions_to_success = (
+                loop["rollouts_to_success"],
+                loop["transitions_to_success"],
+            )
+            history = [EvalRecord.from_dict(h) for h in loop["history"]]
+            wall_before = loop["wall_s"]
+            # Lines appended after the checkpoint (up to the rollout in progress at the kill) are dropped.
+            with open(metrics_path, "ab") as f:
+                f.truncate(loop["metrics_bytes"])
+            logger.info("%s: resumed after %d rollouts", adir, rollouts)
+        else:
+            metrics_path.unlink(missing_ok=True)
+        metrics = open(metrics_path, "ab")  # noqa: SIM115 - closed in the finally below
+    writer = _tensorboard(adir, rollouts) if adir is not None and train.tensorboard else None
+    t0 = time.perf_counter()
+
+    def log(record: dict[str, Any]) -> None:
+        if metrics is not None:
+            metrics.write((json.dumps(record) + "\n").encode())
+
+    def test() -> bool:
+        nonlocal rollouts_to_success, transitions_to_success
+        d_a, rate, dists = evaluate(algo.act, test_env, evaluation.episodes, evaluation.max_steps)
+        rec = EvalRecord(rollouts, transitions, d_a, rate, dists)
+        history.append(rec)
+        log({"type": "eval", **rec.to_dict()})
+        if writer is not None:
+            writer.add_scalar("eval/d_a", d_a, rollouts)
+            writer.add_scalar("eval/success_rate", rate, rollouts)
+        success = consistently_successful(d_a, evaluation.success_distance)
+        if success and rollouts_to_success is None:
+            rollouts_to_success, transitions_to_success = rollouts, transitions
+        logger.debug("rollout %d: d_a = %.3f", rollouts, d_a)
+        return success
+
+    def checkpoint() -> None:
+        if adir is None or metrics is None:
+            return
+        metrics.flush()
+        os.fsync(metrics.fileno())
+        loop = {
+            "rng": rng.bit_generator.state,
+            "train_env_rng": train_env.unwrapped.np_random.bit_generator.state,
+            "test_env_rng": test_env.unwrapped.np_random.bit_generator.state,
+            "rollouts": rollouts,
+            "transitions": transitions,
+            "rollouts_to_success": rollouts_to_success,
+            "transitions_to_success": transitions_to_success,
+            "history": [h.to_dict() for h in history],
+            "wall_s": wall_before + time.perf_counter() - t0,
+            "metrics_bytes": metrics.tell(),
+        }
+        rundir.atomic_torch_save(adir / rundir.CHECKPOINT, {"algo": algo.state_dict(), "loop": loop})
+        best = min((h.d_a for h in history), default=None)
+        last = history[-1].d_a if history else None
+        rundir.atomic_write_json(
+            adir / rundir.STATUS,
+            {"rollouts": rollouts, "transitions": transitions, "best_d_a": best, "d_a": last},
+        )
+
+    try:
+        done = rollouts_to_success is not None and evaluation.halt_on_success
+        if rollouts == 0 and not history and evaluation.at_start:
+            done = test() and evaluation.halt_on_success
+            checkpoint()
+        while not done and rollouts < train.rollouts:
+            steps = int(rng.integers(train.min_rollout_steps, train.max_rollout_steps + 1))
+            rollout = collect_rollout(train_env, algo, steps)
+            n = len(rollout["rewards"])
+            algo.observe_rollout(rollout)
+            stats = algo.update(n)
+            rollouts += 1
+            transitions += n
+            log(
+                {
+                    "type": "rollout",
+                    "rollouts": rollouts,
+                    "transitions": transitions,
+                    "steps": n,
+                    "return": float(rollout["rewards"].sum()),
+                    "sparse_return": rollout["sparse_return"],
+                    "final_distance": rollout["final_distance"],
+                    **stats,
+                }
+            )
+            if writer is not None:
+                writer.add_scalar("train/return", float(rollout["rewards"].sum()), rollouts)
+                writer.add_scalar("train/final_distance", rollout["final_distance"], rollouts)
+                for k, v in stats.items():
+                    writer.add_scalar(f"train/{k}", v, rollouts)
+            tested = rollouts % evaluation.every == 0 or rollouts == train.rollouts
+            if tested:
+                done = test() and evaluation.halt_on_success
+            if tested or done or rollouts % train.checkpoint_every == 0:
+                checkpoint()
+        result = TrainResult(
+            history=history,
+            rollouts=rollouts,
+            transitions=transitions,
+            rollouts_to_success=rollouts_to_success,
+            transitions_to_success=transitions_to_success,
+            wall_s=wall_before + time.perf_counter() - t0,
+        )
+        if adir is not None:
+            checkpoint()
+            rundir.atomic_write_json(adir / rundir.DONE, result.to_dict())
+        return result
+    finally:
+        if metrics is not None:
+            metrics.close()
+        if writer is not None:
+            writer.close()
+
+
+def _tensorboard(adir: Path, purge_step: int) -> Any:
+    from torch.utils.tensorboard import SummaryWriter
+
+    # purge_step drops events a killed run logged after its last checkpoint.
+    return SummaryWriter(log_dir=str(adir / rundir.TENSORBOARD), purge_step=purge_step or None)

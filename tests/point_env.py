@@ -1,0 +1,52 @@
+"""A tiny point-reaching env with the fvrs env contract, for fast learning tests.
+
+A point starts at the origin and must reach ``goal`` (within 0.1); actions are
+displacements in [-0.1, 0.1]^3, replaced by a random one with probability
+``noise_p``. The reward is FV-RS-like: 1 in the goal region, else a Gaussian of
+the distance below 1/2. ``info`` has ``distance``, ``is_success`` and ``sparse_reward``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+
+class PointReachEnv(gym.Env):
+    def __init__(
+        self,
+        goal=(0.4, 0.3, 0.0),
+        noise_p: float = 0.1,
+        terminate_on_success: bool = False,
+        max_episode_steps: int = 300,
+        sigma: float = 0.3,
+    ) -> None:
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self.noise_p, self.terminate_on_success, self.max_steps, self.sigma = (
+            noise_p,
+            terminate_on_success,
+            max_episode_steps,
+            sigma,
+        )
+        self.action_space = gym.spaces.Box(-0.1, 0.1, (3,), np.float32)
+        self.observation_space = gym.spaces.Box(-2.0, 2.0, (3,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.p, self.t = np.zeros(3), 0
+        return self.p.astype(np.float32), self._info()
+
+    def _info(self):
+        d = float(np.linalg.norm(self.p - self.goal))
+        return {"distance": d, "is_success": d < 0.1, "sparse_reward": float(d < 0.1)}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -0.1, 0.1)
+        if self.np_random.random() < self.noise_p:
+            a = self.np_random.uniform(-0.1, 0.1, 3)
+        self.p = np.clip(self.p + a, -2.0, 2.0)
+        self.t += 1
+        info = self._info()
+        reward = 1.0 if info["is_success"] else 0.5 * np.exp(-(info["distance"] ** 2) / (2 * self.sigma**2))
+        terminated = self.terminate_on_success and info["is_success"]
+        return self.p.astype(np.float32), float(reward), terminated, self.t >= self.max_steps, info
