@@ -1,0 +1,56 @@
+"""``fvrs plot-shaping PLAN.npz -o FILE.png``: slices of the FV-RS potential Phi_FV over the table (paper Fig. 7)."""
+
+from __future__ import annotations
+
+import argparse
+
+from sim.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plot-shaping",
+        help="slices of Phi_FV over the table for three plan indices (paper Fig. 7)",
+        description="Plot Phi_FV over the table's x-y for three plan indices i. By default (paper Fig. 7's "
+        "caption) the object is fixed at its planned pose p_i and the end effector moves over the table at a "
+        "fixed height; with --vary object the end effector is fixed at its planned position p_i and the "
+        "object's x-y moves.",
+    )
+    p.add_argument("plan", help="plan file (.npz)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.png", help="where to write the PNG")
+    p.add_argument(
+        "--indices",
+        type=int,
+        nargs="+",
+        default=None,
+        help="plan indices (default: at 1/4, 1/2 and 3/4 of the plan)",
+    )
+    p.add_argument(
+        "--vary", choices=("ee", "object"), default="ee", help="which position varies (default ee)"
+    )
+    p.add_argument("--z", type=float, default=0.14, help="end-effector height with --vary ee (paper: 0.14 m)")
+    p.add_argument("--sigma", type=float, default=0.2, help="width of the Gaussian potential (paper: 0.2)")
+    p.add_argument("--resolution", type=int, default=121, help="grid points per axis")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from planning.plan import Plan
+    from shaping.figures import potential_slices_figure, save_png
+
+    plan = Plan.load(args.plan)
+    L = len(plan)
+    indices = (
+        args.indices if args.indices is not None else sorted({(L - 1) // 4, (L - 1) // 2, 3 * (L - 1) // 4})
+    )
+    bad = [i for i in indices if not 0 <= i < L]
+    if bad:
+        raise ConfigError(f"--indices {bad} outside the plan's 0..{L - 1}")
+    if not args.sigma > 0:
+        raise ConfigError(f"--sigma must be positive, got {args.sigma}")
+    if args.resolution < 2:
+        raise ConfigError(f"--resolution must be at least 2, got {args.resolution}")
+    fig = potential_slices_figure(plan, indices, args.vary, args.z, args.sigma, args.resolution)
+    save_png(fig, args.output)
+    print(f"wrote {args.output}: Phi_FV slices at plan indices {indices} ({args.vary} varying), L = {L}")
+    return 0

@@ -1,0 +1,146 @@
+"""Figures of the shaping functions: the toy example (paper Fig. 1 b, c) and slices of Phi_FV (paper Fig. 7).
+
+Headless: figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas (no
+pyplot, no display) and written atomically (a temporary file, then a rename).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+from planning.plan import Plan
+from shaping.rewards import RewardShaper
+from shaping.toy import ACTIONS, SHAPINGS, ToyConfig, toy_tables
+
+logger = logging.getLogger(__name__)
+
+SHAPING_TITLES = {"none": "no shaping", "pb": "PB-RS", "fv": "FV-RS"}
+
+
+def save_png(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` as PNG atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format="png", dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    logger.info("wrote %s", path)
+    return path
+
+
+def toy_figure(cfg: ToyConfig | None = None) -> Figure:
+    """Fig. 1 (b, c): reward tables (top row) and Q tables of pi = right (bottom row), one column per shaping."""
+    cfg = (cfg or ToyConfig()).validate()
+    rewards, q = toy_tables(cfg)
+    fig = Figure(figsize=(4.0 * len(SHAPINGS), 5.2), layout="constrained")
+    axes = fig.subplots(2, len(SHAPINGS))
+    for row, (label, tables) in enumerate((("reward R(s, a)", rewards), ("Q(s, a), pi(s) = right", q))):
+        vmax = max(1e-9, max(float(np.abs(t).max()) for t in tables.values()))
+        for col, name in enumerate(SHAPINGS):
+            ax = axes[row, col]
+            t = tables[name].T  # actions as rows, states as columns
+            ax.imshow(t, cmap="RdBu", vmin=-vmax, vmax=vmax, aspect="auto")
+            for (i, j), v in np.ndenumerate(t):
+                ax.text(j, i, f"{v:.2f}".replace("-0.00", "0.00"), ha="center", va="center", fontsize=8)
+            ax.set_xticks(range(cfg.n_states))
+            ax.set_xticklabels(
+                [
+                    ("S" if s == cfg.start_cell else "F" if s == cfg.finish_cell else str(s))
+                    for s in range(cfg.n_states)
+                ]
+            )
+            ax.set_yticks(range(len(ACTIONS)))
+            ax.set_yticklabels(ACTIONS)
+            ax.set_title(f"{SHAPING_TITLES[name]}: {label}", fontsize=9)
+    fig.suptitle(
+        f"toy chain: {cfg.n_states} cells, start S = {cfg.start_cell}, flag F = {cfg.finish_cell}, "
+        f"gamma = {cfg.gamma}, two {cfg.episode_steps}-step rollouts (right, left)",
+        fontsize=10,
+    )
+    return fig
+
+
+def potential_slices(
+    plan: Plan,
+    indices: list[int],
+    vary: Literal["ee", "object"] = "ee",
+    ee_z: float = 0.14,
+    sigma: float = 0.2,
+    resolution: int = 121,
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Phi_FV on an x-y grid over the table for each plan index in ``indices``.
+
+    ``vary="ee"`` (paper Fig. 7's caption): the object is fixed at its planned pose
+    p_i (position, orientation and, for pick-and-place, grasp flag) and the end
+    effector moves over the grid at height ``ee_z``. ``vary="object"``: the end
+    effector is fixed at its planned position p_i and the object's x-y moves over
+    the grid at p_i's object height. Returns (xs, ys, [Phi grid (ny, nx) per index]).
+    """
+    t = plan.scene.table
+    xs = np.linspace(-t.size_x / 2, t.size_x / 2, resolution)
+    ys = np.linspace(-t.size_y / 2, t.size_y / 2, resolution)
+    gx, gy = np.meshgrid(xs, ys)
+    shaper = RewardShaper(plan, mode="fv", sigma=sigma)
+    grids = []
+    for i in indices:
+        states = np.repeat(plan.states[i][None, :], gx.size, axis=0)
+        if vary == "ee":
+            states[:, 0], states[:, 1], states[:, 2] = gx.ravel(), gy.ravel(), ee_z
+        else:
+            states[:, 3], states[:, 4] = gx.ravel(), gy.ravel()
+        grids.append(shaper.potential(states).reshape(gx.shape))
+    return xs, ys, grids
+
+
+def potential_slices_figure(
+    plan: Plan,
+    indices: list[int],
+    vary: Literal["ee", "object"] = "ee",
+    ee_z: float = 0.14,
+    sigma: float = 0.2,
+    resolution: int = 121,
+) -> Figure:
+    """Paper Fig. 7: one panel of Phi_FV per plan index, each with its own colour scale."""
+    xs, ys, grids = potential_slices(plan, indices, vary, ee_z, sigma, resolution)
+    scene = plan.scene
+    fig = Figure(figsize=(4.6 * len(indices), 4.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(indices)))
+    extent = (xs[0], xs[-1], ys[0], ys[-1])
+    for ax, i, grid in zip(axes, indices, grids):
+        im = ax.imshow(grid, origin="lower", extent=extent, cmap="viridis")
+        fig.colorbar(im, ax=ax, shrink=0.85, label="Phi_FV")
+        ax.plot(plan.states[:, 0], plan.states[:, 1], color="white", lw=1.0, label="planned end effector")
+        ax.plot(plan.states[:, 3], plan.states[:, 4], color="orange", lw=1.0, ls="--", label="planned object")
+        ax.add_patch(Circle(scene.example.goal, scene.goal_tolerance, fill=False, color="lime", lw=1.5))
+        p = plan.states[i]
+        if vary == "ee":
+            o = scene.object
+            w, h = (o.size_x, o.size_y) if hasattr(o, "size_x") else (2 * o.radius, 2 * o.radius)
+            ax.add_patch(Rectangle((p[3] - w / 2, p[4] - h / 2), w, h, color="0.25", alpha=0.8))
+            ax.set_title(f"object at p_{i}, end effector at z = {ee_z}", fontsize=9)
+        else:
+            ax.add_patch(Circle((p[0], p[1]), scene.ee.radius, color="0.25"))
+            ax.set_title(f"end effector at p_{i}, object x-y varying", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.suptitle(
+        f"Phi_FV (sigma = {sigma}) of a {scene.task} plan, L = {len(plan)}, example {scene.example.name}",
+        fontsize=10,
+    )
+    return fig
