@@ -259,7 +259,7 @@ class Plan:
             timings_s=dict(meta.get("timings_s") or {}),
             versions=dict(meta.get("versions") or {}),
             source=str(meta.get("source", "fvrs")),
-            phases=list(meta.get("phases") or []),
+            phases=meta.get("phases") or [],
         )
         return plan.validate(where)
 
