@@ -32,7 +32,7 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plan-length", type=int, nargs="+", default=[32, 128], help="plan lengths L to measure")
     p.add_argument("--batch", type=int, default=200_000, help="states per batched call")
-    p.add_argument("--loop-states", type=int, default=5_000, help="states timed with the per-state loop")
+    p.add_argument("--loop-states", type=int, default=10_000, help="states timed with the per-state loop")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; the best is reported")
     p.add_argument("--seed", type=int, default=0)
 
@@ -103,7 +103,7 @@ def measure(lengths: list[int], batch: int, loop_states: int, repeats: int, seed
             sh.reward(None, None, few), want, rtol=1e-9, atol=1e-300
         )  # same function measured
         row["loop_states_per_s"] = _best_rate(
-            lambda plan=plan, few=few: _loop_fv_reward(plan, few), len(few), max(1, repeats // 2)
+            lambda plan=plan, few=few: _loop_fv_reward(plan, few), len(few), repeats
         )
         row["batched_states_per_s"] = max(
             row["batched_matmul_states_per_s"], row["batched_broadcast_states_per_s"]
