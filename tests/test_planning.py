@@ -11,12 +11,13 @@ import pytest
 from planning import PlanningError
 from planning.contact import ContactOptimizer, ContactSettings
 from planning.model import KinematicModel
-from planning.motion import MotionPlanner
+from planning.motion import MotionPlanner, MotionSettings
 from planning.planner import Planner, plan_scene
+from planning.replay import replay_open_loop
 from planning.retime import Retimer
 from sim.errors import ConfigError
 from sim.layout import EE, GRASP, OBJ_POS, OBJ_QUAT
-from sim.scene import EXAMPLES, Table, make_scene
+from sim.scene import EXAMPLES, Table, Workspace, make_scene
 
 STEP_LIMIT = 0.1 + 1e-9
 N_RANDOM = 20
@@ -242,3 +243,18 @@ def test_unreachable_grasp_region_names_the_reason():
     opt = ContactOptimizer(scene, ContactSettings(grasp_depth=0.05))
     with pytest.raises(PlanningError, match="grasp region"):
         opt.grasp()
+
+
+def test_no_path_within_the_time_limit_names_the_reason():
+    scene = make_scene("push")
+    narrow = dataclasses.replace(scene, workspace=Workspace(x=(-1.5, 1.5), y=(-0.1, 0.1), z=(0.065, 0.15)))
+    mp = MotionPlanner(KinematicModel(narrow), MotionSettings(time_limit_s=0.05))
+    mp.seed(0)
+    with pytest.raises(PlanningError, match="within OMPL's time limit"):
+        mp.plan(np.array([-0.5, 0.0, 0.1]), np.array([0.5, 0.0, 0.1]), np.array([0.0, 0.0, 0.1]))
+
+
+@pytest.mark.parametrize(("task", "name"), [(t, n) for t in EXAMPLES for n in EXAMPLES[t]])
+def test_open_loop_replay_of_each_example_reaches_the_goal_without_noise(task, name):
+    result = replay_open_loop(_plan(task, name))
+    assert result.final_distance < 0.05, result.final_distance
