@@ -106,7 +106,9 @@ class DDPGConfig:
         default=False,
         metadata={"help": "normalise observations by running mean and std (paper/authors: off)"},
     )
-    device: str = field(default="cpu", metadata={"help": "torch device: cpu or cuda"})
+    device: str = field(
+        default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
+    )
 
     @classmethod
     def authors(cls, **overrides: Any) -> DDPGConfig:

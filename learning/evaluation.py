@@ -27,12 +27,17 @@ class EvalConfig:
         default=20,
         metadata={
             "help": "E: test every this many training rollouts (paper: not given; one test costs up to "
-            "M x 300 env steps, ~10 mean rollouts' worth, so 20 keeps testing under a third of the time)"
+            "M x 300 env steps, ~10 mean rollouts' worth, so 20 keeps testing under a third of the time)",
+            "flag": "--eval-every",
         },
     )
-    episodes: int = field(default=30, metadata={"help": "M: test episodes per evaluation (paper: 30)"})
+    episodes: int = field(
+        default=30,
+        metadata={"help": "M: test episodes per evaluation (paper: 30)", "flag": "--test-episodes"},
+    )
     max_steps: int = field(
-        default=300, metadata={"help": "length limit of a test episode in steps (paper: 300)"}
+        default=300,
+        metadata={"help": "length limit of a test episode in steps (paper: 300)", "flag": "--test-steps"},
     )
     success_distance: float = field(
         default=0.1,

@@ -54,7 +54,9 @@ class PPOConfig:
     normalize_advantages: bool = field(
         default=True, metadata={"help": "standardise advantages per minibatch"}
     )
-    device: str = field(default="cpu", metadata={"help": "torch device: cpu or cuda"})
+    device: str = field(
+        default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
+    )
 
 
 class PPO:

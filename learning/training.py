@@ -32,7 +32,9 @@ logger = logging.getLogger(__name__)
 class TrainConfig:
     """The training schedule of one agent (paper Sec. 5.2)."""
 
-    rollouts: int = field(default=1500, metadata={"help": "rollout budget per agent (paper Fig. 2: 1500)"})
+    rollouts: int = field(
+        default=1500, metadata={"help": "rollout budget per agent (paper Fig. 2: 1500)", "flag": "--rollouts"}
+    )
     min_rollout_steps: int = field(
         default=1,
         metadata={"help": "shortest rollout; lengths are uniform on min..max (paper: 0..300; 0 is useless)"},

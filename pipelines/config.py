@@ -11,6 +11,10 @@ A config is a ``@dataclass`` whose fields carry their help text in
   the field in every error;
 - turns a config into a JSON-ready dictionary and back (``to_dict``/``from_dict``).
 
+A field with ``metadata={"cli": False}`` gets no option (config files still set it).
+A field's ``metadata={"flag": "--rollouts"}`` gives it a short option name as
+well (for nested fields) or instead (top-level).
+
 Supported field types: ``bool``, ``int``, ``float``, ``str``, ``Literal[...]``,
 ``X | None``, ``tuple[T, ...]`` / ``list[T]`` of scalars (comma-separated on the
 command line) and nested dataclasses.
@@ -75,7 +79,7 @@ def add_dataclass_arguments(
     group = parser if not prefix else parser.add_argument_group(f"{prefix.rstrip('.')} options", cls.__doc__)
     nested = []
     for f in dataclasses.fields(cls):
-        if f.name in skip or not f.init:
+        if f.name in skip or not f.init or f.metadata.get("cli") is False:
             continue
         tp, optional = _strip_optional(hints[f.name])
         if _is_dataclass_type(tp):
@@ -94,7 +98,12 @@ def add_dataclass_arguments(
             if get_origin(tp) is Literal:
                 kwargs["choices"] = [str(c) for c in get_args(tp)]
                 kwargs.pop("metavar")
-        group.add_argument(_option(prefix, f.name), **kwargs)
+        flags = [_option(prefix, f.name)]
+        if "flag" in f.metadata:  # a short top-level alias, e.g. --rollouts for --train.rollouts
+            flags.insert(0, f.metadata["flag"])
+            if not prefix:
+                flags = flags[:1]
+        group.add_argument(*flags, **kwargs)
     for f, tp in nested:
         add_dataclass_arguments(parser, tp, prefix=f"{prefix}{f.name}.")
 
@@ -108,6 +117,8 @@ def _field_default(f: dataclasses.Field) -> Any:
 
 
 def _format_value(v: Any) -> str:
+    if v is None or v == "":
+        return "none"
     if isinstance(v, tuple | list):
         return ",".join(str(x) for x in v) if v else "(empty)"
     return str(v)
@@ -158,7 +169,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
     if origin in (tuple, list):
         item_tp = get_args(inner)[0]
-        items = [p for p in value.replace(" ", "").split(",") if p] if isinstance(value, str) else list(value)
+        items = split_list(value) if isinstance(value, str) else list(value)
         vals = [_convert(item_tp, v, where) for v in items]
         return tuple(vals) if origin is tuple else vals
     if inner is bool:
@@ -192,6 +203,21 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a table of {inner.__name__} fields, got {value!r}")
         return from_dict(inner, value, where)
     return value
+
+
+def split_list(text: str) -> list[str]:
+    """Split 'a,b[x=1;y=2],c' on the commas outside brackets; blanks are dropped."""
+    out, depth, cur = [], 0, []
+    for ch in text:
+        if ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+            continue
+        depth += ch == "["
+        depth -= ch == "]"
+        cur.append(ch)
+    out.append("".join(cur).strip())
+    return [x for x in out if x]
 
 
 def to_dict(config: Any) -> dict[str, Any]:

@@ -1,0 +1,437 @@
+"""Experiments: A agents per shaping strategy trained on one plan, on a process pool or Ray (paper Sec. 5.2).
+
+:func:`run_experiment` is the entry point: it resolves the plan, writes the run
+directory's ``config.json`` and ``plan.npz``, trains every agent that has no
+``done.json`` yet (each agent is one task; killed agents continue from their
+checkpoints) and returns the run directory. :func:`train_one_agent` is the task:
+it rebuilds the env from the plan's scene, wraps it with the strategy's shaped
+reward and runs :func:`learning.training.train_agent`.
+
+Seeds: agent i of every strategy gets the child i of ``SeedSequence(seed)``, so
+strategies are compared on common random numbers (the same initial weights and
+noise streams), and adding agents or strategies never changes existing agents.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from learning import rundir
+from learning.ddpg import DDPGConfig
+from learning.evaluation import EvalConfig
+from learning.ppo import PPOConfig
+from learning.training import TrainConfig
+from sim.errors import ConfigError, FvrsError
+
+logger = logging.getLogger(__name__)
+
+MODES = ("fv", "pb", "none")
+_STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
+
+
+@dataclass
+class ShapingConfig:
+    """Default shaping parameters of every strategy (a strategy string can override them)."""
+
+    potential: Literal["gauss", "dist"] = field(
+        default="gauss",
+        metadata={"help": "potential Phi: the Gaussian plan potential or minus the object's distance"},
+    )
+    sigma: float = field(
+        default=0.2, metadata={"help": "width of the Gaussian potential (paper: 0.2; authors: 0.1)"}
+    )
+    K: float | None = field(
+        default=None,
+        metadata={"help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper)"},
+    )
+    gamma: float | None = field(
+        default=None,
+        metadata={"help": "PB-RS discount gamma~ (default: the algorithm's gamma; paper: 0.9 = gamma)"},
+    )
+    index_convention: Literal["paper", "authors"] = field(
+        default="paper", metadata={"help": "plan index weight (k+1)/L (paper) or k/L (authors' code)"}
+    )
+
+
+@dataclass
+class ExperimentConfig:
+    """Everything that defines an experiment; ``config.json`` of a run directory is this, resolved."""
+
+    plan: str = field(
+        default="",
+        metadata={"help": "plan file (.npz) the agents are shaped with and whose scene they train in"},
+    )
+    task: str = field(
+        default="",
+        metadata={"help": "with no plan: the task to plan for first (push, pick-place); with one: checked"},
+    )
+    example: str = field(default="paper", metadata={"help": "with no plan: the named start/goal to plan for"})
+    strategies: tuple[str, ...] = field(
+        default=("fv", "pb", "none"),
+        metadata={
+            "help": "shaping strategies, each fv, pb or none, optionally with parameters, e.g. "
+            "'fv,pb[potential=dist;K=50],fv[sigma=0.4]'",
+            "flag": "--strategies",
+        },
+    )
+    agents: int = field(
+        default=40, metadata={"help": "A: agents per strategy (paper: 40)", "flag": "--agents"}
+    )
+    algo: Literal["ddpg", "ppo"] = field(
+        default="ddpg", metadata={"help": "learning algorithm", "flag": "--algo"}
+    )
+    seed: int = field(
+        default=0, metadata={"help": "experiment seed; agents' seeds derive from it", "flag": "--seed"}
+    )
+    out: str = field(
+        default="", metadata={"help": "run directory (default: runs/<task>-<time>)", "flag": "--out"}
+    )
+    resume: bool = field(
+        default=False,
+        metadata={
+            "help": "continue the run in --out from its config.json and checkpoints",
+            "flag": "--resume",
+        },
+    )
+    executor: Literal["local", "ray"] = field(
+        default="local", metadata={"help": "local process pool or Ray", "flag": "--executor"}
+    )
+    address: str = field(
+        default="", metadata={"help": "Ray cluster address (default: start a local Ray)", "flag": "--address"}
+    )
+    workers: int = field(
+        default=0, metadata={"help": "parallel agents (default 0: all CPU cores)", "flag": "--workers"}
+    )
+    max_retries: int = field(default=3, metadata={"help": "times an agent whose worker died is restarted"})
+    device: str = field(
+        default="cpu", metadata={"help": "torch device of every agent: cpu or cuda", "flag": "--device"}
+    )
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """One shaping strategy: a label (as given), the mode and the wrapper's parameters."""
+
+    label: str
+    mode: str
+    potential: str
+    sigma: float
+    K: float | None
+    gamma: float | None
+    index_convention: str
+
+    def wrapper_kwargs(self, default_gamma: float) -> dict[str, Any]:
+        return {
+            "mode": self.mode,
+            "potential": self.potential,
+            "sigma": self.sigma,
+            "K": self.K,
+            "gamma": self.gamma if self.gamma is not None else default_gamma,
+            "index_convention": self.index_convention,
+        }
+
+
+def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy:
+    """Parse ``fv``, ``pb[potential=dist;K=50]`` etc. into a :class:`Strategy`."""
+    defaults = defaults or ShapingConfig()
+    text = text.strip()
+    name, _, rest = text.partition("[")
+    name = name.strip()
+    if name not in MODES:
+        raise ConfigError(f"strategy {text!r}: expected fv, pb or none, optionally with [key=value;...]")
+    values: dict[str, Any] = dataclasses.asdict(defaults)
+    if rest:
+        if not rest.endswith("]"):
+            raise ConfigError(f"strategy {text!r}: parameters must end with ']'")
+        for item in filter(None, (p.strip() for p in rest[:-1].split(";"))):
+            key, eq, val = item.partition("=")
+            key = key.strip()
+            if not eq or key not in _STRATEGY_KEYS:
+                raise ConfigError(
+                    f"strategy {text!r}: unknown parameter {item!r} (known: {', '.join(_STRATEGY_KEYS)})"
+                )
+            if key in ("potential", "index_convention"):
+                values[key] = val.strip()
+            else:
+                try:
+                    values[key] = float(val)
+                except ValueError:
+                    raise ConfigError(f"strategy {text!r}: {key} must be a number, got {val!r}") from None
+    if values["potential"] not in ("gauss", "dist"):
+        raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
+    if values["index_convention"] not in ("paper", "authors"):
+        raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
+    return Strategy(label=text, mode=name, **values)
+
+
+def agent_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """The seed sequence of agent ``index``: child ``index`` of ``SeedSequence(seed)``."""
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+# -- the task ---------------------------------------------------------------------------------------
+def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
+    """Train (or continue) agent ``index`` of ``strategy`` in ``run_dir``; returns its ``done.json`` content.
+
+    Everything it needs is read from the run directory (``config.json``,
+    ``plan.npz``), so the task is a few strings and can run in any process or on
+    any node that sees the directory.
+    """
+    import torch
+
+    import sim
+    from learning.training import train_agent
+    from pipelines.config import from_dict
+    from planning.plan import Plan
+    from shaping import PlanShapingWrapper
+
+    run = Path(run_dir)
+    cfg = from_dict(ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
+    adir = rundir.agent_dir(run, strategy, index)
+    done = adir / rundir.DONE
+    if done.exists():
+        return rundir.read_json(done)
+    plan = Plan.load(run / rundir.PLAN)
+    strat = parse_strategy(strategy, cfg.shaping)
+    torch_seed, algo_seed, loop_seed = agent_seed(cfg.seed, index).spawn(3)
+    torch.manual_seed(int(torch_seed.generate_state(1)[0]))
+
+    algo_gamma = cfg.ddpg.gamma if cfg.algo == "ddpg" else cfg.ppo.gamma
+    base = sim.make_env(plan.scene, terminate_on_success=False, max_episode_steps=cfg.train.max_rollout_steps)
+    train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
+    test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=cfg.eval.max_steps)
+    obs_dim = int(np.prod(train_env.observation_space.shape))
+    act_dim = int(np.prod(train_env.action_space.shape))
+    act_limit = float(train_env.action_space.high[0])
+    rng = np.random.default_rng(algo_seed)
+    if cfg.algo == "ddpg":
+        from learning.ddpg import DDPG
+
+        algo: Any = DDPG(
+            obs_dim,
+            act_dim,
+            act_limit,
+            dataclasses.replace(cfg.ddpg, device=cfg.device),
+            rng=rng,
+            buffer_path=adir / rundir.REPLAY,
+        )
+    else:
+        from learning.ppo import PPO
+
+        algo = PPO(obs_dim, act_dim, act_limit, dataclasses.replace(cfg.ppo, device=cfg.device), rng=rng)
+    result = train_agent(
+        algo,
+        train_env,
+        test_env,
+        cfg.train,
+        cfg.eval,
+        seed=int(loop_seed.generate_state(1)[0]),
+        agent_dir=adir,
+    )
+    train_env.close()
+    test_env.close()
+    out = rundir.read_json(done)
+    logger.info(
+        "%s agent %d: %d rollouts, to success %s",
+        strategy,
+        index,
+        result.rollouts,
+        result.rollouts_to_success,
+    )
+    return out
+
+
+def _task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
+    """The executor's task: :func:`train_one_agent`, recording a Python error in the agent's directory."""
+    try:
+        return train_one_agent(run_dir, strategy, index)
+    except Exception:
+        adir = rundir.agent_dir(run_dir, strategy, index)
+        rundir.atomic_write(adir / "error.txt", traceback.format_exc().encode())
+        raise
+
+
+# -- progress ---------------------------------------------------------------------------------------
+@dataclass
+class StrategyProgress:
+    """Live state of one strategy's agents."""
+
+    agents: int
+    done: int = 0
+    successful: int = 0
+    rollouts: int = 0  # summed over the agents
+    best_d_a: float | None = None
+
+
+def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
+    """Agents done, consistently successful, rollouts so far and best d_a per strategy (from the files)."""
+    run = Path(run_dir)
+    cfg = rundir.read_json(run / rundir.CONFIG)
+    out = {}
+    for s in cfg["strategies"]:
+        p = StrategyProgress(agents=int(cfg["agents"]))
+        for i in range(p.agents):
+            adir = rundir.agent_dir(run, s, i)
+            try:
+                if (adir / rundir.DONE).exists():
+                    d = rundir.read_json(adir / rundir.DONE)
+                    p.done += 1
+                    p.successful += d.get("rollouts_to_success") is not None
+                    p.rollouts += int(d.get("rollouts", 0))
+                    best = min((h["d_a"] for h in d.get("history", [])), default=None)
+                elif (adir / rundir.STATUS).exists():
+                    st = rundir.read_json(adir / rundir.STATUS)
+                    p.rollouts += int(st.get("rollouts", 0))
+                    best = st.get("best_d_a")
+                else:
+                    continue
+            except (OSError, ValueError):
+                continue  # a file being replaced right now; the next poll reads it
+            if best is not None and (p.best_d_a is None or best < p.best_d_a):
+                p.best_d_a = best
+        out[s] = p
+    return out
+
+
+# -- the experiment ---------------------------------------------------------------------------------
+def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
+    """Create (or, with ``resume``, reopen) the run directory; return it and the config to run."""
+    from pipelines.config import from_dict, to_dict
+
+    if config.resume:
+        if not config.out:
+            raise ConfigError("--resume needs --out RUN_DIR")
+        run = Path(config.out)
+        if not (run / rundir.CONFIG).is_file():
+            raise ConfigError(f"{run}: not a run directory to resume (no {rundir.CONFIG})")
+        stored = from_dict(
+            ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG)
+        )
+        # Where and how to run may change on resume; what to run may not.
+        stored = dataclasses.replace(
+            stored,
+            executor=config.executor,
+            address=config.address,
+            workers=config.workers,
+            max_retries=config.max_retries,
+            resume=True,
+        )
+        return run, stored
+
+    for s in config.strategies:
+        parse_strategy(s, config.shaping)
+    if len(set(config.strategies)) != len(config.strategies):
+        raise ConfigError(f"strategies must be distinct, got {', '.join(config.strategies)}")
+    if config.agents < 1:
+        raise ConfigError(f"--agents must be at least 1, got {config.agents}")
+    if config.train.rollouts < 1:
+        raise ConfigError(f"--rollouts must be at least 1, got {config.train.rollouts}")
+    if config.eval.every < 1 or config.eval.episodes < 1:
+        raise ConfigError("evaluation every and episodes must be at least 1")
+    if not 1 <= config.train.min_rollout_steps <= config.train.max_rollout_steps:
+        raise ConfigError("need 1 <= min_rollout_steps <= max_rollout_steps")
+    if config.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError("--device cuda: torch sees no CUDA device on this machine")
+    plan = _resolve_plan(config)
+    run = Path(config.out) if config.out else Path("runs") / f"{plan.task}-{datetime.now():%Y%m%d-%H%M%S}"
+    if (run / rundir.CONFIG).exists():
+        raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
+    run.mkdir(parents=True, exist_ok=True)
+    plan.save(run / rundir.PLAN)
+    resolved = dataclasses.replace(
+        config, plan=str((run / rundir.PLAN).resolve()), task=plan.task, out=str(run)
+    )
+    rundir.atomic_write_json(run / rundir.CONFIG, to_dict(resolved))
+    return run, resolved
+
+
+def _resolve_plan(config: ExperimentConfig) -> Any:
+    from planning.plan import Plan
+
+    if config.plan:
+        plan = Plan.load(config.plan)
+        if config.task and config.task != plan.task:
+            raise ConfigError(f"{config.plan}: the plan is for task {plan.task!r}, not {config.task!r}")
+        return plan
+    if not config.task:
+        raise ConfigError("give a plan file (--plan) or a task to plan for")
+    from sim.scene import make_scene
+
+    try:
+        from planning import plan_scene
+    except ImportError as e:
+        raise ConfigError(
+            f"no planner available ({e}); make a plan with `fvrs plan` and pass --plan"
+        ) from None
+    logger.info("planning %s example %s", config.task, config.example)
+    return plan_scene(make_scene(config.task, config.example), seed=config.seed)
+
+
+ProgressFn = Callable[[dict[str, StrategyProgress]], None]
+
+
+def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None, poll_s: float = 1.0) -> Path:
+    """Run (or resume) an experiment and return its run directory.
+
+    ``progress`` is called about every ``poll_s`` seconds with
+    :func:`read_progress`'s snapshot. Raises :class:`FvrsError` subclasses for bad
+    configs and when agents fail (after the others have finished).
+    """
+    run, cfg = prepare_run(config)
+    pending = [
+        (s, i)
+        for s in cfg.strategies
+        for i in range(cfg.agents)
+        if not (rundir.agent_dir(run, s, i) / rundir.DONE).exists()
+    ]
+    workers = cfg.workers or os.cpu_count() or 1
+    logger.info("%s: %d agents to train on %d workers (%s)", run, len(pending), workers, cfg.executor)
+
+    def poll() -> None:
+        if progress is not None:
+            progress(read_progress(run))
+
+    t0 = time.perf_counter()
+    if pending:
+        from learning import executors
+
+        if cfg.executor == "ray":
+            failures = executors.run_ray(
+                str(run), pending, workers, cfg.address, cfg.max_retries, poll, poll_s
+            )
+        else:
+            failures = executors.run_local(str(run), pending, workers, cfg.max_retries, poll, poll_s)
+    else:
+        failures = {}
+    poll()
+    logger.info("%s: finished in %.1f s", run, time.perf_counter() - t0)
+    if failures:
+        (s, i), msg = next(iter(failures.items()))
+        raise AgentFailedError(
+            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg} (see {rundir.agent_dir(run, s, i)}/error.txt); "
+            f"rerun with --resume --out {run}"
+        )
+    return run
+
+
+class AgentFailedError(FvrsError, RuntimeError):
+    """Some agents of an experiment raised an error or their workers kept dying."""
