@@ -33,10 +33,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options whose values are comma-separated numbers that may start with a minus sign.
+VECTOR_OPTIONS = ("--ee-start", "--object-start", "--goal")
+
+
+def _join_negative_vectors(argv: list[str]) -> list[str]:
+    """Turn ``--goal -0.9,0.8`` into ``--goal=-0.9,0.8``: argparse would take ``-0.9,0.8`` for an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if tok in VECTOR_OPTIONS and len(nxt) > 1 and nxt[0] == "-" and (nxt[1].isdigit() or nxt[1] == "."):
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fvrs`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_vectors(list(sys.argv[1:] if argv is None else argv)))
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )

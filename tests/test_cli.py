@@ -102,3 +102,9 @@ def test_bench_env_ends_with_a_json_line():
     assert result["benchmark"] == "env"
     for task in ("push", "pick-place"):
         assert result["envs"][task]["env_steps_per_s"] > 0 and 0 < result["envs"][task]["ratio"]
+
+
+def test_negative_coordinates_need_no_equals_sign():
+    r = _fvrs("demo", "--ee-start", "-1.0,0.0,0.09", "--object-start", "-0.5,0", "--goal", "0.6,0", "--noise", "0")
+    assert r.returncode == 0, r.stderr
+    assert "success: True" in r.stdout

@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=200_000, help="states per batched call")
     p.add_argument("--loop-states", type=int, default=10_000, help="states timed with the per-state loop")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; the best is reported")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random states and plan queries")
 
 
 def _bench_plan(L: int):
