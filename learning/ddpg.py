@@ -148,7 +148,7 @@ class MLP(nn.Module):
         for i in range(n):
             x = nn.functional.linear(x, ps[2 * i], ps[2 * i + 1])
             if i < n - 1:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place: linear's backward needs its input, not its output
         return x
 
 
@@ -239,6 +239,7 @@ class DDPG:
         self._online = [*self.actor.parameters(), *self.critic.parameters()]
         self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
         self.gradient_steps = 0
+        self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     # -- acting -------------------------------------------------------------
     def _norm(self, obs: torch.Tensor) -> torch.Tensor:
@@ -249,8 +250,28 @@ class DDPG:
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic policy's action (test episodes)."""
+        if self.config.actor_output == "tanh":
+            return self._act_numpy(np.asarray(obs, dtype=np.float32))
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
         return self.actor(self._norm(x)).cpu().numpy()
+
+    def _act_numpy(self, obs: np.ndarray) -> np.ndarray:
+        # One env step at a time, numpy is ~4x cheaper than a torch call; the weights are copied
+        # once per update (the actor changes only in update()).
+        if self._np_actor is None:
+            ws = [p.detach().cpu().numpy().copy() for p in self.actor.net.flat_params()]
+            self._np_actor = [(ws[i].T.copy(), ws[i + 1]) for i in range(0, len(ws), 2)]
+            self._np_norm = (self._obs_mean.cpu().numpy(), self._obs_inv_std.cpu().numpy())
+        x = obs
+        if self.normalizer is not None:
+            mean, inv_std = self._np_norm
+            x = np.clip((x - mean) * inv_std, -10.0, 10.0)
+        last = len(self._np_actor) - 1
+        for i, (w, b) in enumerate(self._np_actor):
+            x = x @ w + b
+            if i < last:
+                np.maximum(x, 0.0, out=x)
+        return (np.tanh(x) * self.act_limit).astype(np.float32)
 
     def explore(self, obs: np.ndarray) -> np.ndarray:
         """The exploring action: uniform random with probability epsilon, else the actor's (plus noise)."""
@@ -272,6 +293,7 @@ class DDPG:
         if self.normalizer is not None:
             self.normalizer.update(rollout["obs"])
             self._sync_normalizer()
+            self._np_actor = None
 
     def _sync_normalizer(self) -> None:
         assert self.normalizer is not None
@@ -283,6 +305,7 @@ class DDPG:
     def update(self, new_transitions: int) -> dict[str, float]:
         """The gradient steps after a rollout that collected ``new_transitions``; returns mean losses."""
         c = self.config
+        self._np_actor = None
         if len(self.buffer) < max(c.learning_starts, 1):
             return {}
         critic_losses, actor_losses = [], []
@@ -369,3 +392,4 @@ class DDPG:
             self._sync_normalizer()
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
+        self._np_actor = None

@@ -1,0 +1,131 @@
+"""``fvrs bench learn``: fvrs's DDPG against Stable-Baselines3's DDPG on one core, same env and sizes.
+
+Measured, each on one torch thread:
+
+- ``fvrs_updates_per_s``: gradient steps per second of fvrs's DDPG (a full buffer, no env);
+- ``fvrs_transitions_per_s``: training throughput of fvrs's loop: rollouts in the
+  FV-shaped push env, then one gradient step per collected transition;
+- ``sb3_transitions_per_s``: SB3's DDPG on the same wrapped env with the same
+  network sizes, batch size, learning rates, gamma and tau and the same ratio of one
+  gradient step per transition (``train_freq=1, gradient_steps=1``);
+- ``ratio``: fvrs / SB3 transitions per second.
+
+Only the schedule differs: fvrs takes a rollout's gradient steps after the rollout
+(the paper's scheme), SB3 one after every step. Both exclude the first
+``learning_starts`` transitions (no updates yet) from the timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+
+NAME = "learn"
+HELP = "DDPG gradient updates/s and training transitions/s, fvrs vs Stable-Baselines3, one core"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--hidden", default="64,64", help="hidden layer sizes of actor and critic (default 64,64)")
+    p.add_argument("--batch-size", type=int, default=256, help="minibatch size (default 256)")
+    p.add_argument(
+        "--transitions", type=int, default=3000, help="timed training transitions per library (default 3000)"
+    )
+    p.add_argument(
+        "--updates", type=int, default=2000, help="timed gradient steps for updates/s (default 2000)"
+    )
+    p.add_argument("--skip-sb3", action="store_true", help="measure fvrs only")
+
+
+def _env():
+    import sim
+    from shaping import PlanShapingWrapper
+    from shaping.handmade import straight_plan
+    from sim.scene import make_scene
+
+    scene = make_scene("push", "paper")
+    plan = straight_plan(scene)
+    return PlanShapingWrapper(sim.make_env(scene, max_episode_steps=300), plan, mode="fv")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    import torch
+
+    from learning.ddpg import DDPG, DDPGConfig
+    from learning.training import collect_rollout
+
+    torch.set_num_threads(1)
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    cfg = DDPGConfig(
+        actor_hidden=hidden, critic_hidden=hidden, batch_size=args.batch_size, learning_starts=args.batch_size
+    )
+    out: dict[str, Any] = {
+        "hidden": list(hidden),
+        "batch_size": args.batch_size,
+        "updates_per_transition": 1.0,
+    }
+
+    # Gradient steps per second on a buffer of random transitions.
+    torch.manual_seed(0)
+    agent = DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+    n = 5000
+    rng = np.random.default_rng(1)
+    agent.buffer.add(
+        rng.normal(size=(n, 10)),
+        rng.uniform(-0.1, 0.1, (n, 3)),
+        rng.random(n),
+        rng.normal(size=(n, 10)),
+        np.zeros(n),
+    )
+    agent.update(50)
+    t = time.perf_counter()
+    agent.update(args.updates)
+    out["fvrs_updates_per_s"] = args.updates / (time.perf_counter() - t)
+
+    # Training throughput: rollouts + one gradient step per collected transition.
+    env = _env()
+    env.reset(seed=0)
+    agent = DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+    while len(agent.buffer) < cfg.learning_starts:
+        agent.observe_rollout(collect_rollout(env, agent, 300))
+    done, t = 0, time.perf_counter()
+    lengths = np.random.default_rng(2)
+    while done < args.transitions:
+        r = collect_rollout(env, agent, int(lengths.integers(1, 301)))
+        agent.observe_rollout(r)
+        agent.update(len(r["rewards"]))
+        done += len(r["rewards"])
+    out["fvrs_transitions_per_s"] = done / (time.perf_counter() - t)
+    print(
+        f"fvrs DDPG {hidden}: {out['fvrs_updates_per_s']:.0f} updates/s, {out['fvrs_transitions_per_s']:.0f} transitions/s"
+    )
+
+    if not args.skip_sb3:
+        from stable_baselines3 import DDPG as SB3DDPG
+
+        model = SB3DDPG(
+            "MlpPolicy",
+            _env(),
+            learning_rate=cfg.actor_lr,
+            buffer_size=100_000,
+            learning_starts=cfg.learning_starts,
+            batch_size=cfg.batch_size,
+            tau=cfg.tau,
+            gamma=cfg.gamma,
+            train_freq=1,
+            gradient_steps=1,
+            policy_kwargs={"net_arch": list(hidden)},
+            device="cpu",
+            seed=0,
+        )
+        model.learn(cfg.learning_starts + 50)
+        t = time.perf_counter()
+        model.learn(args.transitions, reset_num_timesteps=False)
+        out["sb3_transitions_per_s"] = args.transitions / (time.perf_counter() - t)
+        out["ratio"] = out["fvrs_transitions_per_s"] / out["sb3_transitions_per_s"]
+        print(
+            f"SB3 DDPG {hidden}: {out['sb3_transitions_per_s']:.0f} transitions/s; ratio {out['ratio']:.2f}"
+        )
+    return out

@@ -1,0 +1,38 @@
+"""``fvrs report RUN_DIR``: PNGs and a Markdown summary of a training run (paper Fig. 2c/2d and a table)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help="plots and a Markdown summary of a training run",
+        description="Write success_fraction.png (fraction of consistently successful agents vs training rollouts, "
+        "per strategy), top_quartile.png (the top quartile's d_a vs rollouts), summary.json and report.md "
+        "(rollouts-to-success per strategy: median, quartiles, fraction successful) for RUN_DIR.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by fvrs train / fvrs run")
+    p.add_argument("-o", "--out", metavar="DIR", default=None, help="where to write (default: RUN_DIR)")
+    p.add_argument(
+        "--finished-only",
+        action="store_true",
+        help="leave out agents that have not finished (default: include them)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from learning import rundir
+    from learning.report import write_report
+    from sim.errors import ConfigError
+
+    run_dir = Path(args.run_dir)
+    if not (run_dir / rundir.CONFIG).is_file():
+        raise ConfigError(f"{run_dir}: not a run directory (no {rundir.CONFIG})")
+    paths = write_report(run_dir, args.out, include_running=not args.finished_only)
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0

@@ -1,0 +1,94 @@
+"""DDPG: it learns a small task, explores as configured and checkpoints exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from point_env import PointReachEnv
+
+from learning.ddpg import AUTHORS_ACTOR, DDPG, DDPGConfig
+from learning.evaluation import EvalConfig
+from learning.training import TrainConfig, collect_rollout, train_agent
+
+torch.set_num_threads(1)
+
+
+def _agent(seed: int = 0, **kw) -> DDPG:
+    torch.manual_seed(seed)
+    return DDPG(3, 3, 0.1, DDPGConfig(**kw), rng=np.random.default_rng(seed))
+
+
+def test_ddpg_learns_point_reaching_to_consistent_success():
+    result = train_agent(
+        _agent(0),
+        PointReachEnv(),
+        PointReachEnv(terminate_on_success=True),
+        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
+        EvalConfig(every=5, episodes=10, max_steps=60),
+        seed=0,
+    )
+    assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
+    assert result.history[-1].d_a < 0.1
+    assert result.rollouts == result.rollouts_to_success  # training halted at success
+    assert result.history[0].d_a > 0.3  # the untrained agent does not reach the goal
+
+
+def test_epsilon_one_acts_uniformly_within_the_scaled_bounds():
+    a = _agent(epsilon=1.0, random_action_scale=0.5)
+    acts = np.array([a.explore(np.zeros(3, np.float32)) for _ in range(500)])
+    assert np.abs(acts).max() <= 0.05 + 1e-7
+    assert acts.std(axis=0).min() > 0.02  # uniform on [-0.05, 0.05]: std 0.029
+
+
+def test_epsilon_zero_explores_with_the_actor():
+    a = _agent(epsilon=0.0)
+    o = np.array([0.1, -0.2, 0.3], np.float32)
+    np.testing.assert_allclose(a.explore(o), a.act(o), atol=1e-7)
+    with torch.no_grad():
+        np.testing.assert_allclose(a.act(o), a.actor(torch.as_tensor(o)).numpy(), atol=1e-6)
+
+
+def test_updates_per_transition_sets_the_gradient_steps():
+    a = _agent(updates_per_transition=2.0, learning_starts=10, batch_size=8)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    r = collect_rollout(env, a, 20)
+    a.observe_rollout(r)
+    a.update(len(r["rewards"]))
+    assert a.gradient_steps == 2 * len(r["rewards"])
+
+
+def test_authors_preset_is_reachable():
+    c = DDPGConfig.authors()
+    assert (c.epsilon, c.tau, c.buffer_size, c.batch_size, c.buffer_epochs) == (0.8, 0.1, 30000, 32, 10.0)
+    a = DDPG(10, 3, 0.1, c, rng=np.random.default_rng(0))
+    assert len(a.actor.net.layers) == len(AUTHORS_ACTOR) + 1
+    env_obs = np.zeros(10, np.float32)
+    assert np.abs(a.act(env_obs)).max() <= 0.1 + 1e-7
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
+    def run(agent, env, n):
+        out = []
+        for _ in range(n):
+            r = collect_rollout(env, agent, 15)
+            agent.observe_rollout(r)
+            agent.update(len(r["rewards"]))
+            out.append(agent.act(np.zeros(3, np.float32)))
+        return np.array(out)
+
+    kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize)
+    a, env = _agent(1, **kw), PointReachEnv()
+    env.reset(seed=3)
+    run(a, env, 2)
+    state = a.state_dict()
+    env_state = env.np_random.bit_generator.state
+    torch.save(state, tmp_path / "ck.pt")
+    ref = run(a, env, 2)
+
+    b = _agent(99, **kw)  # other initial weights: everything must come from the checkpoint
+    b.load_state_dict(torch.load(tmp_path / "ck.pt", weights_only=False))
+    env.np_random.bit_generator.state = env_state
+    np.testing.assert_array_equal(run(b, env, 2), ref)

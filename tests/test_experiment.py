@@ -1,0 +1,142 @@
+"""Experiments: run directories, resume after kill -9, Ray, and fvrs train's errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from learning_helpers import short_push_plan, tiny_config
+
+from learning import rundir
+from learning.experiment import agent_seed, read_progress, run_experiment
+from sim.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+FVRS = [sys.executable, "-m", "pipelines.cli"]
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory) -> Path:
+    return short_push_plan().save(tmp_path_factory.mktemp("plan") / "short.npz")
+
+
+def _done(run: Path, strategies, agents) -> list[dict]:
+    return [
+        rundir.read_json(rundir.agent_dir(run, s, i) / rundir.DONE) for s in strategies for i in range(agents)
+    ]
+
+
+def test_run_directory_holds_config_plan_metrics_checkpoints_and_done_markers(plan_file, tmp_path):
+    run = run_experiment(tiny_config(plan_file, tmp_path / "run"))
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["strategies"] == ["fv", "none"] and cfg["agents"] == 2 and cfg["task"] == "push"
+    assert (run / "plan.npz").is_file()
+    for d in _done(run, ("fv", "none"), 2):
+        assert [h["rollouts"] for h in d["history"]][0] == 0
+        assert d["rollouts"] <= 6
+    adir = rundir.agent_dir(run, "fv", 0)
+    for name in ("metrics.jsonl", "checkpoint.pt", "replay.npy", "status.json"):
+        assert (adir / name).is_file(), name
+    lines = rundir.read_jsonl(adir / "metrics.jsonl")
+    assert [x["rollouts"] for x in lines if x["type"] == "rollout"] == list(
+        range(1, lines[-1]["rollouts"] + 1)
+    )
+    progress = read_progress(run)
+    assert progress["fv"].done == 2 and progress["none"].done == 2
+    # a second run into the same directory is refused; resuming a finished run trains nothing
+    with pytest.raises(ConfigError, match="already holds a run"):
+        run_experiment(tiny_config(plan_file, run))
+    before = (adir / "done.json").read_bytes()
+    run_experiment(tiny_config(plan_file, run, resume=True))
+    assert (adir / "done.json").read_bytes() == before
+
+
+def test_agent_seeds_derive_from_the_experiment_seed():
+    a, b = agent_seed(0, 0).generate_state(2), agent_seed(0, 1).generate_state(2)
+    assert not np.array_equal(a, b)
+    np.testing.assert_array_equal(a, agent_seed(0, 0).generate_state(2))
+    assert not np.array_equal(a, agent_seed(1, 0).generate_state(2))
+
+
+def _train_cmd(plan_file: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        *FVRS, "train", "--plan", str(plan_file), "--strategies", "fv", "--agents", "2", "--workers", "1",
+        "--rollouts", "14", "--eval-every", "4", "--test-episodes", "2", "--test-steps", "30",
+        "--train.max-rollout-steps", "60", "--no-eval.halt-on-success", "--no-train.tensorboard",
+        "--out", str(out), "--no-progress", *extra,
+    ]  # fmt: skip
+
+
+def test_resume_after_kill_9_loses_no_finished_agent_and_matches_an_uninterrupted_run(plan_file, tmp_path):
+    killed, ref = tmp_path / "killed", tmp_path / "ref"
+    proc = subprocess.Popen(_train_cmd(plan_file, killed), cwd=ROOT, start_new_session=True)
+    status = rundir.agent_dir(killed, "fv", 1) / rundir.STATUS
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            if json.loads(status.read_text())["rollouts"] >= 3:
+                break
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.05)
+    else:
+        proc.kill()
+        pytest.fail("the run never reached agent 1's third rollout")
+    os.killpg(proc.pid, signal.SIGKILL)  # the whole run: driver and pool workers
+    proc.wait()
+    first = rundir.agent_dir(killed, "fv", 0) / rundir.DONE
+    assert first.exists() and not (rundir.agent_dir(killed, "fv", 1) / rundir.DONE).exists()
+    first_bytes = first.read_bytes()
+
+    subprocess.run([*FVRS, "train", "--resume", "--out", str(killed), "--no-progress"], cwd=ROOT, check=True)
+    subprocess.run(_train_cmd(plan_file, ref), cwd=ROOT, check=True)
+    assert first.read_bytes() == first_bytes  # the finished agent was not touched
+    for i in range(2):
+        a = rundir.read_json(rundir.agent_dir(killed, "fv", i) / rundir.DONE)
+        b = rundir.read_json(rundir.agent_dir(ref, "fv", i) / rundir.DONE)
+        assert a["rollouts"] == b["rollouts"] == 14
+        # restored weights, replay buffer, RNGs and env noise streams: the same d_a as without the kill
+        assert [h["d_a"] for h in a["history"]] == [h["d_a"] for h in b["history"]]
+        lines = rundir.read_jsonl(rundir.agent_dir(killed, "fv", i) / rundir.METRICS)
+        assert [x["rollouts"] for x in lines if x["type"] == "rollout"] == list(range(1, 15))
+
+
+def test_ray_executor_trains_every_agent_on_a_local_ray(plan_file, tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    run = run_experiment(tiny_config(plan_file, tmp_path / "ray", executor="ray", workers=2))
+    done = _done(run, ("fv", "none"), 2)
+    assert len(done) == 4 and all(d["history"] for d in done)
+
+
+def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([*FVRS, *args], cwd=cwd, capture_output=True, text=True)
+
+
+def test_train_on_a_file_that_is_not_a_plan_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "notes.npz"
+    np.savez(bad, x=np.zeros(3))
+    r = _cli("train", "--plan", str(bad), "--out", str(tmp_path / "r"))
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "not a plan file" in r.stderr, r.stderr
+    r = _cli("train", "--plan", str(tmp_path / "missing.npz"))
+    assert r.returncode == 2 and "no such plan file" in r.stderr
+
+
+def test_train_with_a_plan_for_another_task_is_a_one_line_error(plan_file, tmp_path):
+    r = _cli("train", "--plan", str(plan_file), "--task", "pick-place", "--out", str(tmp_path / "r"))
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert "for task 'push', not 'pick-place'" in r.stderr
+
+
+def test_bad_strategy_and_resume_without_run_are_one_line_errors(plan_file, tmp_path):
+    r = _cli("train", "--plan", str(plan_file), "--strategies", "fv,magic", "--out", str(tmp_path / "r"))
+    assert r.returncode == 2 and "expected fv, pb or none" in r.stderr
+    r = _cli("train", "--resume", "--out", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and "not a run directory" in r.stderr

@@ -1,0 +1,42 @@
+"""fvrs report renders PNGs and a Markdown table from a tiny real run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from learning_helpers import short_push_plan, tiny_config
+
+from learning.experiment import run_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_report_renders_figures_and_table_from_a_tiny_real_run(tmp_path):
+    plan = short_push_plan().save(tmp_path / "plan.npz")
+    run = run_experiment(
+        tiny_config(plan, tmp_path / "run", strategies=("fv", "pb", "none"), agents=1, workers=2)
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", "report", str(run)], cwd=ROOT, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    for name in ("success_fraction.png", "top_quartile.png"):
+        data = (run / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    md = (run / "report.md").read_text()
+    for s in ("fv", "pb", "none"):
+        assert f"| {s} | 1 |" in md
+    assert "median" in md and "![success fraction](success_fraction.png)" in md
+    assert not list(run.glob(".*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_report_of_a_non_run_directory_is_a_one_line_error(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", "report", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "not a run directory" in r.stderr
