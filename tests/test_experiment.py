@@ -140,3 +140,45 @@ def test_bad_strategy_and_resume_without_run_are_one_line_errors(plan_file, tmp_
     assert r.returncode == 2 and "expected fv, pb or none" in r.stderr
     r = _cli("train", "--resume", "--out", str(tmp_path / "nothing"))
     assert r.returncode == 2 and "not a run directory" in r.stderr
+
+
+def _pool_workers(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"spawn_main" in cmd and b"resource_tracker" not in cmd:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the pool's worker through /proc")
+def test_a_killed_pool_worker_is_restarted_and_its_agent_continues(plan_file, tmp_path):
+    out = tmp_path / "retry"
+    proc = subprocess.Popen(_train_cmd(plan_file, out), cwd=ROOT, start_new_session=True)
+    status = rundir.agent_dir(out, "fv", 0) / rundir.STATUS
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            try:
+                if json.loads(status.read_text())["rollouts"] >= 2 and _pool_workers(proc.pid):
+                    break
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.05)
+        else:
+            pytest.fail("agent 0 never reached its second rollout")
+        for pid in _pool_workers(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+        assert proc.wait(timeout=180) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    for i in range(2):
+        d = rundir.read_json(rundir.agent_dir(out, "fv", i) / rundir.DONE)
+        assert d["rollouts"] == 14
+        lines = rundir.read_jsonl(rundir.agent_dir(out, "fv", i) / rundir.METRICS)
+        assert [x["rollouts"] for x in lines if x["type"] == "rollout"] == list(range(1, 15))
