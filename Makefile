@@ -13,7 +13,7 @@ $(BIN)/fvrs: pyproject.toml
 	touch $(BIN)/fvrs
 
 demo: $(BIN)/fvrs
-	$(BIN)/fvrs demo push --example paper
+	$(BIN)/fvrs run push --example paper --agents 2 --rollouts 30 --eval-every 10 --test-episodes 5
 
 test: $(BIN)/fvrs
 	$(BIN)/ruff check .

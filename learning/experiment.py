@@ -186,6 +186,45 @@ def agent_seed(seed: int, index: int) -> np.random.SeedSequence:
 
 
 # -- the task ---------------------------------------------------------------------------------------
+def build_algorithm(
+    cfg: ExperimentConfig, env: Any, rng: np.random.Generator, buffer_path: Path | None = None
+) -> Any:
+    """The configured DDPG or PPO agent for ``env``'s observation and action spaces."""
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(np.prod(env.action_space.shape))
+    act_limit = float(env.action_space.high[0])
+    if cfg.algo == "ddpg":
+        from learning.ddpg import DDPG
+
+        ddpg = dataclasses.replace(cfg.ddpg, device=cfg.device)
+        return DDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path)
+    from learning.ppo import PPO
+
+    return PPO(obs_dim, act_dim, act_limit, dataclasses.replace(cfg.ppo, device=cfg.device), rng=rng)
+
+
+def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic policy of agent ``index`` of ``strategy`` from its last checkpoint in ``run_dir``."""
+    import torch
+
+    import sim
+    from pipelines.config import from_dict
+    from planning.plan import Plan
+
+    run = Path(run_dir)
+    cfg = from_dict(ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
+    ckpt = rundir.agent_dir(run, strategy, index) / rundir.CHECKPOINT
+    if not ckpt.is_file():
+        raise ConfigError(f"{ckpt}: no checkpoint of agent {strategy}/{index} in this run")
+    env = sim.make_env(Plan.load(run / rundir.PLAN).scene)
+    # CPU here whatever device trained it: a video needs no GPU.
+    algo = build_algorithm(dataclasses.replace(cfg, device="cpu"), env, rng=np.random.default_rng(0))
+    env.close()
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    algo.load_state_dict(state["algo"])
+    return algo.act
+
+
 def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     """Train (or continue) agent ``index`` of ``strategy`` in ``run_dir``; returns its ``done.json`` content.
 
@@ -216,25 +255,9 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     base = sim.make_env(plan.scene, terminate_on_success=False, max_episode_steps=cfg.train.max_rollout_steps)
     train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
     test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=cfg.eval.max_steps)
-    obs_dim = int(np.prod(train_env.observation_space.shape))
-    act_dim = int(np.prod(train_env.action_space.shape))
-    act_limit = float(train_env.action_space.high[0])
-    rng = np.random.default_rng(algo_seed)
-    if cfg.algo == "ddpg":
-        from learning.ddpg import DDPG
-
-        algo: Any = DDPG(
-            obs_dim,
-            act_dim,
-            act_limit,
-            dataclasses.replace(cfg.ddpg, device=cfg.device),
-            rng=rng,
-            buffer_path=adir / rundir.REPLAY,
-        )
-    else:
-        from learning.ppo import PPO
-
-        algo = PPO(obs_dim, act_dim, act_limit, dataclasses.replace(cfg.ppo, device=cfg.device), rng=rng)
+    algo = build_algorithm(
+        cfg, train_env, rng=np.random.default_rng(algo_seed), buffer_path=adir / rundir.REPLAY
+    )
     result = train_agent(
         algo,
         train_env,

@@ -132,6 +132,12 @@ def _metavar(tp: Any) -> str:
     return getattr(tp, "__name__", "VALUE").upper()
 
 
+def option_given(args: argparse.Namespace, field_name: str, prefix: str = "") -> bool:
+    """Whether the option of dataclass field ``prefix + field_name`` was typed on the command line."""
+    raw = getattr(args, _dest(prefix, field_name), _UNSET)
+    return not (isinstance(raw, str) and raw == _UNSET)
+
+
 def dataclass_from_args(cls: type[T], args: argparse.Namespace, base: T | None = None, prefix: str = "") -> T:
     """Build ``cls`` from parsed options: ``base`` (or the defaults) with every given option applied."""
     base = base if base is not None else cls()

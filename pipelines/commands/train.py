@@ -10,8 +10,6 @@ from pipelines.config import add_dataclass_arguments, dataclass_from_args, from_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from learning.experiment import ExperimentConfig
-
     p = sub.add_parser(
         "train",
         help="train agents per shaping strategy on a saved plan (learn-from-saved-plans job)",
@@ -20,6 +18,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "TensorBoard logs to a run directory that --resume continues after any kill. "
         "Defaults are the paper's values; every option is also a field of a --config file (TOML/YAML/JSON).",
     )
+    add_experiment_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+    """--config, --preset, --no-progress and one option per ExperimentConfig field but ``skip`` (shared with run)."""
+    from learning.experiment import ExperimentConfig
+
     p.add_argument(
         "--config",
         metavar="FILE",
@@ -32,8 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="DDPG defaults: the paper's (default) or the authors' code's (deep nets, epsilon 0.8, 10 buffer passes)",
     )
     p.add_argument("--no-progress", action="store_true", help="no live progress display")
-    add_dataclass_arguments(p, ExperimentConfig)
-    p.set_defaults(func=run)
+    add_dataclass_arguments(p, ExperimentConfig, skip=skip)
 
 
 def config_from_args(args: argparse.Namespace):
@@ -50,17 +55,12 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from learning.experiment import run_experiment
     from sim.errors import ConfigError
 
     cfg = config_from_args(args)
     if not cfg.plan and not cfg.task and not cfg.resume:
         raise ConfigError("give --plan FILE (a plan made by `fvrs plan`), or --resume --out RUN_DIR")
-    show = not args.no_progress and sys.stderr.isatty()
-    if show:
-        run_dir = _with_live_progress(cfg)
-    else:
-        run_dir = run_experiment(cfg)
+    run_dir = run_with_progress(cfg, show=not args.no_progress)
     print(f"run directory: {run_dir}")
     print(f"report: fvrs report {run_dir}")
     return 0
@@ -81,12 +81,15 @@ def progress_table(snapshot, total_rollouts: int):
     return t
 
 
-def _with_live_progress(cfg):
+def run_with_progress(cfg, show: bool = True):
+    """Run the experiment, with a live rich table on a terminal; returns the run directory."""
     from rich.console import Console
     from rich.live import Live
 
     from learning.experiment import run_experiment
 
+    if not (show and sys.stderr.isatty()):
+        return run_experiment(cfg)
     console = Console(stderr=True)
     with Live(console=console, refresh_per_second=2, transient=False) as live:
 

@@ -1,0 +1,180 @@
+"""The three jobs end to end through the real CLI: plan-then-learn, plan only, learn from saved plans."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planning import Plan
+
+TINY = ["--agents", "1", "--rollouts", "4", "--eval-every", "2", "--test-episodes", "2", "--test-steps", "40",
+        "--train.max-rollout-steps", "40", "--workers", "1", "--no-progress"]  # fmt: skip
+
+
+def _fvrs(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def _one_line_error(r: subprocess.CompletedProcess, text: str) -> None:
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.fixture(scope="module")
+def end_to_end_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("e2e") / "run"
+    r = _fvrs("run", "push", "--example", "easy", "--strategies", "fv,none", *TINY, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert f"report: {out / 'report.md'}" in r.stdout
+    return out
+
+
+def test_end_to_end_run_writes_plan_agents_and_report(end_to_end_run):
+    out = end_to_end_run
+    for name in (
+        "plan.npz",
+        "plan.png",
+        "config.json",
+        "report.md",
+        "success_fraction.png",
+        "top_quartile.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    plan = Plan.load(out / "plan.npz")
+    assert plan.task == "push" and plan.scene.example.name == "easy"
+    for strategy in ("fv", "none"):
+        agent = out / "agents" / strategy / "000"
+        records = [json.loads(line) for line in (agent / "metrics.jsonl").read_text().splitlines()]
+        assert any("d_a" in rec for rec in records)
+        assert (agent / "done.json").exists() and (agent / "checkpoint.pt").exists()
+    report = (out / "report.md").read_text()
+    assert "| fv |" in report and "| none |" in report
+    assert not list(out.rglob(".*.tmp")) and not list(out.glob(".*"))
+
+
+def test_rerun_from_the_stored_config_uses_the_same_plan(end_to_end_run, tmp_path):
+    again = tmp_path / "again"
+    r = _fvrs("run", "--config", str(end_to_end_run / "config.json"), "--out", str(again), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    np.testing.assert_array_equal(
+        Plan.load(again / "plan.npz").states, Plan.load(end_to_end_run / "plan.npz").states
+    )
+    old, new = (json.loads((d / "config.json").read_text()) for d in (end_to_end_run, again))
+    assert {k: v for k, v in old.items() if k not in ("out", "plan")} == {
+        k: v for k, v in new.items() if k not in ("out", "plan")
+    }
+    # Same seed, same plan, same config: the same learning history.
+    m_old = (end_to_end_run / "agents/fv/000/metrics.jsonl").read_text().splitlines()
+    m_new = (again / "agents/fv/000/metrics.jsonl").read_text().splitlines()
+    d_old = [json.loads(x).get("d_a") for x in m_old]
+    d_new = [json.loads(x).get("d_a") for x in m_new]
+    assert d_old == d_new
+
+
+def test_run_from_a_toml_config_file(tmp_path):
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(
+        'task = "push"\nexample = "easy"\nstrategies = ["fv"]\nagents = 1\nworkers = 1\n'
+        "[train]\nrollouts = 2\nmax_rollout_steps = 30\n[eval]\nevery = 2\nepisodes = 1\nmax_steps = 30\n"
+    )
+    r = _fvrs("run", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert stored["train"]["rollouts"] == 2 and stored["strategies"] == ["fv"]
+
+
+def test_plan_only_then_learn_from_the_saved_plan(tmp_path):
+    plan_file = tmp_path / "plan.npz"
+    r = _fvrs("plan", "pick-place", "--example", "second", "-o", str(plan_file))
+    assert r.returncode == 0, r.stderr
+    r = _fvrs("train", "--plan", str(plan_file), "--strategies", "pb", *TINY, "--out", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert stored["task"] == "pick-place"
+    # The env was rebuilt from the plan's scene: same start and goal.
+    assert Plan.load(tmp_path / "run" / "plan.npz").scene == Plan.load(plan_file).scene
+    r = _fvrs("report", str(tmp_path / "run"))
+    assert r.returncode == 0 and (tmp_path / "run" / "report.md").exists()
+
+
+def test_learn_from_an_imported_outside_plan(tmp_path):
+    from shaping.handmade import straight_plan
+    from sim.scene import make_scene
+
+    states = straight_plan(
+        make_scene("push", ee_start=(-1.0, 0.2, 0.09), object_start=(-0.5, 0.2), goal=(0.4, 0.2))
+    )
+    np.savetxt(tmp_path / "demo.csv", states.states, delimiter=",")
+    plan_file = tmp_path / "imported.npz"
+    r = _fvrs("plan-import", str(tmp_path / "demo.csv"), "--task", "push", "--ee-start", "-1.0,0.2,0.09",
+              "--object-start", "-0.5,0.2", "--goal", "0.4,0.2", "-o", str(plan_file))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = _fvrs("train", "--plan", str(plan_file), "--strategies", "fv", *TINY, "--out", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "run" / "agents" / "fv" / "000" / "done.json").exists()
+
+
+def test_run_errors_are_one_line(tmp_path):
+    _one_line_error(_fvrs("run"), "give the task")
+    _one_line_error(_fvrs("run", "push", "--goal", "5,5"), "off the table")
+    _one_line_error(_fvrs("run", "push", "--strategies", "fv,bogus", "--out", str(tmp_path / "r")), "bogus")
+    (tmp_path / "junk.json").write_text("{not json")
+    _one_line_error(_fvrs("run", "--config", str(tmp_path / "junk.json")), "junk.json")
+    _one_line_error(_fvrs("train", "--plan", str(tmp_path / "junk.json")), "junk.json")
+    assert not (tmp_path / "r").exists() or not (tmp_path / "r" / "config.json").exists()
+
+
+def test_missing_ray_is_a_one_line_error(tmp_path):
+    # Hide Ray from this one process, as on a machine installed without the `ray` extra.
+    code = (
+        "import sys; sys.modules['ray'] = None; from pipelines.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    plan_file = tmp_path / "plan.npz"
+    assert _fvrs("plan", "push", "--example", "easy", "-o", str(plan_file)).returncode == 0
+    r = subprocess.run(
+        [sys.executable, "-c", code, "train", "--plan", str(plan_file), "--executor", "ray", *TINY,
+         "--out", str(tmp_path / "run")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    _one_line_error(r, "ray")
+
+
+def test_video_without_a_vulkan_device_says_so(end_to_end_run, tmp_path):
+    # An ICD list naming no driver: Vulkan finds no device, as on a machine without GPU or lavapipe.
+    r = _fvrs(
+        "video",
+        str(end_to_end_run),
+        "-o",
+        str(tmp_path / "v.mp4"),
+        env={"VK_ICD_FILENAMES": "/nonexistent.json"},
+    )
+    _one_line_error(r, "Vulkan")
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def test_video_renders_the_best_agent(end_to_end_run, tmp_path):
+    from sim.builder import make_render_system
+    from sim.errors import MissingDependencyError
+
+    try:
+        make_render_system()
+    except MissingDependencyError as e:
+        pytest.skip(f"no Vulkan device for rendering: {e}")
+    out = tmp_path / "best.mp4"
+    r = _fvrs("video", str(end_to_end_run), "--agent", "best", "--max-steps", "5", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 1000
+    assert "agent fv/0" in r.stdout or "agent none/0" in r.stdout
