@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from planning.plan import Plan
-from shaping.nearest import Method, NearestPlanPoint
+from shaping.nearest import Method, NearestPlanPoint, column_selector
 from sim.errors import ConfigError
 from sim.layout import OBJ_POS
 
@@ -114,8 +114,16 @@ class RewardShaper:
         self.dim = len(plan.layout)
         self.compared_indices = np.asarray(plan.compared_indices, dtype=np.intp)
         self._nearest = NearestPlanPoint(plan.states[:, self.compared_indices], method=method)
+        self._cols = column_selector(self.compared_indices)  # a slice where the columns are consecutive
+        # Rows of the object's centre among the compared coordinates (the goal test reuses the
+        # nearest-point block's float64 copy of them), or None.
+        obj = list(range(self.dim))[OBJ_POS]
+        comp = self.compared_indices.tolist()
+        self._obj_rows = [comp.index(j) for j in obj] if all(j in comp for j in obj) else None
         self._offset = 1.0 if index_convention == "paper" else 0.0
         self._inv_2sigma2 = 1.0 / (2.0 * self.sigma**2)
+        # The factor 1/2 (k + c)/L of each plan index, computed as in the formula, gathered by k.
+        self._index_weight = (0.5 / self.L) * (np.arange(self.L) + self._offset)
         self._final_obj = plan.states[-1, OBJ_POS].copy()
         scene = plan.scene
         self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
@@ -161,7 +169,7 @@ class RewardShaper:
     def nearest_index(self, s: Any) -> Any:
         """k(s): index of the nearest plan point over the compared coordinates (int64)."""
         x, single = self._states(s, "s")
-        k, _ = self._nearest(x, self.compared_indices)
+        k, _ = self._nearest(x, self._cols)
         return self._out(k, single, s)
 
     def in_goal(self, s_next: Any) -> Any:
@@ -187,11 +195,11 @@ class RewardShaper:
         """
         del a  # none of the paper's rewards depends on the action
         xn, single = self._states(s_next, "s_next")
-        goal = self._in_goal(xn)
+        goal = None if self.mode == "fv" and self.potential_kind == "gauss" else self._in_goal(xn)
         if self.mode == "none":
             r = goal.astype(np.float64)
         elif self.mode == "fv":
-            r = np.where(goal, 1.0, self._potential(xn))
+            r = self._fv_gauss(xn) if self.potential_kind == "gauss" else np.where(goal, 1.0, self._potential(xn))
         else:
             if s is None:
                 raise ValueError("PB-RS needs the state s of each transition, got None")
@@ -220,5 +228,45 @@ class RewardShaper:
         if self.potential_kind == "dist":
             diff = x[:, OBJ_POS] - self._final_obj
             return -np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        k, d2 = self._nearest(x, self.compared_indices)
-        return (0.5 / self.L) * (k + self._offset) * np.exp(-d2 * self._inv_2sigma2)
+        return self._gauss(x, goal_is_one=False)
+
+    def _fv_gauss(self, x: np.ndarray) -> np.ndarray:
+        """FV-RS with Phi_FV: 1 where s' is in B, else Phi_FV(s')."""
+        return self._gauss(x, goal_is_one=True)
+
+    def _gauss(self, x: np.ndarray, goal_is_one: bool) -> np.ndarray:
+        """Phi_FV(s) = 1/2 (k + c)/L exp(-d^2 / (2 sigma^2)), block by block; 1 in B when ``goal_is_one``.
+
+        One pass per block of states (see :meth:`NearestPlanPoint.blocks`): the goal test
+        reads the block's float64 copy of the object's centre, so nothing is recomputed or
+        converted twice. Same arithmetic as the formula and :meth:`_in_goal`, state by state.
+        """
+        out = np.empty(x.shape[0])
+        tol2 = self.goal_tolerance**2
+        g = self.goal_position
+        tmp = np.empty(0)
+        for lo, hi, xt, k, d2 in self._nearest.blocks(x, self._cols):
+            r = out[lo:hi]
+            np.multiply(d2, -self._inv_2sigma2, out=r)
+            np.exp(r, out=r)
+            r *= self._index_weight[k]
+            if not goal_is_one:
+                continue
+            if self._obj_rows is None:
+                goal = self._in_goal(x[lo:hi])
+            else:
+                if tmp.shape[0] != hi - lo:
+                    tmp = np.empty((2, hi - lo))
+                e, t = tmp[0], tmp[1]
+                i0, i1, i2 = self._obj_rows
+                np.subtract(xt[i0], g[0], out=e)
+                np.multiply(e, e, out=e)
+                np.subtract(xt[i1], g[1], out=t)
+                np.multiply(t, t, out=t)
+                e += t
+                np.subtract(xt[i2], g[2], out=t)
+                np.multiply(t, t, out=t)
+                e += t
+                goal = e < tol2
+            np.copyto(r, 1.0, where=goal)
+        return out
