@@ -35,7 +35,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator:
-    """Open a temporary file for writing that replaces ``path`` once closed without error."""
-    with atomic_path(path) as tmp, open(tmp, mode, **kwargs) as f:
-        yield f
+def atomic_open(path: str | os.PathLike, mode: str = "w", fsync: bool = True, **kwargs) -> Iterator:
+    """Open a temporary file for writing that replaces ``path`` once closed without error.
+
+    With ``fsync`` the data reaches the disk before the rename, so even a power cut
+    leaves the old or the new file.
+    """
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, **kwargs) as f:
+            yield f
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
