@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 
 class ReplayBuffer:
@@ -33,6 +34,8 @@ class ReplayBuffer:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             # open_memmap makes a sparse file: disk is used only for rows actually written.
             self.data = np.lib.format.open_memmap(self.path, mode="w+", dtype=np.float32, shape=shape)
+        # A torch view of the same memory: minibatches are gathered straight into preallocated tensors.
+        self._rows = torch.from_numpy(self.data)
         self.pos = 0
         self.size = 0
         o, a = obs_dim, act_dim
@@ -70,6 +73,10 @@ class ReplayBuffer:
     def sample_rows(self, idx: np.ndarray) -> np.ndarray:
         """The rows at indices ``idx`` (an n x width float32 array)."""
         return self.data[idx]
+
+    def sample_into(self, idx: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """Gather the rows at indices ``idx`` into ``out`` (a preallocated len(idx) x width tensor)."""
+        return torch.index_select(self._rows, 0, idx, out=out)
 
     def split(self, rows: Any) -> tuple[Any, Any, Any, Any, Any]:
         """Split rows (numpy or torch) into (s, a, r, s', terminated) column blocks."""

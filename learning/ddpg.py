@@ -152,6 +152,60 @@ class MLP(nn.Module):
         return x
 
 
+def _relu_backward_(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """grad where the ReLU's output is > 0, else 0, in place: autograd's ReluBackward kernel, without
+    the mask that grad * (out > 0) would allocate (~5x slower)."""
+    return torch.ops.aten.threshold_backward.grad_input(grad, out, 0.0, grad_input=grad)
+
+
+class _MLPPass:
+    """An :class:`MLP`'s forward and hand-written backward pass on up to ``rows`` rows, in tensors
+    allocated once.
+
+    Why not autograd: it allocates every activation and gradient anew at each step (a fresh 256x256
+    float tensor costs page faults, ~1 ms per DDPG step at 256x256) and its per-op bookkeeping is
+    most of the step at 64x64. DDPG's graph never changes, so we write it out. The gradients are
+    autograd's up to floating-point reassociation (tests/test_ddpg.py checks against autograd).
+    """
+
+    def __init__(self, mlp: MLP, rows: int) -> None:
+        params = mlp.flat_params()
+        self.weights, self.biases = params[0::2], params[1::2]
+        for p in params:
+            if p.requires_grad and p.grad is None:
+                p.grad = torch.zeros_like(p)  # written in place by backward(), read by the optimiser
+        self.outs = [p.new_empty(rows, p.shape[0]) for p in self.weights]  # layer outputs (after ReLU)
+        self.grads = [p.new_empty(rows, p.shape[0]) for p in self.weights[:-1]]  # dLoss/d pre-ReLU
+        self.x = self.outs[0]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The MLP on the rows of ``x`` (as :meth:`MLP.forward`), keeping the activations for backward."""
+        n, last = len(x), len(self.weights) - 1
+        self.x = x
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.addmm(b, x, w.t(), out=self.outs[i][:n])  # = nn.functional.linear(x, w, b)
+            if i < last:
+                torch.relu_(x)
+        return x
+
+    def backward(self, grad: torch.Tensor, weight_rows: int) -> torch.Tensor:
+        """Backpropagate ``grad`` (dLoss/d output of the last forward's rows) to every layer.
+
+        Writes the parameters' ``.grad`` from the first ``weight_rows`` rows only (the other rows
+        pass through with the weights held fixed); returns dLoss/d the first layer's output (all
+        rows), from which the caller takes the gradient w.r.t. the input it needs.
+        """
+        n = len(grad)
+        inputs = [self.x, *(out[:n] for out in self.outs[:-1])]
+        for i in reversed(range(len(self.weights))):
+            w, b, h = self.weights[i], self.biases[i], inputs[i]
+            torch.mm(grad[:weight_rows].t(), h[:weight_rows], out=w.grad)
+            torch.sum(grad[:weight_rows], 0, out=b.grad)
+            if i > 0:
+                grad = _relu_backward_(torch.mm(grad, w, out=self.grads[i - 1][:n]), h)
+        return grad
+
+
 class Actor(nn.Module):
     """Deterministic policy s -> a in [-act_limit, act_limit]^act_dim."""
 
@@ -240,6 +294,9 @@ class DDPG:
         self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
         self.gradient_steps = 0
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
+        # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
+        # LayerNorm actor goes through autograd.
+        self._work = _UpdateBuffers(self) if c.actor_output == "tanh" else None
 
     # -- acting -------------------------------------------------------------
     def _norm(self, obs: torch.Tensor) -> torch.Tensor:
@@ -309,13 +366,14 @@ class DDPG:
         if len(self.buffer) < max(c.learning_starts, 1):
             return {}
         critic_losses, actor_losses = [], []
+        step = self._gradient_step if self._work is not None else self._gradient_step_autograd
         if c.buffer_epochs > 0:
             passes_f = c.buffer_epochs
             passes = max(1, math.floor(passes_f))
             for _ in range(passes):
                 perm = self.rng.permutation(len(self.buffer))
                 for start in range(0, len(perm), c.batch_size):
-                    cl, al = self._gradient_step(perm[start : start + c.batch_size], soft_update=False)
+                    cl, al = step(perm[start : start + c.batch_size], soft_update=False)
                     critic_losses.append(cl)
                     actor_losses.append(al)
                 self._soft_update()
@@ -326,7 +384,7 @@ class DDPG:
             # One call for all indices: cheaper than drawing per step.
             all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
             for idx in all_idx:
-                cl, al = self._gradient_step(idx, soft_update=True)
+                cl, al = step(idx, soft_update=True)
                 critic_losses.append(cl)
                 actor_losses.append(al)
         return {
@@ -334,7 +392,55 @@ class DDPG:
             "actor_loss": float(torch.stack(actor_losses).mean()),
         }
 
+    @torch.no_grad()
     def _gradient_step(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """One DDPG step with a hand-written backward pass: the maths of :meth:`_gradient_step_autograd`."""
+        c, w, o = self.config, self._work, self.obs_dim
+        assert w is not None
+        n = len(idx)
+        rows = self.buffer.sample_into(torch.from_numpy(idx), w.rows[:n]).to(self.device, non_blocking=True)
+        obs, act, rew, next_obs, term = self.buffer.split(rows)
+
+        # TD target of the target networks.
+        x_next = w.x_next[:n]  # [s' | actor_target(s')]
+        x_next[:, :o] = self._norm(next_obs)
+        x_next[:, o:] = torch.tanh(w.actor_target.forward(x_next[:, :o])) * self.act_limit
+        q_next = w.critic_target.forward(x_next).squeeze(-1)
+        target = rew + c.gamma * (1.0 - term) * q_next
+
+        # One critic pass over 2n rows with the same weights: [s | a] for the critic's TD loss, then
+        # [s | actor(s)] for the actor's loss -Q.
+        x = w.x[: 2 * n]
+        x[:n, :o] = self._norm(obs)
+        x[n:, :o] = x[:n, :o]
+        x[:n, o:] = act
+        pi = torch.tanh(w.actor.forward(x[n:, :o]))
+        x[n:, o:] = pi * self.act_limit
+        q = w.critic.forward(x).squeeze(-1)
+        critic_loss = (q[:n] - target).square().mean()
+        actor_loss = -q[n:].mean()
+
+        # Backward. dLoss/dq: 2 (q - target) / n for the TD rows (MSE), -1 / n for the actor's rows.
+        dq = w.dq[: 2 * n]
+        torch.mul(q[:n] - target, 2.0 / n, out=dq[:n])
+        dq[n:] = -1.0 / n
+        # The critic's weight gradients come from the TD rows only: the actor ascends Q through fixed
+        # critic weights, from before this step's critic update (as in _gradient_step_autograd).
+        g = w.critic.backward(dq.unsqueeze(1), weight_rows=n)
+        # The actor's rows: dLoss/da through the critic's first layer, then through a = limit * tanh(z).
+        d_act = g[n:] @ w.critic.weights[0][:, o:]
+        w.actor.backward(d_act * self.act_limit * (1.0 - pi * pi), weight_rows=n)
+        for opt in self.optimizers:
+            opt.step()
+        if soft_update:
+            self._soft_update()
+        self.gradient_steps += 1
+        return critic_loss, actor_loss
+
+    def _gradient_step_autograd(
+        self, idx: np.ndarray, soft_update: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One DDPG step through autograd (any actor output; the reference for :meth:`_gradient_step`)."""
         c = self.config
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
         obs, act, rew, next_obs, term = self.buffer.split(rows)
@@ -393,3 +499,18 @@ class DDPG:
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
         self._np_actor = None
+
+
+class _UpdateBuffers:
+    """Everything :meth:`DDPG._gradient_step` writes, allocated once for minibatches of up to batch_size."""
+
+    def __init__(self, agent: DDPG) -> None:
+        b, width = agent.config.batch_size, agent.buffer.width
+        self.rows = torch.empty(b, width)  # the sampled minibatch (CPU, where the replay buffer is)
+        self.x_next = torch.empty(b, agent.obs_dim + agent.act_dim, device=agent.device)
+        self.x = torch.empty(2 * b, agent.obs_dim + agent.act_dim, device=agent.device)
+        self.dq = torch.empty(2 * b, device=agent.device)
+        self.actor = _MLPPass(agent.actor.net, b)
+        self.critic = _MLPPass(agent.critic.net, 2 * b)
+        self.actor_target = _MLPPass(agent.actor_target.net, b)
+        self.critic_target = _MLPPass(agent.critic_target.net, b)

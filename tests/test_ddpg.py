@@ -92,3 +92,30 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
     b.load_state_dict(torch.load(tmp_path / "ck.pt", weights_only=False))
     env.np_random.bit_generator.state = env_state
     np.testing.assert_array_equal(run(b, env, 2), ref)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"normalize_obs": True, "actor_hidden": (16, 8, 4)},
+        {"actor_optimizer": "adadelta", "buffer_epochs": 1.0},
+    ],
+)
+def test_hand_written_update_matches_autograd(kw):
+    """The explicit backward pass gives autograd's updates (up to float reassociation), full and partial batches."""
+    kw = {"learning_starts": 10, "batch_size": 16, **kw}
+    fast, ref, explorer = _agent(3, **kw), _agent(3, **kw), _agent(4, **kw)
+    ref._gradient_step = ref._gradient_step_autograd
+    env = PointReachEnv()
+    env.reset(seed=0)
+    for _ in range(3):
+        r = collect_rollout(env, explorer, 25)  # 25 transitions: buffer passes end in a partial batch
+        fast.observe_rollout(r)
+        ref.observe_rollout(r)
+        lf, lr = fast.update(len(r["rewards"])), ref.update(len(r["rewards"]))
+        for k in lf:
+            assert lf[k] == pytest.approx(lr[k], rel=1e-4, abs=1e-6)
+    assert fast.gradient_steps == ref.gradient_steps > 0
+    for p, q in zip([*fast._online, *fast._target], [*ref._online, *ref._target], strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)

@@ -12,7 +12,10 @@ Measured, each on one torch thread:
 
 Only the schedule differs: fvrs takes a rollout's gradient steps after the rollout
 (the paper's scheme), SB3 one after every step. Both exclude the first
-``learning_starts`` transitions (no updates yet) from the timing.
+``learning_starts`` transitions (no updates yet) from the timing. The losses and
+optimiser maths are the same; fvrs computes its gradients with a hand-written
+backward pass into preallocated tensors (checked against autograd in
+tests/test_ddpg.py) and one fused Adam step, SB3 with autograd and two Adam steps.
 """
 
 from __future__ import annotations
@@ -61,10 +64,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     cfg = DDPGConfig(
         actor_hidden=hidden, critic_hidden=hidden, batch_size=args.batch_size, learning_starts=args.batch_size
     )
+    compared = (
+        f"DDPG training transitions/s, actor and critic {hidden}, batch {args.batch_size}, one gradient step "
+        "per transition, same env, lr, gamma, tau, one torch thread; fvrs: updates after each rollout, "
+        "hand-written backward pass; SB3: an update after every env step, autograd"
+    )
+    print(f"compared: {compared}")
     out: dict[str, Any] = {
         "hidden": list(hidden),
         "batch_size": args.batch_size,
         "updates_per_transition": 1.0,
+        "compared": compared,
     }
 
     # Gradient steps per second on a buffer of random transitions.
