@@ -105,6 +105,20 @@ def test_bench_env_ends_with_a_json_line():
 
 
 def test_negative_coordinates_need_no_equals_sign():
-    r = _fvrs("demo", "--ee-start", "-1.0,0.0,0.09", "--object-start", "-0.5,0", "--goal", "0.6,0", "--noise", "0")
+    r = _fvrs(
+        "demo", "--ee-start", "-1.0,0.0,0.09", "--object-start", "-0.5,0", "--goal", "0.6,0", "--noise", "0"
+    )
     assert r.returncode == 0, r.stderr
     assert "success: True" in r.stdout
+
+
+def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
+    import json
+
+    r = _fvrs("bench", "repro", "push", "--example", "easy", "--agents", "1", "--rollouts", "2", "--eval-every", "1",
+              "--test-episodes", "1", "--strategies", "fv,none", "--workers", "1", "--out", str(tmp_path / "r"))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(result["strategies"]) == {"fv", "none"}
+    assert all(t["agents"] == 1 for t in result["strategies"].values())
+    assert (tmp_path / "r" / "report.md").exists()
