@@ -111,7 +111,7 @@ def test_plan_only_then_learn_from_the_saved_plan(tmp_path):
 
 
 def test_learn_from_an_imported_outside_plan(tmp_path):
-    from shaping.handmade import straight_plan
+    from planning.handmade import straight_plan
     from sim.scene import make_scene
 
     states = straight_plan(

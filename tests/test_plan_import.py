@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from planning import Plan
+from planning.handmade import straight_plan
 from planning.importer import import_plan
-from shaping.handmade import straight_plan
 from sim.layout import COMPARED, LAYOUTS
 from sim.scene import make_scene
 

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from planning.handmade import straight_plan
 from planning.plan import Plan
 from shaping import DEFAULT_K, RewardShaper
-from shaping.handmade import straight_plan
 from shaping.nearest import nearest_plan_point
 from sim.errors import ConfigError
 from sim.scene import make_scene

@@ -9,8 +9,8 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.monitor import Monitor
 
 import sim  # noqa: F401  (registers the envs)
+from planning.handmade import straight_plan
 from shaping import PlanShapingWrapper, RewardShaper
-from shaping.handmade import straight_plan
 from sim.scene import make_scene
 
 

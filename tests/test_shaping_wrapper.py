@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import sim  # noqa: F401  (registers the envs)
+from planning.handmade import straight_plan
 from planning.plan import PlanError
 from shaping import PlanShapingWrapper, RewardShaper
-from shaping.handmade import straight_plan
 from sim.scene import make_scene
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planning.handmade import straight_plan
 from shaping import RewardShaper
-from shaping.handmade import straight_plan
 from shaping.theory import (
     FiniteMDP,
     check_compatible,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shaping.handmade import straight_plan
+from planning.handmade import straight_plan
 from sim.scene import make_scene
 
 ROOT = Path(__file__).resolve().parents[1]

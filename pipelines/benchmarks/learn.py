@@ -44,8 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _env():
     import sim
+    from planning.handmade import straight_plan
     from shaping import PlanShapingWrapper
-    from shaping.handmade import straight_plan
     from sim.scene import make_scene
 
     scene = make_scene("push", "paper")

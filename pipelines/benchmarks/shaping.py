@@ -38,8 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_plan(L: int):
+    from planning.handmade import straight_push_plan
     from planning.plan import Plan
-    from shaping.handmade import straight_push_plan
     from sim.scene import make_scene
 
     base = straight_push_plan(make_scene("push", "paper"))

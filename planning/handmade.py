@@ -1,6 +1,6 @@
 """Hand-made straight-line plans, like the authors' (axis-aligned constant moves recorded in a noise-free model).
 
-These are not the planner (``planning/``): they ignore the object's yaw and any
+These are not the planner (``planning.planner``): they ignore the object's yaw and any
 obstacle, and serve tests, benchmarks and examples that need a valid :class:`Plan`
 without running the planner. Each end-effector step moves at most ``max_step`` per
 axis, p_0 is the scene's start and the last object position is the goal, so
