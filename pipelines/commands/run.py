@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import time
 from datetime import datetime
 from pathlib import Path
@@ -73,6 +74,12 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(run_with_progress(cfg, show=not args.no_progress))
     plan_png = plot_top_view(Plan.load(run_dir / rundir.PLAN), run_dir / "plan.png")
     paths = write_report(run_dir, None, include_running=False)
+    for strategy, t in json.loads(paths["summary"].read_text())["strategies"].items():
+        med = "-" if t["median"] is None else f"{t['median']:.0f}"
+        print(
+            f"{strategy:>8}: {t['successful']}/{t['agents']} agents consistently successful, median rollouts to "
+            f"success {med}, best d_a {t['best_d_a']:.3f}"
+        )
     print(f"run directory: {run_dir}")
     print(f"plan plot: {plan_png}")
     for name, path in paths.items():
