@@ -18,9 +18,16 @@ import pipelines.commands
 from sim.errors import FvrsError
 
 
+class FvrsArgumentParser(argparse.ArgumentParser):
+    """An argparse parser whose usage errors are one line (the full usage is in ``--help``)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand found in ``pipelines.commands``."""
-    parser = argparse.ArgumentParser(
+    parser = FvrsArgumentParser(
         prog="fvrs",
         description="Plan-based Final-Volume-Preserving Reward Shaping: plans, shaped rewards, agents, reports.",
     )

@@ -122,3 +122,20 @@ def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
     assert set(result["strategies"]) == {"fv", "none"}
     assert all(t["agents"] == 1 for t in result["strategies"].values())
     assert (tmp_path / "r" / "report.md").exists()
+
+
+@pytest.mark.parametrize(
+    "args,text",
+    [
+        (["run", "push", "--agents", "many"], "expected an integer"),
+        (["plan", "push", "-o", "p.npz", "--seed", "x"], "invalid int value"),
+        (["plan", "push"], "required"),
+        (["bench", "nope"], "invalid choice"),
+        (["run", "juggle"], "invalid choice"),
+    ],
+)
+def test_usage_errors_are_one_line(args, text):
+    r = _fvrs(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0]
