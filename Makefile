@@ -17,6 +17,7 @@ demo: $(BIN)/fvrs
 
 test: $(BIN)/fvrs
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 lint: $(BIN)/fvrs

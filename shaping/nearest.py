@@ -79,7 +79,9 @@ class NearestPlanPoint:
         self._scorer = np.vstack([-2.0 * p.T, np.einsum("ij,ij->i", p, p)[None, :]])
         self._points_t = np.ascontiguousarray(p.T)  # D x L, for gathering p_k coordinate by coordinate
 
-    def __call__(self, x: np.ndarray, cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, x: np.ndarray, cols: np.ndarray | slice | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Return (k, d2) for the states ``x`` (B x D, or B x N with ``cols`` picking the D compared columns).
 
         ``k`` (int64, B) is the index of the nearest plan point, the first one on exact

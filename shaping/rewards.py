@@ -195,11 +195,13 @@ class RewardShaper:
         """
         del a  # none of the paper's rewards depends on the action
         xn, single = self._states(s_next, "s_next")
-        goal = None if self.mode == "fv" and self.potential_kind == "gauss" else self._in_goal(xn)
         if self.mode == "none":
-            r = goal.astype(np.float64)
+            r = self._in_goal(xn).astype(np.float64)
         elif self.mode == "fv":
-            r = self._fv_gauss(xn) if self.potential_kind == "gauss" else np.where(goal, 1.0, self._potential(xn))
+            if self.potential_kind == "gauss":
+                r = self._fv_gauss(xn)  # fused kernel: the goal test happens inside
+            else:
+                r = np.where(self._in_goal(xn), 1.0, self._potential(xn))
         else:
             if s is None:
                 raise ValueError("PB-RS needs the state s of each transition, got None")
@@ -207,7 +209,7 @@ class RewardShaper:
             if x.shape[0] != xn.shape[0]:
                 raise ValueError(f"s and s_next hold {x.shape[0]} and {xn.shape[0]} states")
             r = (
-                goal.astype(np.float64)
+                self._in_goal(xn).astype(np.float64)
                 + self.gamma * (self.K * self._potential(xn))
                 - self.K * self._potential(x)
             )

@@ -48,6 +48,7 @@ class PickPlaceEnv(TabletopEnv):
             return
         ee = np.asarray(self._ee)
         g = self.desc.grasp
+        assert g is not None, "make_scene gives every pick-place scene a grasp region"
         p = self.physics.obj.pose.p
         dz = ee[2] - p[2]
         if (ee[0] - p[0]) ** 2 + (ee[1] - p[1]) ** 2 < g.radius_xy**2 and 0.0 < dz < g.max_dz:

@@ -135,9 +135,9 @@ class Example:
     """A named start/goal: end-effector start (x, y, z), object start (x, y), goal (x, y)."""
 
     name: str
-    ee_start: tuple[float, float, float]
-    object_start: tuple[float, float]
-    goal: tuple[float, float]
+    ee_start: tuple[float, ...]  # (x, y, z)
+    object_start: tuple[float, ...]  # (x, y)
+    goal: tuple[float, ...]  # (x, y)
     figure: str = ""
 
 
@@ -179,11 +179,14 @@ class Scene:
     @property
     def goal_position(self) -> tuple[float, float, float]:
         """3-D goal of the object's centre: the goal xy, resting on the table."""
-        return (*self.example.goal, self.object.rest_z)
+        x, y = self.example.goal
+        return (x, y, self.object.rest_z)
 
     @property
     def object_start_position(self) -> tuple[float, float, float]:
-        return (*self.example.object_start, self.object.rest_z)
+        """3-D start of the object's centre, resting on the table."""
+        x, y = self.example.object_start
+        return (x, y, self.object.rest_z)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary; :meth:`from_dict` inverts it."""

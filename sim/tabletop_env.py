@@ -98,9 +98,10 @@ class TabletopEnv(gym.Env):
         if len(low) > 10:
             low[10:], high[10:] = 0.0, 1.0
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self._obs_low, self._obs_high = low, high
 
         self.physics = build_physics_scene(scene, renderer=render_mode == "rgb_array")
-        self._ee: tuple[float, float, float] = tuple(scene.example.ee_start)
+        self._ee: tuple[float, ...] = tuple(scene.example.ee_start)
         for _ in range(_SETTLE_STEPS):
             self.physics.ee_body.set_kinematic_target(sapien.Pose(list(self._ee)))
             self.physics.scene.step()
@@ -108,7 +109,7 @@ class TabletopEnv(gym.Env):
         self._reset_task_state()
         self._last_obs = self._observe()
         self.start_state: np.ndarray = np.array(self._last_obs, dtype=np.float32)
-        self._camera = None
+        self._camera: Any = None
 
     # -- hooks for tasks -------------------------------------------------
     def _reset_task_state(self) -> None:
@@ -173,7 +174,7 @@ class TabletopEnv(gym.Env):
         terminated = bool(self.terminate_on_success and info["is_success"])
         out = np.array(obs, dtype=np.float32)
         if truncated:  # only then can the object lie beyond the observation bounds
-            out = np.clip(out, self.observation_space.low, self.observation_space.high)
+            out = np.clip(out, self._obs_low, self._obs_high)
         return out, reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:

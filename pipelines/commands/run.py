@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         if not task and not cfg.plan:
             raise ConfigError("give the task (push or pick-place), or --config FILE")
         out = Path(cfg.out) if cfg.out else None
-        if not option_given(args, "out") and (out is None or (out / rundir.CONFIG).exists()):
+        if out is None or (not option_given(args, "out") and (out / rundir.CONFIG).exists()):
             fresh = Path("runs") / f"{task or 'run'}-{datetime.now():%Y%m%d-%H%M%S}"
             if out is not None:
                 print(f"{out} holds a run already; rerunning into {fresh}")
