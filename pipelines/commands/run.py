@@ -74,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(run_with_progress(cfg, show=not args.no_progress))
     plan_png = plot_top_view(Plan.load(run_dir / rundir.PLAN), run_dir / "plan.png")
     paths = write_report(run_dir, None, include_running=False)
-    for strategy, t in json.loads(paths["summary"].read_text())["strategies"].items():
+    tables = json.loads(paths["summary"].read_text())["strategies"]
+    order = json.loads((run_dir / rundir.CONFIG).read_text())["strategies"]
+    for strategy, t in sorted(tables.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 0):
         med = "-" if t["median"] is None else f"{t['median']:.0f}"
         print(
             f"{strategy:>8}: {t['successful']}/{t['agents']} agents consistently successful, median rollouts to "
