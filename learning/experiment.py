@@ -208,7 +208,7 @@ def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.
     import torch
 
     import sim
-    from pipelines.config import from_dict
+    from learning.config_file import from_dict
     from planning.plan import Plan
 
     run = Path(run_dir)
@@ -235,8 +235,8 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     import torch
 
     import sim
+    from learning.config_file import from_dict
     from learning.training import train_agent
-    from pipelines.config import from_dict
     from planning.plan import Plan
     from shaping import PlanShapingWrapper
 
@@ -335,7 +335,7 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
 # -- the experiment ---------------------------------------------------------------------------------
 def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
     """Create (or, with ``resume``, reopen) the run directory; return it and the config to run."""
-    from pipelines.config import from_dict, to_dict
+    from learning.config_file import from_dict, to_dict
 
     if config.resume:
         if not config.out:

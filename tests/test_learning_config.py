@@ -1,4 +1,4 @@
-"""pipelines.config: dataclass fields -> options -> dataclass, config files, errors that name the field."""
+"""pipelines.config and learning.config_file: dataclass fields -> options -> dataclass, config files, errors naming the field."""
 
 from __future__ import annotations
 

@@ -1,0 +1,176 @@
+"""Typed config dataclasses <-> dictionaries and config files (TOML, YAML, JSON).
+
+A run's ``config.json`` is an ``ExperimentConfig`` written with :func:`to_dict` and
+read back with :func:`from_dict`; ``pipelines.config`` builds the same dataclasses
+from command-line options on top of these functions. Every error names the file
+and the dotted field.
+
+Supported field types: ``bool``, ``int``, ``float``, ``str``, ``Literal[...]``,
+``X | None``, ``tuple[T, ...]`` / ``list[T]`` of scalars (comma-separated in strings)
+and nested dataclasses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin
+
+from sim.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def field_types(cls: type) -> dict[str, Any]:
+    """The resolved type hints of dataclass ``cls``'s fields."""
+    return typing.get_type_hints(cls)
+
+
+def strip_optional(tp: Any) -> tuple[Any, bool]:
+    """(T, True) for ``T | None``, else (tp, False)."""
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(get_args(tp)) == 2:
+            return args[0], True
+    return tp, False
+
+
+def is_dataclass_type(tp: Any) -> bool:
+    """Whether ``tp`` is a dataclass type (not an instance)."""
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def convert(tp: Any, value: Any, where: str) -> Any:
+    """Coerce ``value`` (a command-line string or a config-file value) to type ``tp``."""
+    inner, optional = strip_optional(tp)
+    if value is None or (optional and isinstance(value, str) and value.lower() in ("none", "null", "")):
+        if optional:
+            return None
+        raise ConfigError(f"{where}: a value is required, got none")
+    origin = get_origin(inner)
+    if origin is Literal:
+        choices = get_args(inner)
+        for c in choices:
+            if value == c or str(value) == str(c):
+                return c
+        raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
+    if origin in (tuple, list):
+        item_tp = get_args(inner)[0]
+        items = split_list(value) if isinstance(value, str) else list(value)
+        vals = [convert(item_tp, v, where) for v in items]
+        return tuple(vals) if origin is tuple else vals
+    if inner is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "yes", "1", "on"):
+            return True
+        if isinstance(value, str) and value.lower() in ("false", "no", "0", "off"):
+            return False
+        raise ConfigError(f"{where}: expected true or false, got {value!r}")
+    if inner is int:
+        if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        try:
+            return int(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}") from None
+    if inner is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+    if inner is str:
+        if not isinstance(value, str | int | float):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return str(value)
+    if is_dataclass_type(inner):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table of {inner.__name__} fields, got {value!r}")
+        return from_dict(inner, value, where)
+    return value
+
+
+def split_list(text: str) -> list[str]:
+    """Split 'a,b[x=1;y=2],c' on the commas outside brackets; blanks are dropped."""
+    out, depth, cur = [], 0, []
+    for ch in text:
+        if ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+            continue
+        depth += ch == "["
+        depth -= ch == "]"
+        cur.append(ch)
+    out.append("".join(cur).strip())
+    return [x for x in out if x]
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dictionary of a (nested) config dataclass; tuples become lists."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+    """Build ``cls`` from a dictionary (a config file's content), rejecting unknown keys.
+
+    Missing keys keep their defaults. Errors name ``where`` and the dotted field.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a table of {cls.__name__} fields, got {type(data).__name__}")
+    hints = field_types(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown field(s) {', '.join(unknown)} for {cls.__name__} (known: {', '.join(sorted(names))})"
+        )
+    values = {name: convert(hints[name], v, f"{where}: {name}") for name, v in data.items()}
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The content of a TOML (.toml), YAML (.yaml/.yml) or JSON (.json) config file as a dictionary."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    suffix = path.suffix.lower()
+    text = path.read_text(encoding="utf-8")
+    try:
+        if suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        elif suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        elif suffix == ".json":
+            data = json.loads(text)
+        else:
+            raise ConfigError(
+                f"{path}: unknown config format {suffix!r} (expected .toml, .yaml, .yml or .json)"
+            )
+    except ConfigError:
+        raise
+    except Exception as e:  # each parser has its own error class; all mean "malformed file"
+        raise ConfigError(f"{path}: malformed {suffix[1:].upper()} ({type(e).__name__}: {e})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a table of fields, got {type(data).__name__}")
+    return data
+
+
+def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
+    """Read a config file into ``cls``; with ``section``, use that top-level table if present."""
+    data = read_config_file(path)
+    if section is not None and isinstance(data.get(section), dict):
+        data = data[section]
+    return from_dict(cls, data, where=str(path))
