@@ -108,6 +108,15 @@ def write_report(
     return paths
 
 
+def outcome_line(strategy: str, table: dict) -> str:
+    """One line of a strategy's :func:`~learning.results.success_table`, for a terminal."""
+    best = "-" if table["best_d_a"] is None else f"{table['best_d_a']:.3f}"
+    return (
+        f"{strategy:>8}: {table['successful']}/{table['agents']} agents consistently successful, "
+        f"median rollouts to success {_fmt(table['median'])}, best d_a {best}"
+    )
+
+
 def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.0f}"
 

@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     from learning.evaluation import EvalConfig
     from learning.experiment import ExperimentConfig, run_experiment
-    from learning.report import write_report
+    from learning.report import outcome_line, write_report
     from learning.results import load_results, success_table
     from learning.training import TrainConfig
 
@@ -55,11 +55,7 @@ def run(args: argparse.Namespace) -> dict:
         f"{args.task} {args.example}: {args.agents} agents per strategy, {args.rollouts} rollouts, {wall:.0f} s"
     )
     for s, t in tables.items():
-        med = "-" if t["median"] is None else f"{t['median']:.0f}"
-        print(
-            f"  {s:>6}: {t['successful']}/{t['agents']} consistently successful, median rollouts to success "
-            f"{med}, best d_a {t['best_d_a']:.3f}"
-        )
+        print(outcome_line(s, t))
     print(f"report: {run_dir / 'report.md'}")
     return {
         "task": args.task,

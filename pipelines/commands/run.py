@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from datetime import datetime
 from pathlib import Path
@@ -37,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learning import rundir
-    from learning.report import write_report
+    from learning.report import outcome_line, write_report
+    from learning.results import load_results, success_table
     from planning import Plan, plan_scene
     from planning.plot import plot_top_view
     from sim.errors import ConfigError
@@ -74,14 +74,8 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(run_with_progress(cfg, show=not args.no_progress))
     plan_png = plot_top_view(Plan.load(run_dir / rundir.PLAN), run_dir / "plan.png")
     paths = write_report(run_dir, None, include_running=False)
-    tables = json.loads(paths["summary"].read_text())["strategies"]
-    order = json.loads((run_dir / rundir.CONFIG).read_text())["strategies"]
-    for strategy, t in sorted(tables.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 0):
-        med = "-" if t["median"] is None else f"{t['median']:.0f}"
-        print(
-            f"{strategy:>8}: {t['successful']}/{t['agents']} agents consistently successful, median rollouts to "
-            f"success {med}, best d_a {t['best_d_a']:.3f}"
-        )
+    for strategy, results in load_results(run_dir).items():  # in the config's order
+        print(outcome_line(strategy, success_table(results)))
     print(f"run directory: {run_dir}")
     print(f"plan plot: {plan_png}")
     for name, path in paths.items():
