@@ -82,11 +82,9 @@ class TabletopEnv(gym.Env):
         self._max_step = float(c.max_step)
         self._substeps = int(c.substeps)
         self._fractions = [(k + 1) / self._substeps for k in range(self._substeps)]
-        self._ws_low = np.array(scene.workspace.low, dtype=np.float64)
-        self._ws_high = np.array(scene.workspace.high, dtype=np.float64)
-        self._ws_low_t, self._ws_high_t = scene.workspace.low, scene.workspace.high
-        self._goal = np.array(scene.goal_position, dtype=np.float64)
-        self._goal_t = tuple(scene.goal_position)
+        # Plain tuples: the step loop reads them as floats (see step()).
+        self._ws_low, self._ws_high = scene.workspace.low, scene.workspace.high
+        self._goal = scene.goal_position
         self._target_pose = sapien.Pose()
         self._half_table = (scene.table.size_x / 2, scene.table.size_y / 2)
 
@@ -146,7 +144,7 @@ class TabletopEnv(gym.Env):
             ax, ay, az = self.np_random.uniform(-self._max_step, self._max_step, size=3).tolist()
         # Plain floats, not numpy: this loop runs once per substep and is the env's hot path.
         x0, y0, z0 = self._ee
-        (lx, ly, lz), (hx, hy, hz) = self._ws_low_t, self._ws_high_t
+        (lx, ly, lz), (hx, hy, hz) = self._ws_low, self._ws_high
         lz = max(lz, self._ee_low_z())
         dx = min(max(x0 + ax, lx), hx) - x0
         dy = min(max(y0 + ay, ly), hy) - y0
@@ -208,7 +206,7 @@ class TabletopEnv(gym.Env):
         return [*self._ee, *p.p.tolist(), *p.q.tolist(), *self._extra_obs()]
 
     def _info(self, obs: list[float], noise: bool) -> dict:
-        d = math.dist(obs[3:6], self._goal_t)
+        d = math.dist(obs[3:6], self._goal)
         return {"distance": d, "is_success": d < self.desc.goal_tolerance, "noise": bool(noise)}
 
     def _object_left_table(self, obs: list[float]) -> bool:
@@ -222,7 +220,7 @@ class TabletopEnv(gym.Env):
     @property
     def goal(self) -> np.ndarray:
         """3-D goal of the object's centre (world frame)."""
-        return self._goal.copy()
+        return np.array(self._goal)
 
     def close(self) -> None:
         self._camera = None
