@@ -1,7 +1,7 @@
 """Human-readable summaries of a plan, shared by ``fvrs plan`` and ``fvrs plan-check``.
 
-Other stages may add lines (e.g. the FV-RS Delta / discount bound) by extending
-:func:`summary_lines`; the commands print whatever it returns.
+The commands add the FV-RS line (``shaping.theory.fv_bound_line``) after these:
+planning does not depend on shaping.
 """
 
 from __future__ import annotations
@@ -37,16 +37,4 @@ def summary_lines(plan: Plan) -> list[str]:
     )
     if plan.seed is not None or plan.source:
         lines.append(f"source {plan.source}, seed {plan.seed}")
-    lines.append(fv_bound_line(plan))
     return lines
-
-
-def fv_bound_line(plan: Plan, sigma: float = 0.2) -> str:
-    """FV-RS with this plan (Gaussian potential): Delta of Theorem 4.1 and Corollary 4.1.1's bound with t0 = L."""
-    from shaping.theory import fv_plan_summary
-
-    s = fv_plan_summary(plan, sigma=sigma)
-    return (
-        f"FV-RS (sigma {sigma}): Delta = {s['delta']:.4f}; compatible for gamma~ > Delta^(1/(L-1)) = "
-        f"{s['gamma_lower_bound']:.4f} (Corollary 4.1.1 with t0 = L = {s['L']})"
-    )

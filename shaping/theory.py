@@ -275,3 +275,12 @@ def check_compatible(mdp: FiniteMDP, shaped: FiniteMDP) -> Compatibility:
         raise ValueError("M and M~ must share their dynamics T")
     g, g_shaped = optimal_final_volume(mdp), optimal_final_volume(shaped)
     return Compatibility(bool(g_shaped) and g_shaped <= g, g, g_shaped)
+
+
+def fv_bound_line(plan: Plan, sigma: float = 0.2) -> str:
+    """FV-RS with this plan (Gaussian potential): Delta of Theorem 4.1 and Corollary 4.1.1's bound with t0 = L."""
+    s = fv_plan_summary(plan, sigma=sigma)
+    return (
+        f"FV-RS (sigma {sigma}): Delta = {s['delta']:.4f}; compatible for gamma~ > Delta^(1/(L-1)) = "
+        f"{s['gamma_lower_bound']:.4f} (Corollary 4.1.1 with t0 = L = {s['L']})"
+    )

@@ -25,12 +25,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from planning.planner import plan_scene
     from planning.summary import summary_lines
+    from shaping.theory import fv_bound_line
 
     scene = scene_from_args(args)
     plan = plan_scene(scene, seed=args.seed)
     out = plan.save(args.output)
     print(f"wrote {out}")
-    for line in summary_lines(plan):
+    for line in [*summary_lines(plan), fv_bound_line(plan)]:
         print(line)
     if args.plot:
         from planning.plot import plot_top_view
