@@ -10,9 +10,12 @@ import torch
 
 
 class ReplayBuffer:
-    """A preallocated ring buffer of transitions (s, a, r, s', terminated), float32.
+    """A preallocated ring buffer of transitions (s, a, r, s', discount), float32.
 
-    One row per transition, laid out ``[s | a | r | s' | terminated]`` so that a
+    ``r`` is the (possibly n-step) return before bootstrapping and ``discount`` the
+    factor on the bootstrap value of s' (gamma^n, 0 when the episode terminated),
+    so the TD target is ``r + discount * Q'(s', pi'(s'))`` whatever n is.
+    One row per transition, laid out ``[s | a | r | s' | discount]`` so that a
     minibatch is a single fancy-indexing call. With ``path`` the rows live in a
     memory-mapped ``.npy`` file: a checkpoint then only needs the write position
     and size (see :meth:`state`), not a copy of the whole buffer; rows written
@@ -44,19 +47,24 @@ class ReplayBuffer:
             "act": slice(o, o + a),
             "rew": o + a,
             "next_obs": slice(o + a + 1, 2 * o + a + 1),
-            "term": 2 * o + a + 1,
+            "discount": 2 * o + a + 1,
         }
 
     def __len__(self) -> int:
         return self.size
 
     def add(
-        self, obs: np.ndarray, act: np.ndarray, rew: np.ndarray, next_obs: np.ndarray, term: np.ndarray
+        self,
+        obs: np.ndarray,
+        act: np.ndarray,
+        rew: np.ndarray,
+        next_obs: np.ndarray,
+        discount: np.ndarray,
     ) -> None:
         """Append a batch of n transitions (arrays with n rows), overwriting the oldest when full."""
         n = len(obs)
         rows = np.concatenate(
-            [obs, act, np.asarray(rew).reshape(n, 1), next_obs, np.asarray(term).reshape(n, 1)], axis=1
+            [obs, act, np.asarray(rew).reshape(n, 1), next_obs, np.asarray(discount).reshape(n, 1)], axis=1
         ).astype(np.float32)
         if n >= self.capacity:
             rows, n = rows[-self.capacity :], self.capacity
@@ -79,14 +87,14 @@ class ReplayBuffer:
         return torch.index_select(self._rows, 0, idx, out=out)
 
     def split(self, rows: Any) -> tuple[Any, Any, Any, Any, Any]:
-        """Split rows (numpy or torch) into (s, a, r, s', terminated) column blocks."""
+        """Split rows (numpy or torch) into (s, a, r, s', discount) column blocks."""
         c = self._cols
         return (
             rows[:, c["obs"]],
             rows[:, c["act"]],
             rows[:, c["rew"]],
             rows[:, c["next_obs"]],
-            rows[:, c["term"]],
+            rows[:, c["discount"]],
         )
 
     def observations(self) -> np.ndarray:

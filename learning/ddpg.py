@@ -29,6 +29,7 @@ logger = logging.getLogger(__name__)
 
 AUTHORS_CRITIC = (100, 100, 100, 100, 100, 100, 50, 20, 10)
 AUTHORS_ACTOR = (100, 100, 100, 100, 100, 100, 100, 100, 100, 50, 30, 20, 10)
+LAYERNORM_EPS = 1e-5
 
 
 @dataclass
@@ -102,6 +103,20 @@ class DDPGConfig:
     learning_starts: int = field(
         default=256, metadata={"help": "no gradient steps until the buffer holds this many transitions"}
     )
+    n_step: int = field(
+        default=1,
+        metadata={
+            "help": "n-step TD targets: sum of n discounted rewards within the rollout, then bootstrap "
+            "(1 = standard DDPG; paper/authors: 1)"
+        },
+    )
+    critic_layernorm: bool = field(
+        default=False,
+        metadata={
+            "help": "LayerNorm (no affine) after each hidden layer of the critic, before the ReLU: keeps the "
+            "critic stable under many gradient steps per transition (paper/authors: off)"
+        },
+    )
     normalize_obs: bool = field(
         default=False,
         metadata={"help": "normalise observations by running mean and std (paper/authors: off)"},
@@ -133,11 +148,13 @@ class DDPGConfig:
 
 
 class MLP(nn.Module):
-    """Linear layers with ReLU between them, callable with its own or with other (e.g. detached) weights."""
+    """Linear layers with ReLU between them (optionally LayerNorm before each ReLU), callable with its own
+    or with other (e.g. detached) weights."""
 
-    def __init__(self, sizes: tuple[int, ...] | list[int]) -> None:
+    def __init__(self, sizes: tuple[int, ...] | list[int], layernorm: bool = False) -> None:
         super().__init__()
         self.layers = nn.ModuleList(nn.Linear(sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
+        self.layernorm = layernorm
 
     def flat_params(self) -> list[torch.Tensor]:
         return [p for layer in self.layers for p in (layer.weight, layer.bias)]
@@ -148,6 +165,8 @@ class MLP(nn.Module):
         for i in range(n):
             x = nn.functional.linear(x, ps[2 * i], ps[2 * i + 1])
             if i < n - 1:
+                if self.layernorm:
+                    x = nn.functional.layer_norm(x, x.shape[-1:], eps=LAYERNORM_EPS)
                 x = torch.relu_(x)  # in place: linear's backward needs its input, not its output
         return x
 
@@ -177,12 +196,23 @@ class _MLPPass:
         self.outs = [p.new_empty(rows, p.shape[0]) for p in self.weights]  # layer outputs (after ReLU)
         self.grads = [p.new_empty(rows, p.shape[0]) for p in self.weights[:-1]]  # dLoss/d pre-ReLU
         self.x = self.outs[0]
+        self.layernorm = mlp.layernorm
+        # With LayerNorm: each hidden layer's linear output (LayerNorm's input) and its row statistics.
+        self.pre = [p.new_empty(rows, p.shape[0]) for p in self.weights[:-1]] if mlp.layernorm else []
+        self.stats: list[tuple[torch.Tensor, torch.Tensor]] = []
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The MLP on the rows of ``x`` (as :meth:`MLP.forward`), keeping the activations for backward."""
         n, last = len(x), len(self.weights) - 1
         self.x = x
+        self.stats = []
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if i < last and self.layernorm:
+                z = torch.addmm(b, x, w.t(), out=self.pre[i][:n])
+                y, mean, rstd = torch.native_layer_norm(z, z.shape[-1:], None, None, LAYERNORM_EPS)
+                self.stats.append((mean, rstd))
+                x = torch.relu_(self.outs[i][:n].copy_(y))
+                continue
             x = torch.addmm(b, x, w.t(), out=self.outs[i][:n])  # = nn.functional.linear(x, w, b)
             if i < last:
                 torch.relu_(x)
@@ -203,6 +233,12 @@ class _MLPPass:
             torch.sum(grad[:weight_rows], 0, out=b.grad)
             if i > 0:
                 grad = _relu_backward_(torch.mm(grad, w, out=self.grads[i - 1][:n]), h)
+                if self.layernorm:
+                    mean, rstd = self.stats[i - 1]
+                    z = self.pre[i - 1][:n]
+                    grad = torch.ops.aten.native_layer_norm_backward(
+                        grad, z, z.shape[-1:], mean, rstd, None, None, [True, False, False]
+                    )[0]
         return grad
 
 
@@ -228,14 +264,42 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], layernorm: bool = False) -> None:
         super().__init__()
-        self.net = MLP([obs_dim + act_dim, *hidden, 1])
+        self.net = MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm)
 
     def forward(
         self, obs: torch.Tensor, act: torch.Tensor, params: list[torch.Tensor] | None = None
     ) -> torch.Tensor:
         return self.net(torch.cat([obs, act], dim=-1), params).squeeze(-1)
+
+
+def n_step_targets(
+    rewards: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, gamma: float, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n-step returns of one rollout: for each step t, ``sum_j<m gamma^j r_{t+j}``, the state s_{t+m} to
+    bootstrap from and its discount ``gamma^m`` (0 if the episode terminated within the m steps).
+
+    m = min(n, steps left in the rollout): the last transitions of a rollout that was cut short
+    bootstrap sooner, as with n = 1. A terminal step ends the sum (later rows belong to no episode).
+    """
+    steps = len(rewards)
+    rew = np.asarray(rewards, dtype=np.float64)
+    term = np.asarray(terminated, dtype=bool)
+    returns = np.zeros(steps)
+    discount = np.ones(steps)
+    last = np.arange(steps)  # index of the transition whose s' is bootstrapped from
+    alive = np.ones(steps, dtype=bool)  # the sum for t has not hit a terminal step yet
+    for j in range(n):
+        t = np.arange(steps - j)  # the rows for which step t + j exists
+        live = alive[t]
+        returns[t[live]] += discount[t[live]] * rew[t[live] + j]
+        discount[t[live]] *= gamma
+        last[t[live]] = t[live] + j
+        ended = live & term[t + j]
+        alive[t[ended]] = False
+        discount[t[ended]] = 0.0
+    return returns.astype(np.float32), np.asarray(next_obs)[last], discount.astype(np.float32)
 
 
 class DDPG:
@@ -264,11 +328,13 @@ class DDPG:
         self.actor = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
             self.device
         )
-        self.critic = Critic(obs_dim, act_dim, tuple(c.critic_hidden)).to(self.device)
+        self.critic = Critic(obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm).to(self.device)
         self.actor_target = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
             self.device
         )
-        self.critic_target = Critic(obs_dim, act_dim, tuple(c.critic_hidden)).to(self.device)
+        self.critic_target = Critic(obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm).to(
+            self.device
+        )
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
@@ -344,9 +410,10 @@ class DDPG:
     # -- learning -----------------------------------------------------------
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout's transitions (arrays ``obs``, ``actions``, ``rewards``, ``next_obs``, ``terminated``)."""
-        self.buffer.add(
-            rollout["obs"], rollout["actions"], rollout["rewards"], rollout["next_obs"], rollout["terminated"]
+        returns, next_obs, discount = n_step_targets(
+            rollout["rewards"], rollout["next_obs"], rollout["terminated"], self.config.gamma, self.config.n_step
         )
+        self.buffer.add(rollout["obs"], rollout["actions"], returns, next_obs, discount)
         if self.normalizer is not None:
             self.normalizer.update(rollout["obs"])
             self._sync_normalizer()
@@ -395,18 +462,18 @@ class DDPG:
     @torch.no_grad()
     def _gradient_step(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """One DDPG step with a hand-written backward pass: the maths of :meth:`_gradient_step_autograd`."""
-        c, w, o = self.config, self._work, self.obs_dim
+        w, o = self._work, self.obs_dim
         assert w is not None
         n = len(idx)
         rows = self.buffer.sample_into(torch.from_numpy(idx), w.rows[:n]).to(self.device, non_blocking=True)
-        obs, act, rew, next_obs, term = self.buffer.split(rows)
+        obs, act, rew, next_obs, discount = self.buffer.split(rows)
 
         # TD target of the target networks.
         x_next = w.x_next[:n]  # [s' | actor_target(s')]
         x_next[:, :o] = self._norm(next_obs)
         x_next[:, o:] = torch.tanh(w.actor_target.forward(x_next[:, :o])) * self.act_limit
         q_next = w.critic_target.forward(x_next).squeeze(-1)
-        target = rew + c.gamma * (1.0 - term) * q_next
+        target = rew + discount * q_next
 
         # One critic pass over 2n rows with the same weights: [s | a] for the critic's TD loss, then
         # [s | actor(s)] for the actor's loss -Q.
@@ -441,13 +508,12 @@ class DDPG:
         self, idx: np.ndarray, soft_update: bool
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One DDPG step through autograd (any actor output; the reference for :meth:`_gradient_step`)."""
-        c = self.config
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
-        obs, act, rew, next_obs, term = self.buffer.split(rows)
+        obs, act, rew, next_obs, discount = self.buffer.split(rows)
         obs, next_obs = self._norm(obs), self._norm(next_obs)
         with torch.no_grad():
             q_next = self.critic_target(next_obs, self.actor_target(next_obs))
-            target = rew + c.gamma * (1.0 - term) * q_next
+            target = rew + discount * q_next
         critic_loss = nn.functional.mse_loss(self.critic(obs, act), target)
         # The actor ascends Q through detached critic weights, so one backward pass gives the critic's
         # gradient from its TD loss and the actor's from -Q alone (the critic's weight gradients for the

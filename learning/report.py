@@ -100,12 +100,47 @@ def write_report(
 
     tables = {s: success_table(lst) for s, lst in results.items()}
     running = {s: sum(not r.finished for r in lst) for s, lst in results.items()}
-    summary = {"run_dir": str(run), "task": cfg.get("task"), "algo": cfg.get("algo"), "strategies": tables}
+    strategies = {s: {**tables[s], **strategy_curves(lst, grid)} for s, lst in results.items()}
+    summary = {
+        "run_dir": str(run),
+        "task": cfg.get("task"),
+        "example": cfg.get("example"),
+        "algo": cfg.get("algo"),
+        "rollout_budget": cfg["train"]["rollouts"],
+        "strategies": strategies,
+    }
     rundir.atomic_write_json(out / SUMMARY_JSON, summary)
     paths["summary"] = out / SUMMARY_JSON
     rundir.atomic_write(out / REPORT_MD, _markdown(cfg, results, tables, running).encode())
     paths["report"] = out / REPORT_MD
     return paths
+
+
+def strategy_curves(results: list[AgentResult], grid: np.ndarray) -> dict[str, Any]:
+    """What a script needs to check a strategy's claims: each agent's rollouts to success (None if
+    never), the fraction consistently successful and the top quartile's median d_a at every rollout
+    count in ``grid`` (as ``[rollouts, value]`` pairs), and the agents' wall times in seconds."""
+    top = top_quartile(results)
+    with np.errstate(all="ignore"):
+        top_d_a = (
+            np.nanmedian(np.array([r.d_a_at(grid) for r in top]), axis=0)
+            if top
+            else np.full(len(grid), np.nan)
+        )
+    return {
+        "rollouts_to_success": [r.rollouts_to_success for r in results],
+        "best_d_a_per_agent": [
+            None if not np.isfinite(r.best_d_a) else round(r.best_d_a, 4) for r in results
+        ],
+        "success_curve": [
+            [int(x), float(f)] for x, f in zip(grid, success_fraction(results, grid), strict=True)
+        ],
+        "top_quartile_d_a": [
+            [int(x), None if not np.isfinite(v) else round(float(v), 4)]
+            for x, v in zip(grid, top_d_a, strict=True)
+        ],
+        "wall_s": [round(r.wall_s, 1) for r in results],
+    }
 
 
 def outcome_line(strategy: str, table: dict) -> str:

@@ -30,6 +30,7 @@ class AgentResult:
     rollouts_to_success: int | None = None
     transitions_to_success: int | None = None
     finished: bool = True
+    wall_s: float = 0.0
 
     @property
     def successful(self) -> bool:
@@ -67,6 +68,7 @@ class AgentResult:
             rollouts_to_success=d.get("rollouts_to_success"),
             transitions_to_success=d.get("transitions_to_success"),
             finished=finished,
+            wall_s=float(d.get("wall_s", 0.0)),
         )
 
 

@@ -100,6 +100,7 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
         {},
         {"normalize_obs": True, "actor_hidden": (16, 8, 4)},
         {"actor_optimizer": "adadelta", "buffer_epochs": 1.0},
+        {"critic_layernorm": True, "n_step": 3, "critic_hidden": (32, 16, 8)},
     ],
 )
 def test_hand_written_update_matches_autograd(kw):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,17 @@ def test_report_renders_figures_and_table_from_a_tiny_real_run(tmp_path):
         assert f"| {s} | 1 |" in md
     assert "median" in md and "![success fraction](success_fraction.png)" in md
     assert not list(run.glob(".*.tmp"))  # atomic writes leave no temporaries
+    summary = json.loads((run / "summary.json").read_text())
+    for s, entry in summary["strategies"].items():
+        agent = json.loads((run / "agents" / s / "000" / "done.json").read_text())
+        assert entry["rollouts_to_success"] == [agent["rollouts_to_success"]]
+        evals = [h["rollouts"] for h in agent["history"]]
+        assert [x for x, _ in entry["success_curve"]] == evals  # one point per evaluation
+        assert all(
+            f == (agent["rollouts_to_success"] is not None and x >= agent["rollouts_to_success"])
+            for x, f in entry["success_curve"]
+        )
+        assert [d for _, d in entry["top_quartile_d_a"]] == [round(h["d_a"], 4) for h in agent["history"]]
 
 
 def test_report_of_a_non_run_directory_is_a_one_line_error(tmp_path):

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         rng.uniform(-0.1, 0.1, (n, 3)),
         rng.random(n),
         rng.normal(size=(n, 10)),
-        np.zeros(n),
+        np.full(n, cfg.gamma),  # discount of the bootstrap value: no terminal rows
     )
     agent.update(50)
     t = time.perf_counter()
