@@ -124,6 +124,32 @@ def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
     assert (tmp_path / "r" / "report.md").exists()
 
 
+def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_path):
+    import json
+
+    out, results = tmp_path / "all", tmp_path / "docs"
+    args = ["bench", "repro", "--all", "--agents", "1", "--rollouts", "2", "--eval-every", "1", "--test-episodes", "1",
+            "--strategies", "fv", "--workers", "1", "--out", str(out), "--results", str(results)]  # fmt: skip
+    r = _fvrs(*args)
+    assert r.returncode == 0, r.stderr
+    names = {"push-paper", "push-easy", "push-hard", "pick-place-paper", "pick-place-second"}
+    assert {p.name for p in out.iterdir()} == names == {p.name for p in results.iterdir()}
+    for name in names:
+        published = {p.name for p in (results / name).iterdir()}
+        assert {"report.md", "summary.json", "config.json", "success_fraction.png", "plan.png"} <= published
+        assert not any(n.endswith((".pt", ".npy")) for n in published)  # never checkpoints or buffers
+        summary = json.loads((results / name / "summary.json").read_text())
+        assert len(summary["strategies"]["fv"]["rollouts_to_success"]) == 1
+    first = json.loads(r.stdout.strip().splitlines()[-1])
+    assert [(x["task"], x["example"]) for x in first["runs"]][:2] == [("push", "paper"), ("pick-place", "paper")]
+
+    again = _fvrs(*args, "--resume")  # every agent is done: nothing is retrained, the wall time adds up
+    assert again.returncode == 0, again.stderr
+    second = json.loads(again.stdout.strip().splitlines()[-1])
+    for a, b in zip(first["runs"], second["runs"], strict=True):
+        assert a["strategies"] == b["strategies"] and b["wall_s"] >= a["wall_s"]
+
+
 @pytest.mark.parametrize(
     "args,text",
     [

@@ -1,4 +1,12 @@
-"""``fvrs bench repro``: a scaled-down reproduction of the paper's comparison (FV-RS vs PB-RS vs none)."""
+"""``fvrs bench repro``: the paper's comparison (FV-RS vs PB-RS vs none) at a budget you choose.
+
+One example, or with ``--all`` every named example of both tasks (push ``paper``,
+``easy``, ``hard``; pick-and-place ``paper``, ``second``), each in its own run
+directory ``OUT/<task>-<example>``. ``--resume`` continues unfinished runs (agents
+that finished are kept; the wall time adds up over sessions), and ``--results DIR``
+copies each run's report, figures, ``config.json`` and ``summary.json`` (never
+checkpoints or replay buffers) to ``DIR/<task>-<example>/``.
+"""
 
 from __future__ import annotations
 
@@ -6,17 +14,37 @@ import argparse
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 NAME = "repro"
 HELP = (
     "plan, train A agents per strategy (fv, pb, none) and report rollouts-to-success and best d_a per "
-    "strategy, with wall time (the paper's experiment at a budget you choose)"
+    "strategy, with wall time (the paper's experiment at a budget you choose; --all: every example)"
+)
+
+# Every named example, in the order --all runs them.
+ALL_EXAMPLES: tuple[tuple[str, str], ...] = (
+    ("push", "paper"),
+    ("pick-place", "paper"),
+    ("push", "easy"),
+    ("push", "hard"),
+    ("pick-place", "second"),
+)
+WALL_FILE = "bench_wall.json"  # the run's wall time, summed over the sessions that ran it
+PUBLISHED = (
+    "report.md",
+    "success_fraction.png",
+    "top_quartile.png",
+    "plan.png",
+    "config.json",
+    "summary.json",
 )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", nargs="?", default="push", choices=["push", "pick-place"], help="the task")
     p.add_argument("--example", default="paper", help="named start/goal (default: paper)")
+    p.add_argument("--all", action="store_true", help="every named example of both tasks, one after another")
     p.add_argument("--agents", type=int, default=4, help="agents per strategy (paper: 40)")
     p.add_argument("--rollouts", type=int, default=300, help="rollout budget per agent (paper: 1000-1500)")
     p.add_argument("--eval-every", type=int, default=20, help="test every this many rollouts")
@@ -24,44 +52,89 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strategies", default="fv,pb,none", help="comma-separated strategies")
     p.add_argument("--workers", type=int, default=0, help="parallel agents (0: all cores)")
     p.add_argument("--seed", type=int, default=0, help="experiment seed")
-    p.add_argument("--out", default=None, help="run directory (default: runs/repro-<task>-<time>)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="run directory (default: runs/repro-<task>-<time>); with --all the parent of one directory "
+        "per example (default: runs/repro-all-<time>)",
+    )
+    p.add_argument("--resume", action="store_true", help="continue the runs in --out (needs --out)")
+    p.add_argument(
+        "--results",
+        default=None,
+        help="copy each run's report, PNGs, config.json and summary.json to RESULTS/<task>-<example>/",
+    )
 
 
 def run(args: argparse.Namespace) -> dict:
+    from sim.errors import ConfigError
+
+    if args.resume and not args.out:
+        raise ConfigError("--resume needs --out (the run directory, or with --all its parent)")
+    stamp = f"{datetime.now():%Y%m%d-%H%M%S}"
+    if not args.all:
+        out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task}-{stamp}"
+        return _one(args, args.task, args.example, out)
+    parent = Path(args.out) if args.out else Path("runs") / f"repro-all-{stamp}"
+    runs = [_one(args, task, example, parent / f"{task}-{example}") for task, example in ALL_EXAMPLES]
+    return {"all": True, "runs": runs, "wall_s": round(sum(r["wall_s"] for r in runs), 1)}
+
+
+def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[str, Any]:
+    from learning import rundir
     from learning.evaluation import EvalConfig
     from learning.experiment import ExperimentConfig, run_experiment
     from learning.report import outcome_line, write_report
     from learning.results import load_results, success_table
     from learning.training import TrainConfig
+    from planning.plan import Plan
+    from planning.plot import plot_top_view
 
-    out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task}-{datetime.now():%Y%m%d-%H%M%S}"
+    resume = args.resume and (out / rundir.CONFIG).exists()
     cfg = ExperimentConfig(
-        task=args.task,
-        example=args.example,
+        task=task,
+        example=example,
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         agents=args.agents,
         seed=args.seed,
         out=str(out),
+        resume=resume,
         workers=args.workers,
         train=TrainConfig(rollouts=args.rollouts),
         eval=EvalConfig(every=args.eval_every, episodes=args.test_episodes),
     )
+    before = (
+        float(rundir.read_json(out / WALL_FILE)["wall_s"]) if resume and (out / WALL_FILE).exists() else 0.0
+    )
     t0 = time.perf_counter()
     run_dir = run_experiment(cfg)
-    wall = time.perf_counter() - t0
+    wall = before + time.perf_counter() - t0
+    rundir.atomic_write_json(run_dir / WALL_FILE, {"wall_s": round(wall, 1)})
+    if not (run_dir / "plan.png").exists():
+        plot_top_view(Plan.load(run_dir / rundir.PLAN), run_dir / "plan.png")
     write_report(run_dir, None, include_running=False)
+    stored = rundir.read_json(run_dir / rundir.CONFIG)
     tables = {s: success_table(rs) for s, rs in load_results(run_dir).items()}
     print(
-        f"{args.task} {args.example}: {args.agents} agents per strategy, {args.rollouts} rollouts, {wall:.0f} s"
+        f"{task} {example}: {stored['agents']} agents per strategy, {stored['train']['rollouts']} rollouts, "
+        f"{wall:.0f} s"
     )
     for s, t in tables.items():
         print(outcome_line(s, t))
     print(f"report: {run_dir / 'report.md'}")
+    if args.results:
+        dest = Path(args.results) / f"{task}-{example}"
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in PUBLISHED:
+            if (run_dir / name).exists():
+                rundir.atomic_write(dest / name, (run_dir / name).read_bytes())
+        rundir.atomic_write_json(dest / WALL_FILE, {"wall_s": round(wall, 1)})
+        print(f"results: {dest}")
     return {
-        "task": args.task,
-        "example": args.example,
-        "agents": args.agents,
-        "rollouts": args.rollouts,
+        "task": task,
+        "example": example,
+        "agents": stored["agents"],
+        "rollouts": stored["train"]["rollouts"],
         "wall_s": round(wall, 1),
         "run_dir": str(run_dir),
         "strategies": tables,
