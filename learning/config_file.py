@@ -60,6 +60,8 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
     if origin in (tuple, list):
         item_tp = get_args(inner)[0]
+        if not isinstance(value, str | list | tuple):
+            raise ConfigError(f"{where}: expected a list (or comma-separated string), got {value!r}")
         items = split_list(value) if isinstance(value, str) else list(value)
         vals = [convert(item_tp, v, where) for v in items]
         return tuple(vals) if origin is tuple else vals

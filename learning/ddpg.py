@@ -24,6 +24,15 @@ import torch
 from torch import nn
 
 from learning.buffers import ReplayBuffer, RunningNormalizer
+from learning.validation import (
+    DISCOUNT,
+    FRACTION,
+    LAYER_SIZES,
+    NON_NEGATIVE,
+    POSITIVE,
+    at_least,
+    check_fields,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -124,6 +133,30 @@ class DDPGConfig:
     device: str = field(
         default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
     )
+
+    def validate(self, section: str = "ddpg") -> None:
+        """Raise a ConfigError naming the first field outside its range (one rule per numeric field)."""
+        check_fields(
+            self,
+            section,
+            {
+                "gamma": DISCOUNT,
+                "tau": DISCOUNT,
+                "actor_hidden": LAYER_SIZES,
+                "critic_hidden": LAYER_SIZES,
+                "actor_lr": POSITIVE,
+                "critic_lr": POSITIVE,
+                "epsilon": FRACTION,
+                "random_action_scale": FRACTION,
+                "action_noise_std": NON_NEGATIVE,
+                "buffer_size": at_least(1),
+                "batch_size": at_least(1),
+                "updates_per_transition": NON_NEGATIVE,
+                "buffer_epochs": NON_NEGATIVE,
+                "learning_starts": at_least(0),
+                "n_step": at_least(1),
+            },
+        )
 
     @classmethod
     def authors(cls, **overrides: Any) -> DDPGConfig:

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from learning.validation import POSITIVE, at_least, check_fields
+
 logger = logging.getLogger(__name__)
 
 
@@ -50,6 +52,19 @@ class EvalConfig:
         default=True,
         metadata={"help": "stop training an agent once it is consistently successful (paper: yes)"},
     )
+
+    def validate(self, section: str = "eval") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        check_fields(
+            self,
+            section,
+            {
+                "every": at_least(1),
+                "episodes": at_least(1),
+                "max_steps": at_least(1),
+                "success_distance": POSITIVE,
+            },
+        )
 
 
 @dataclass

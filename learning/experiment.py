@@ -14,9 +14,12 @@ noise streams), and adding agents or strategies never changes existing agents.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
+import re
+import shutil
 import time
 import traceback
 from collections.abc import Callable
@@ -32,6 +35,8 @@ from learning.ddpg import DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.ppo import PPOConfig
 from learning.training import TrainConfig
+from learning.validation import Rule, at_least, check_fields, field_label
+from shaping.rewards import SIGMA_MAX, SIGMA_MIN
 from sim.errors import ConfigError, FvrsError
 
 logger = logging.getLogger(__name__)
@@ -62,6 +67,18 @@ class ShapingConfig:
     index_convention: Literal["paper", "authors"] = field(
         default="paper", metadata={"help": "plan index weight (k+1)/L (paper) or k/L (authors' code)"}
     )
+
+    def validate(self, section: str = "shaping") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        check_fields(self, section, SHAPING_RULES)
+
+
+# Also applied to each strategy's own parameters (parse_strategy).
+SHAPING_RULES = {
+    "sigma": Rule(low=SIGMA_MIN, high=SIGMA_MAX),
+    "K": Rule(optional=True),
+    "gamma": Rule(low=0.0, high=1.0, low_open=True, optional=True),
+}
 
 
 @dataclass
@@ -104,6 +121,14 @@ class ExperimentConfig:
             "flag": "--resume",
         },
     )
+    restart_broken: bool = field(
+        default=False,
+        metadata={
+            "help": "with --resume: restart from scratch every agent whose checkpoint or replay buffer is "
+            "broken (the others continue)",
+            "flag": "--restart-broken",
+        },
+    )
     executor: Literal["local", "ray"] = field(
         default="local", metadata={"help": "local process pool or Ray", "flag": "--executor"}
     )
@@ -122,6 +147,47 @@ class ExperimentConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     ddpg: DDPGConfig = field(default_factory=DDPGConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first bad field (of this config or the ones it holds)."""
+        check_fields(
+            self,
+            "",
+            {
+                "agents": at_least(1),
+                "seed": at_least(0),
+                "workers": at_least(0),
+                "max_retries": at_least(0),
+            },
+        )
+        for name in ("plan", "task", "example", "out", "address", "device"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(
+                    f"{field_label(ExperimentConfig, '', name)}: expected a string, got {getattr(self, name)!r}"
+                )
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(f"device (--device): expected cpu, cuda or cuda:N, got {self.device!r}")
+        self.shaping.validate("shaping")
+        self.train.validate("train")
+        self.eval.validate("eval")
+        self.ddpg.validate("ddpg")
+        self.ppo.validate("ppo")
+        label = field_label(ExperimentConfig, "", "strategies")
+        if (
+            not isinstance(self.strategies, tuple | list)
+            or not self.strategies
+            or not all(isinstance(s, str) for s in self.strategies)
+        ):
+            raise ConfigError(
+                f"{label}: expected a list of strategies such as fv,pb,none, got {self.strategies!r}"
+            )
+        for s in self.strategies:
+            parse_strategy(s, self.shaping)
+        if len(set(self.strategies)) != len(self.strategies):
+            raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
 
 
 @dataclass(frozen=True)
@@ -177,7 +243,13 @@ def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy
         raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
     if values["index_convention"] not in ("paper", "authors"):
         raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
-    return Strategy(label=text, mode=name, **values)
+    strategy = Strategy(label=text, mode=name, **values)
+    for key, rule in SHAPING_RULES.items():
+        if not rule.accepts(getattr(strategy, key)):
+            raise ConfigError(
+                f"strategy {text!r}: {key}: expected {rule.describe()}, got {getattr(strategy, key)!r}"
+            )
+    return strategy
 
 
 def agent_seed(seed: int, index: int) -> np.random.SeedSequence:
@@ -205,14 +277,12 @@ def build_algorithm(
 
 def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.ndarray], np.ndarray]:
     """The deterministic policy of agent ``index`` of ``strategy`` from its last checkpoint in ``run_dir``."""
-    import torch
-
     import sim
-    from learning.config_file import from_dict
+    from learning import checkpoint
     from planning.plan import Plan
 
     run = Path(run_dir)
-    cfg = from_dict(ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
+    cfg = read_run_config(run)
     ckpt = rundir.agent_dir(run, strategy, index) / rundir.CHECKPOINT
     if not ckpt.is_file():
         raise ConfigError(f"{ckpt}: no checkpoint of agent {strategy}/{index} in this run")
@@ -220,7 +290,7 @@ def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.
     # CPU here whatever device trained it: a video needs no GPU.
     algo = build_algorithm(dataclasses.replace(cfg, device="cpu"), env, rng=np.random.default_rng(0))
     env.close()
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    state = checkpoint.load(ckpt, "cpu", agent=f"agent {strategy} #{index}")
     algo.load_state_dict(state["algo"])
     return algo.act
 
@@ -235,13 +305,12 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     import torch
 
     import sim
-    from learning.config_file import from_dict
     from learning.training import train_agent
     from planning.plan import Plan
     from shaping import PlanShapingWrapper
 
     run = Path(run_dir)
-    cfg = from_dict(ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
+    cfg = read_run_config(run)
     adir = rundir.agent_dir(run, strategy, index)
     done = adir / rundir.DONE
     if done.exists():
@@ -286,8 +355,22 @@ def _task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
         return train_one_agent(run_dir, strategy, index)
     except Exception:
         adir = rundir.agent_dir(run_dir, strategy, index)
-        rundir.atomic_write(adir / "error.txt", traceback.format_exc().encode())
+        try:
+            rundir.atomic_write(adir / ERROR_FILE, traceback.format_exc().encode())
+        except OSError as e:  # e.g. the disk that made the agent fail: report the agent's error, not this
+            logger.error("%s: could not record the error in %s (%s)", adir, ERROR_FILE, e)
         raise
+
+
+ERROR_FILE = "error.txt"
+
+
+def read_run_config(run_dir: str | Path) -> ExperimentConfig:
+    """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file)."""
+    from learning.config_file import from_dict, read_config_file
+
+    path = Path(run_dir) / rundir.CONFIG
+    return from_dict(ExperimentConfig, read_config_file(path), where=str(path))
 
 
 # -- progress ---------------------------------------------------------------------------------------
@@ -333,9 +416,13 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
 
 
 # -- the experiment ---------------------------------------------------------------------------------
-def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
-    """Create (or, with ``resume``, reopen) the run directory; return it and the config to run."""
-    from learning.config_file import from_dict, to_dict
+def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[Path, ExperimentConfig]:
+    """Create (or, with ``resume``, reopen) the run directory; return it and the config to run.
+
+    The run directory's lock (:func:`learning.rundir.locked`) is entered on ``held``: the
+    caller holds it until ``held`` closes.
+    """
+    from learning.config_file import to_dict
 
     if config.resume:
         if not config.out:
@@ -343,9 +430,9 @@ def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
         run = Path(config.out)
         if not (run / rundir.CONFIG).is_file():
             raise ConfigError(f"{run}: not a run directory to resume (no {rundir.CONFIG})")
-        stored = from_dict(
-            ExperimentConfig, rundir.read_json(run / rundir.CONFIG), where=str(run / rundir.CONFIG)
-        )
+        stored = read_run_config(run)
+        with rundir.writing(run):
+            held.enter_context(rundir.locked(run))
         # Where and how to run may change on resume; what to run may not.
         stored = dataclasses.replace(
             stored,
@@ -354,21 +441,11 @@ def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
             workers=config.workers,
             max_retries=config.max_retries,
             resume=True,
+            restart_broken=config.restart_broken,
         )
         return run, stored
 
-    for s in config.strategies:
-        parse_strategy(s, config.shaping)
-    if len(set(config.strategies)) != len(config.strategies):
-        raise ConfigError(f"strategies must be distinct, got {', '.join(config.strategies)}")
-    if config.agents < 1:
-        raise ConfigError(f"--agents must be at least 1, got {config.agents}")
-    if config.train.rollouts < 1:
-        raise ConfigError(f"--rollouts must be at least 1, got {config.train.rollouts}")
-    if config.eval.every < 1 or config.eval.episodes < 1:
-        raise ConfigError("evaluation every and episodes must be at least 1")
-    if not 1 <= config.train.min_rollout_steps <= config.train.max_rollout_steps:
-        raise ConfigError("need 1 <= min_rollout_steps <= max_rollout_steps")
+    config.validate()  # again: fields may have been assigned since the config was built
     if config.device.startswith("cuda"):
         import torch
 
@@ -378,12 +455,16 @@ def prepare_run(config: ExperimentConfig) -> tuple[Path, ExperimentConfig]:
     run = Path(config.out) if config.out else Path("runs") / f"{plan.task}-{datetime.now():%Y%m%d-%H%M%S}"
     if (run / rundir.CONFIG).exists():
         raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
-    run.mkdir(parents=True, exist_ok=True)
-    plan.save(run / rundir.PLAN)
-    resolved = dataclasses.replace(
-        config, plan=str((run / rundir.PLAN).resolve()), task=plan.task, out=str(run)
-    )
-    rundir.atomic_write_json(run / rundir.CONFIG, to_dict(resolved))
+    with rundir.writing(run):
+        run.mkdir(parents=True, exist_ok=True)
+        held.enter_context(rundir.locked(run))
+        if (run / rundir.CONFIG).exists():  # written while we waited for the directory
+            raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
+        plan.save(run / rundir.PLAN)
+        resolved = dataclasses.replace(
+            config, plan=str((run / rundir.PLAN).resolve()), task=plan.task, out=str(run)
+        )
+        rundir.atomic_write_json(run / rundir.CONFIG, to_dict(resolved))
     return run, resolved
 
 
@@ -417,15 +498,62 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
 
     ``progress`` is called about every ``poll_s`` seconds with
     :func:`read_progress`'s snapshot. Raises :class:`FvrsError` subclasses for bad
-    configs and when agents fail (after the others have finished).
+    configs, broken checkpoints (before anything is trained) and when agents fail (after
+    the others have finished). The run directory is locked for the whole call: a second
+    process running the same directory gets :class:`~learning.rundir.RunLockedError`.
     """
-    run, cfg = prepare_run(config)
-    pending = [
-        (s, i)
-        for s in cfg.strategies
-        for i in range(cfg.agents)
-        if not (rundir.agent_dir(run, s, i) / rundir.DONE).exists()
-    ]
+    with contextlib.ExitStack() as held:
+        run, cfg = prepare_run(config, held)
+        pending = [
+            (s, i)
+            for s in cfg.strategies
+            for i in range(cfg.agents)
+            if not (rundir.agent_dir(run, s, i) / rundir.DONE).exists()
+        ]
+        if cfg.resume:
+            check_checkpoints(run, cfg, pending)
+        _train(run, cfg, pending, progress, poll_s)
+    return run
+
+
+def check_checkpoints(run: Path, cfg: ExperimentConfig, agents: list[tuple[str, int]]) -> None:
+    """Check the checkpoint and replay buffer of each of ``agents`` before any is resumed.
+
+    A broken agent (a refused or unreadable checkpoint, a buffer that does not match it)
+    is a :class:`~learning.checkpoint.CheckpointError` naming it; with
+    ``cfg.restart_broken`` its directory is removed instead, so that it starts from
+    scratch (the same seeds, so the same agent as in a fresh run) and the others continue.
+    """
+    from learning import checkpoint
+
+    slack = cfg.train.checkpoint_every * cfg.train.max_rollout_steps
+    broken: list[str] = []
+    for s, i in agents:
+        adir = rundir.agent_dir(run, s, i)
+        try:
+            checkpoint.check_agent(adir, slack, agent=f"agent {s} #{i}")
+        except checkpoint.CheckpointError as e:
+            if not cfg.restart_broken:
+                broken.append(str(e))
+                continue
+            logger.warning("%s; restarting it from scratch (--restart-broken)", e)
+            shutil.rmtree(adir)
+    if broken:
+        more = f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""
+        raise checkpoint.CheckpointError(
+            f"{broken[0]}{more}; rerun with --resume --restart-broken --out {run} to restart the broken "
+            "agent(s) from scratch, the others continue"
+        )
+
+
+def _train(
+    run: Path,
+    cfg: ExperimentConfig,
+    pending: list[tuple[str, int]],
+    progress: ProgressFn | None,
+    poll_s: float,
+) -> None:
+    """Train the ``pending`` agents on the configured executor; raise AgentFailedError if any failed."""
     workers = cfg.workers or os.cpu_count() or 1
     logger.info("%s: %d agents to train on %d workers (%s)", run, len(pending), workers, cfg.executor)
 
@@ -449,11 +577,11 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
     logger.info("%s: finished in %.1f s", run, time.perf_counter() - t0)
     if failures:
         (s, i), msg = next(iter(failures.items()))
+        error_file = rundir.agent_dir(run, s, i) / ERROR_FILE
+        see = f" (see {error_file})" if error_file.is_file() else ""
         raise AgentFailedError(
-            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg} (see {rundir.agent_dir(run, s, i)}/error.txt); "
-            f"rerun with --resume --out {run}"
+            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg}{see}; rerun with --resume --out {run}"
         )
-    return run
 
 
 class AgentFailedError(FvrsError, RuntimeError):

@@ -22,6 +22,15 @@ import torch
 from torch import nn
 
 from learning.ddpg import MLP
+from learning.validation import (
+    DISCOUNT,
+    FRACTION,
+    LAYER_SIZES,
+    NON_NEGATIVE,
+    POSITIVE,
+    at_least,
+    check_fields,
+)
 
 
 @dataclass
@@ -57,6 +66,27 @@ class PPOConfig:
     device: str = field(
         default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
     )
+
+    def validate(self, section: str = "ppo") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        check_fields(
+            self,
+            section,
+            {
+                "gamma": DISCOUNT,
+                "gae_lambda": FRACTION,
+                "clip": DISCOUNT,
+                "action_std": POSITIVE,
+                "hidden": LAYER_SIZES,
+                "actor_lr": POSITIVE,
+                "critic_lr": POSITIVE,
+                "steps_per_update": at_least(1),
+                "epochs": at_least(1),
+                "minibatch_size": at_least(1),
+                "value_coef": NON_NEGATIVE,
+                "max_grad_norm": POSITIVE,
+            },
+        )
 
 
 class PPO:

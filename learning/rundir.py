@@ -3,10 +3,12 @@
 Layout of ``RUN_DIR``::
 
     config.json                 everything needed to rerun (the resolved ExperimentConfig)
+    run.lock                    locked (flock) by the process running the experiment; holds its pid
     plan.npz                    a copy of the plan the agents were shaped with
     agents/<strategy>/<i>/
         metrics.jsonl           one JSON object per line: evaluations and training rollouts
-        checkpoint.pt           networks, optimisers, RNG states, loop state (atomic: temp + rename)
+        checkpoint.pt           networks, optimisers, RNG states, loop state, the replay buffer's
+                                size and checksums (tensors and plain values: learning.checkpoint)
         replay.npy              the replay buffer, memory-mapped (DDPG)
         status.json             latest rollouts / d_a, for the live progress display
         tb/                     TensorBoard event files
@@ -19,13 +21,19 @@ flushed to disk and renamed over the old one, so a reader (or a resumed run afte
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from sim.atomic_file import atomic_open
+from sim.errors import ConfigError, FvrsError
 
 CONFIG = "config.json"
+LOCK = "run.lock"
 PLAN = "plan.npz"
 AGENTS = "agents"
 METRICS = "metrics.jsonl"
@@ -67,13 +75,56 @@ def atomic_torch_save(path: str | Path, obj: Any) -> Path:
     return Path(path)
 
 
+class RunLockedError(FvrsError):
+    """Another process is running the experiment in this run directory."""
+
+
+@contextlib.contextmanager
+def locked(run_dir: str | Path) -> Iterator[Path]:
+    """Hold an exclusive OS lock on ``run_dir``'s ``run.lock`` for the block (released when the process dies).
+
+    Raises :class:`RunLockedError` naming the holder's pid if another process holds it.
+    The lock is the process's own: pool workers it starts need none.
+    """
+    path = Path(run_dir) / LOCK
+    f = open(path, "a+", encoding="utf-8")  # noqa: SIM115 - closed below, which releases the lock
+    try:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            raise RunLockedError(
+                f"{run_dir}: in use by another fvrs process (pid {holder}); wait for it to finish or stop it"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield path
+    finally:
+        f.close()
+
+
+@contextlib.contextmanager
+def writing(run_dir: str | Path) -> Iterator[None]:
+    """Turn an OSError while setting up ``run_dir`` (read-only, not a directory, disk full) into a ConfigError."""
+    try:
+        yield
+    except OSError as e:
+        what = e.strerror or type(e).__name__
+        raise ConfigError(
+            f"{run_dir}: cannot write the run directory ({what}: {e.filename or run_dir})"
+        ) from None
+
+
 def read_json(path: str | Path) -> Any:
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
     """The complete lines of a JSON-lines file (a torn last line is ignored)."""
-    out = []
+    out: list[dict[str, Any]] = []
     p = Path(path)
     if not p.exists():
         return out

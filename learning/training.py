@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-import torch
 
+from learning import checkpoint as checkpoint_file
 from learning import rundir
 from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate
+from learning.validation import at_least, check_fields
 
 logger = logging.getLogger(__name__)
 
@@ -47,6 +48,20 @@ class TrainConfig:
         },
     )
     tensorboard: bool = field(default=True, metadata={"help": "write TensorBoard event files"})
+
+    def validate(self, section: str = "train") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        shortest = self.min_rollout_steps if type(self.min_rollout_steps) is int else 1
+        check_fields(
+            self,
+            section,
+            {
+                "rollouts": at_least(1),
+                "min_rollout_steps": at_least(1),
+                "max_rollout_steps": at_least(max(shortest, 1)),
+                "checkpoint_every": at_least(1),
+            },
+        )
 
 
 class Algorithm(Protocol):
@@ -129,6 +144,8 @@ def train_agent(
     """
     train = train or TrainConfig()
     evaluation = evaluation or EvalConfig()
+    train.validate()
+    evaluation.validate()
     seeds = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(seeds[0])
     train_env.reset(seed=int(seeds[1].generate_state(1)[0]))
@@ -146,7 +163,10 @@ def train_agent(
         ckpt_path = adir / rundir.CHECKPOINT
         metrics_path = adir / rundir.METRICS
         if ckpt_path.exists():
-            ck = torch.load(ckpt_path, map_location=getattr(algo, "device", "cpu"), weights_only=False)
+            # Rows the rollouts after the last checkpoint may have written before a kill.
+            slack = train.checkpoint_every * train.max_rollout_steps
+            ck = checkpoint_file.check_agent(adir, slack, map_location=getattr(algo, "device", "cpu"))
+            assert ck is not None
             algo.load_state_dict(ck["algo"])
             loop = ck["loop"]
             rng.bit_generator.state = loop["rng"]
@@ -205,7 +225,9 @@ def train_agent(
             "wall_s": wall_before + time.perf_counter() - t0,
             "metrics_bytes": metrics.tell(),
         }
-        rundir.atomic_torch_save(adir / rundir.CHECKPOINT, {"algo": algo.state_dict(), "loop": loop})
+        algo_state = algo.state_dict()  # flushes a file-backed buffer, whose rows replay_record vouches for
+        replay = checkpoint_file.replay_record(getattr(algo, "buffer", None))
+        checkpoint_file.save(adir / rundir.CHECKPOINT, {"algo": algo_state, "loop": loop, "replay": replay})
         best = min((h.d_a for h in history), default=None)
         last = history[-1].d_a if history else None
         rundir.atomic_write_json(

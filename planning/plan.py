@@ -223,8 +223,9 @@ class Plan:
         missing = [k for k in _REQUIRED if k not in meta]
         if missing:
             raise PlanError(f"{where}: metadata lacks the field(s) {', '.join(missing)}")
+        _check_metadata_types(meta, where)
         version = meta["schema_version"]
-        if not isinstance(version, int) or version < 1:
+        if version < 1:
             raise PlanError(f"{where}: schema_version must be a positive integer, got {version!r}")
         if version > SCHEMA_VERSION:
             raise PlanError(
@@ -272,3 +273,43 @@ class Plan:
             a, b = np.asarray(getattr(mine, name)), np.asarray(getattr(theirs, name))
             if a.shape != b.shape or not np.allclose(a, b, atol=1e-6):
                 raise PlanError(f"{where}: plan's {name} {tuple(a)} does not match the env's {tuple(b)}")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _is_str_list(v: Any) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
+# The JSON type of each metadata field (optional ones may also be null or absent).
+_METADATA_TYPES: dict[str, tuple[str, Any]] = {
+    "schema_version": ("a positive integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    "task": ("a string", lambda v: isinstance(v, str)),
+    "layout": ("a list of coordinate names", _is_str_list),
+    "compared": ("a list of coordinate names", _is_str_list),
+    "scene": ("an object (the scene description)", lambda v: isinstance(v, dict)),
+    "control_step_s": ("a number", _is_number),
+    "planner": ("an object", lambda v: isinstance(v, dict)),
+    "seed": ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    "timings_s": (
+        "an object of numbers",
+        lambda v: isinstance(v, dict) and all(_is_number(x) for x in v.values()),
+    ),
+    "versions": (
+        "an object of strings",
+        lambda v: isinstance(v, dict) and all(isinstance(x, str) for x in v.values()),
+    ),
+    "source": ("a string", lambda v: isinstance(v, str)),
+}
+
+
+def _check_metadata_types(meta: dict[str, Any], where: str) -> None:
+    """Raise a PlanError naming the first metadata field of the wrong JSON type."""
+    for name, (expected, ok) in _METADATA_TYPES.items():
+        value = meta.get(name)
+        if value is None and name not in _REQUIRED:
+            continue
+        if not ok(value):
+            raise PlanError(f"{where}: metadata field {name}: expected {expected}, got {value!r}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 from typing import Any, Literal
 
 import numpy as np
@@ -43,6 +44,21 @@ INDEX_CONVENTIONS: tuple[str, ...] = ("paper", "authors")
 DEFAULT_K: dict[str, float] = {"push": 50.0, "pick-place": 30.0}
 DEFAULT_SIGMA = 0.2
 DEFAULT_GAMMA = 0.9
+
+
+# Widths of the Gaussian potential whose 1/(2 sigma^2) is a finite, non-zero float (with room to spare).
+SIGMA_MIN = 1e-150
+SIGMA_MAX = 1e150
+
+
+def _number(name: str, value: Any) -> float:
+    """``value`` as a finite float, or a ConfigError naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{name}: expected a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+    return x
 
 
 def _is_torch(x: Any) -> bool:
@@ -97,12 +113,17 @@ class RewardShaper:
             raise ConfigError(
                 f"unknown index convention {index_convention!r}: expected one of {', '.join(INDEX_CONVENTIONS)}"
             )
-        if not (math.isfinite(sigma) and sigma > 0):
-            raise ConfigError(f"sigma must be a positive number, got {sigma}")
-        if not (math.isfinite(gamma) and 0.0 <= gamma <= 1.0):
-            raise ConfigError(f"gamma must lie in [0, 1], got {gamma}")
-        if K is not None and not math.isfinite(K):
-            raise ConfigError(f"K must be a finite number, got {K}")
+        sigma = _number("sigma", sigma)
+        if not SIGMA_MIN <= sigma <= SIGMA_MAX:
+            raise ConfigError(
+                f"sigma: expected a width in [{SIGMA_MIN:g}, {SIGMA_MAX:g}] (so that 1/(2 sigma^2) is a "
+                f"finite, non-zero number), got {sigma!r}"
+            )
+        gamma = _number("gamma", gamma)
+        if not 0.0 <= gamma <= 1.0:
+            raise ConfigError(f"gamma: expected a number in [0, 1], got {gamma!r}")
+        if K is not None:
+            K = _number("K", K)
         self.plan = plan
         self.mode: Mode = mode
         self.potential_kind: PotentialKind = potential

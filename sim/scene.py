@@ -8,6 +8,7 @@ Both the SAPIEN scenes (``sim.builder``) and the planner's kinematic model
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -24,6 +25,12 @@ class Table:
     thickness: float = 0.1
     friction: float = 1.0
 
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        for name in ("size_x", "size_y", "thickness"):
+            _require(f"table.{name}", getattr(self, name), POSITIVE_M)
+        _require("table.friction", self.friction, NON_NEGATIVE)
+
 
 @dataclass(frozen=True)
 class BoxObject:
@@ -35,6 +42,15 @@ class BoxObject:
     mass_kg: float = 1.0
     friction: float = 0.1
     kind: str = "box"
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        for name in ("size_x", "size_y", "size_z"):
+            _require(f"object.{name}", getattr(self, name), POSITIVE_M)
+        _require("object.mass_kg", self.mass_kg, POSITIVE)
+        _require("object.friction", self.friction, NON_NEGATIVE)
+        if self.kind != "box":
+            raise ConfigError(f"object.kind: expected 'box', got {self.kind!r}")
 
     @property
     def rest_z(self) -> float:
@@ -57,6 +73,15 @@ class DiskObject:
     friction: float = 0.1
     kind: str = "disk"
 
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        for name in ("radius", "height"):
+            _require(f"object.{name}", getattr(self, name), POSITIVE_M)
+        _require("object.mass_kg", self.mass_kg, POSITIVE)
+        _require("object.friction", self.friction, NON_NEGATIVE)
+        if self.kind != "disk":
+            raise ConfigError(f"object.kind: expected 'disk', got {self.kind!r}")
+
     @property
     def rest_z(self) -> float:
         """Height of the centre when resting on the table."""
@@ -75,6 +100,11 @@ class EndEffector:
     radius: float = 0.06
     friction: float = 0.1
 
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        _require("ee.radius", self.radius, POSITIVE_M)
+        _require("ee.friction", self.friction, NON_NEGATIVE)
+
 
 @dataclass(frozen=True)
 class Control:
@@ -89,6 +119,13 @@ class Control:
     step_s: float = 0.5
     substeps: int = 10
     max_step: float = 0.1  # metres per axis per control step
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        _require("control.step_s", self.step_s, ("a positive number of seconds", lambda v: v > 0))
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ConfigError(f"control.substeps: expected an integer >= 1, got {self.substeps!r}")
+        _require("control.max_step", self.max_step, POSITIVE_M)
 
     @property
     def dt_s(self) -> float:
@@ -108,6 +145,20 @@ class Workspace:
     x: tuple[float, float] = (-1.5, 1.5)
     y: tuple[float, float] = (-1.5, 1.5)
     z: tuple[float, float] = (0.065, 1.0)
+
+    def validate(self) -> None:
+        """Raise a ConfigError unless every axis is a (low, high) pair of finite numbers with low < high."""
+        for axis in ("x", "y", "z"):
+            b = getattr(self, axis)
+            if not (
+                isinstance(b, tuple | list)
+                and len(b) == 2
+                and all(_is_finite_number(v) for v in b)
+                and b[0] < b[1]
+            ):
+                raise ConfigError(
+                    f"workspace.{axis}: expected (low, high) finite bounds in metres with low < high, got {b!r}"
+                )
 
     @property
     def low(self) -> tuple[float, float, float]:
@@ -129,6 +180,11 @@ class Grasp:
     radius_xy: float = 0.08
     max_dz: float = 0.116
 
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        _require("grasp.radius_xy", self.radius_xy, POSITIVE_M)
+        _require("grasp.max_dz", self.max_dz, POSITIVE_M)
+
 
 @dataclass(frozen=True)
 class Example:
@@ -139,6 +195,15 @@ class Example:
     object_start: tuple[float, ...]  # (x, y)
     goal: tuple[float, ...]  # (x, y)
     figure: str = ""
+
+    def validate(self) -> None:
+        """Raise a ConfigError unless the start and goal are vectors of finite numbers of the right length."""
+        if not isinstance(self.name, str):
+            raise ConfigError(f"example.name: expected a string, got {self.name!r}")
+        for name, n in (("ee_start", 3), ("object_start", 2), ("goal", 2)):
+            v = getattr(self, name)
+            if not (isinstance(v, tuple | list) and len(v) == n and all(_is_finite_number(x) for x in v)):
+                raise ConfigError(f"example.{name}: expected {n} finite numbers (metres), got {v!r}")
 
 
 PUSH_EXAMPLES: dict[str, Example] = {
@@ -191,6 +256,46 @@ class Scene:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary; :meth:`from_dict` inverts it."""
         return asdict(self)
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first unusable value: a field out of its range, or a start or
+        goal that is off the table, outside the workspace or overlapping the object."""
+        check_task(self.task)
+        parts: list[Any] = [self.example, self.table, self.object, self.ee, self.control, self.workspace]
+        for part in [*parts, self.grasp] if self.grasp is not None else parts:
+            part.validate()
+        expected_object = BoxObject if self.task == "push" else DiskObject
+        if not isinstance(self.object, expected_object):
+            raise ConfigError(
+                f"object: the {self.task} task needs a {expected_object.__name__}, got {type(self.object).__name__}"
+            )
+        if self.task == "pick-place" and self.grasp is None:
+            raise ConfigError("grasp: the pick-place task needs a grasp region, got none")
+        _require("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
+        _require("goal_tolerance", self.goal_tolerance, POSITIVE_M)
+        ws = self.workspace
+        widest_step = min(ws.x[1] - ws.x[0], ws.y[1] - ws.y[0], ws.z[1] - ws.z[0])
+        if self.control.max_step > widest_step:
+            raise ConfigError(
+                f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
+                f"control step, got {self.control.max_step!r}"
+            )
+        ex, t = self.example, self.table
+        for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
+            if not lo <= v <= hi:
+                raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+        r = self.object.footprint_radius
+        for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
+            if abs(x) + r > t.size_x / 2 or abs(y) + r > t.size_y / 2:
+                raise ConfigError(
+                    f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
+                    f"{r:.3f} inside the {t.size_x} x {t.size_y} table"
+                )
+        d = sphere_object_distance(self, ex.ee_start, ex.object_start)
+        if d <= 0.0:
+            raise ConfigError(
+                f"end-effector start {ex.ee_start} overlaps the object at {ex.object_start} (signed distance {d:.3f})"
+            )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Scene:
@@ -308,26 +413,21 @@ def sphere_object_distance(scene: Scene, ee: tuple[float, ...], obj_xy: tuple[fl
 
 def validate(scene: Scene) -> None:
     """Raise a ConfigError naming the problem if the scene's start/goal or parameters are unusable."""
-    check_task(scene.task)
-    ex, ws, t = scene.example, scene.workspace, scene.table
-    if not 0.0 <= scene.noise_p <= 1.0:
-        raise ConfigError(f"noise probability must lie in [0, 1], got {scene.noise_p}")
-    if scene.control.substeps < 1:
-        raise ConfigError(f"substeps must be at least 1, got {scene.control.substeps}")
-    if not scene.control.step_s > 0:
-        raise ConfigError(f"control step must be positive, got {scene.control.step_s} s")
-    for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
-        if not lo <= v <= hi:
-            raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
-    r = scene.object.footprint_radius
-    for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
-        if abs(x) + r > t.size_x / 2 or abs(y) + r > t.size_y / 2:
-            raise ConfigError(
-                f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
-                f"{r:.3f} inside the {t.size_x} x {t.size_y} table"
-            )
-    d = sphere_object_distance(scene, ex.ee_start, ex.object_start)
-    if d <= 0.0:
-        raise ConfigError(
-            f"end-effector start {ex.ee_start} overlaps the object at {ex.object_start} (signed distance {d:.3f})"
-        )
+    scene.validate()
+
+
+# (what a number must be, the test) pairs for _require
+POSITIVE = ("a positive finite number", lambda v: v > 0)
+POSITIVE_M = ("a positive finite number of metres", lambda v: v > 0)
+NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
+
+
+def _is_finite_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _require(name: str, value: Any, rule: tuple[str, Callable[[float], bool]]) -> None:
+    """Raise a ConfigError naming field ``name`` unless ``value`` is a finite number that passes ``rule``."""
+    expected, ok = rule
+    if not (_is_finite_number(value) and ok(value)):
+        raise ConfigError(f"{name}: expected {expected}, got {value!r}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -191,3 +192,64 @@ def test_a_plan_file_without_phases_still_loads(tmp_path, plans):
     del meta["phases"]
     _write(tmp_path / "old.npz", plans["push"].states, meta)
     assert Plan.load(tmp_path / "old.npz").phases == []
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("versions", 5),
+        ("layout", 5),
+        ("compared", 3),
+        ("planner", 5),
+        ("task", 5),
+        ("task", ["push"]),
+        ("schema_version", True),
+        ("scene", 7),
+        ("control_step_s", "0.5"),
+        ("seed", "zero"),
+        ("timings_s", [1.0]),
+        ("source", 3),
+    ],
+)
+def test_metadata_of_the_wrong_json_type_is_named(tmp_path, plans, field, value):
+    _write(tmp_path / "t.npz", plans["push"].states, plans["push"].metadata() | {field: value})
+    with pytest.raises(
+        PlanError, match=rf"metadata field {field}: expected .*, got {re.escape(repr(value))}"
+    ):
+        Plan.load(tmp_path / "t.npz")
+
+
+@pytest.mark.parametrize(
+    ("part", "key", "value", "match"),
+    [
+        ("control", "max_step", 1e6, r"control.max_step: expected at most .*, got 1000000.0"),
+        ("control", "max_step", float("nan"), r"control.max_step: expected a positive finite number of metres, got nan"),
+        ("control", "substeps", 0, r"control.substeps: expected an integer >= 1, got 0"),
+        ("table", "size_x", -3.0, r"table.size_x: expected a positive finite number of metres, got -3.0"),
+        ("table", "thickness", -0.1, r"table.thickness: expected a positive"),
+        ("table", "friction", "high", r"table.friction: expected a finite number >= 0, got 'high'"),
+        ("object", "mass_kg", 0.0, r"object.mass_kg: expected a positive finite number, got 0.0"),
+        ("ee", "radius", float("inf"), r"ee.radius: expected a positive finite number of metres, got inf"),
+        ("workspace", "z", [1.0, 0.065], r"workspace.z: expected \(low, high\) finite bounds"),
+        ("example", "goal", [1.0], r"example.goal: expected 2 finite numbers"),
+        (None, "goal_tolerance", float("inf"), r"goal_tolerance: expected a positive finite number of metres, got inf"),
+        (None, "noise_p", 1.5, r"noise_p: expected a probability in \[0, 1\], got 1.5"),
+    ],
+)  # fmt: skip
+def test_scene_values_out_of_range_are_refused_on_load(tmp_path, plans, part, key, value, match):
+    meta = plans["push"].metadata()
+    (meta["scene"][part] if part else meta["scene"])[key] = value
+    _write(tmp_path / "s.npz", plans["push"].states, meta)
+    with pytest.raises(PlanError, match=match):
+        Plan.load(tmp_path / "s.npz")
+
+
+def test_plan_check_of_a_plan_with_a_huge_step_limit_is_one_line(tmp_path, plans, capsys):
+    from pipelines.cli import main
+
+    meta = plans["push"].metadata()
+    meta["scene"]["control"]["max_step"] = 1e6
+    _write(tmp_path / "huge.npz", plans["push"].states, meta)
+    assert main(["plan-check", str(tmp_path / "huge.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "huge.npz" in err and "control.max_step" in err, err

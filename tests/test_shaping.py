@@ -202,3 +202,20 @@ def test_bad_options_and_shapes_raise_clear_errors():
         sh.potential(np.zeros((4, 11)))
     with pytest.raises(ValueError, match="needs the state s"):
         sh.reward(None, None, plan.states)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"sigma": 1e-200}, r"sigma: expected a width in \[1e-150, 1e\+150\].*got 1e-200"),
+        ({"sigma": 1e300}, r"sigma: expected a width .*got 1e\+300"),
+        ({"sigma": "0.2"}, r"sigma: expected a number, got '0.2'"),
+        ({"sigma": math.nan}, r"sigma: expected a finite number, got nan"),
+        ({"gamma": "0.9"}, r"gamma: expected a number, got '0.9'"),
+        ({"K": "50"}, r"K: expected a number, got '50'"),
+        ({"K": math.inf}, r"K: expected a finite number, got inf"),
+    ],
+)
+def test_unusable_shaping_parameters_are_config_errors_not_arithmetic_errors(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        RewardShaper(_plan("push", "paper"), mode="pb", **kwargs)

@@ -65,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
             scene = scene_from_args(args, task=task)
             t0 = time.perf_counter()
             plan = plan_scene(scene, seed=cfg.seed)
-            path = plan.save(out / rundir.PLAN)
+            with rundir.writing(out):
+                path = plan.save(out / rundir.PLAN)
             print(
                 f"planned {task} example {scene.example.name}: L = {len(plan)} states in "
                 f"{time.perf_counter() - t0:.2f} s, final object distance {plan.final_distance:.4f}"

@@ -1,0 +1,131 @@
+"""Range checks of config fields, so that a bad value is one clear error when the config is built.
+
+Each config dataclass has a ``validate()`` that lists its fields' :class:`Rule` s and
+calls :func:`check_fields`; the first field a rule refuses raises a
+:class:`~sim.errors.ConfigError` naming the dotted field (as in a config file), its
+command-line option, what was expected and what was found, e.g.
+``ddpg.gamma (--ddpg.gamma): expected a number in (0, 1], got 1.5``. ``Literal``
+fields are checked against their choices without a rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal, get_args, get_origin
+
+from sim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What a field must hold: a number (or an integer) in [low, high], ends optionally open.
+
+    ``optional`` lets ``None`` pass; ``each`` applies the rule to every item of a
+    tuple or list (e.g. hidden layer sizes).
+    """
+
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False
+    optional: bool = False
+    each: bool = False
+
+    def accepts(self, value: Any) -> bool:
+        if value is None:
+            return self.optional
+        if self.each:
+            if not isinstance(value, tuple | list):
+                return False
+            return all(dataclasses.replace(self, each=False, optional=False).accepts(v) for v in value)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if self.integer and not isinstance(value, int):
+            return False
+        if not math.isfinite(value):
+            return False
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    def describe(self) -> str:
+        kind = "an integer" if self.integer else "a number"
+        if self.low > -math.inf and self.high < math.inf:
+            span = f"in {'(' if self.low_open else '['}{_num(self.low)}, {_num(self.high)}{')' if self.high_open else ']'}"
+        elif self.low > -math.inf:
+            span = f"{'>' if self.low_open else '>='} {_num(self.low)}"
+        elif self.high < math.inf:
+            span = f"{'<' if self.high_open else '<='} {_num(self.high)}"
+        else:
+            span = "(finite)"
+        text = f"{kind} {span}"
+        if self.each:
+            text = f"a list of {'integers' if self.integer else 'numbers'} {span}"
+        return text + (" or none" if self.optional else "")
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
+
+
+POSITIVE = Rule(low=0.0, low_open=True)
+NON_NEGATIVE = Rule(low=0.0)
+FRACTION = Rule(low=0.0, high=1.0)
+DISCOUNT = Rule(low=0.0, high=1.0, low_open=True)  # a discount factor or rate in (0, 1]
+FINITE = Rule()
+LAYER_SIZES = Rule(low=1, integer=True, each=True)
+
+
+def at_least(n: int) -> Rule:
+    """An integer >= n."""
+    return Rule(low=n, integer=True)
+
+
+def field_label(cls: type, section: str, name: str) -> str:
+    """``section.name (--option)``: the field as a config file and as the command line name it."""
+    dotted = f"{section}.{name}" if section else name
+    meta: Mapping[str, Any] = {f.name: f.metadata for f in dataclasses.fields(cls)}.get(name, {})
+    if meta.get("cli") is False:
+        return dotted
+    flag = meta.get("flag") or "--" + dotted.replace("_", "-")
+    return f"{dotted} ({flag})"
+
+
+def check_fields(config: Any, section: str, rules: dict[str, Rule]) -> None:
+    """Raise a ConfigError for the first field of dataclass ``config`` that its rule or choices refuse.
+
+    ``section`` is the config's place in an ``ExperimentConfig`` (``"ddpg"``, ``""`` at the top).
+    """
+    cls = type(config)
+    for name, choices in _literal_fields(cls).items():
+        value = getattr(config, name)
+        if value not in choices:
+            raise ConfigError(
+                f"{field_label(cls, section, name)}: expected one of {', '.join(map(str, choices))}, "
+                f"got {value!r}"
+            )
+    for name, rule in rules.items():
+        value = getattr(config, name)
+        if not rule.accepts(value):
+            raise ConfigError(f"{field_label(cls, section, name)}: expected {rule.describe()}, got {value!r}")
+
+
+_LITERALS: dict[type, dict[str, tuple[Any, ...]]] = {}
+
+
+def _literal_fields(cls: type) -> dict[str, tuple[Any, ...]]:
+    if cls in _LITERALS:
+        return _LITERALS[cls]
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if get_origin(tp) is Literal:
+            out[f.name] = get_args(tp)
+    _LITERALS[cls] = out
+    return out
