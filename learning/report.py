@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
+from learning.config_file import read_config_file
 from learning.results import (
     AgentResult,
     load_results,
@@ -58,7 +59,7 @@ def write_report(
 
     run = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run
-    cfg = rundir.read_json(run / rundir.CONFIG)
+    cfg = read_config_file(run / rundir.CONFIG)  # a ConfigError names a missing or malformed file
     results = load_results(run, include_running=include_running)
     everyone = [r for lst in results.values() for r in lst]
     grid = rollout_grid(everyone)

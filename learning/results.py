@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
+from learning.config_file import read_config_file
 from learning.evaluation import EvalRecord
 
 
@@ -143,7 +144,7 @@ def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str
     agents still running (or killed), from their metrics so far.
     """
     run_dir = Path(run_dir)
-    cfg = rundir.read_json(run_dir / rundir.CONFIG)
+    cfg = read_config_file(run_dir / rundir.CONFIG)  # a ConfigError names a missing or malformed file
     out: dict[str, list[AgentResult]] = {}
     for strategy in cfg["strategies"]:
         lst = []

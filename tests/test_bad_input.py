@@ -127,6 +127,9 @@ def test_a_malformed_config_json_on_resume_is_one_line(tmp_path, capsys):
     (run / "config.json").write_text('{"agents": "many"}')
     assert main(["train", "--resume", "--out", str(run), "--no-progress"]) == 2
     assert "agents" in _one_line_error(capsys)
+    (run / "config.json").write_text("[1, 2")
+    assert main(["report", str(run)]) == 2  # the readers of finished runs too
+    assert "config.json" in _one_line_error(capsys)
 
 
 def test_an_out_that_cannot_be_a_directory_is_one_line(plan_file, tmp_path, capsys):
