@@ -97,22 +97,15 @@ def test_a_crafted_checkpoint_is_refused_and_runs_no_code(finished_run, tmp_path
     assert other.read_bytes() == before  # the other agent was not touched
 
 
-def test_checkpoints_hold_only_tensors_and_plain_values(finished_run):
+def test_checkpoints_hold_only_tensors_and_plain_values(finished_run, tmp_path):
     ck = torch.load(rundir.agent_dir(finished_run, "fv", 0) / rundir.CHECKPOINT, weights_only=True)
     assert ck["replay"]["size"] > 0 and ck["replay"]["checksums"]
     # numpy arrays (a normaliser, a buffer in memory, PPO's rollouts) come back as arrays
     state = {"mean": np.arange(3.0), "rows": np.ones((2, 4), np.float32), "pending": [{"obs": np.zeros(2)}]}
-    back = checkpoint._decode(torch.load(_saved(state), weights_only=True))
+    checkpoint.save(tmp_path / "ck.pt", state)
+    back = checkpoint._decode(torch.load(tmp_path / "ck.pt", weights_only=True))
     np.testing.assert_array_equal(back["mean"], state["mean"])
     assert back["rows"].dtype == np.float32 and isinstance(back["pending"][0]["obs"], np.ndarray)
-
-
-def _saved(state) -> Path:
-    import tempfile
-
-    path = Path(tempfile.mkdtemp()) / "ck.pt"
-    checkpoint.save(path, state)
-    return path
 
 
 @pytest.mark.parametrize("damage", ["truncated", "zeroed", "missing"])
