@@ -102,8 +102,8 @@ def test_checkpoints_hold_only_tensors_and_plain_values(finished_run, tmp_path):
     assert ck["replay"]["size"] > 0 and ck["replay"]["checksums"]
     # numpy arrays (a normaliser, a buffer in memory, PPO's rollouts) come back as arrays
     state = {"mean": np.arange(3.0), "rows": np.ones((2, 4), np.float32), "pending": [{"obs": np.zeros(2)}]}
-    checkpoint.save(tmp_path / "ck.pt", state)
-    back = checkpoint._decode(torch.load(tmp_path / "ck.pt", weights_only=True))
+    checkpoint.save(tmp_path / "ck.pt", {"algo": state, "loop": {}})
+    back = checkpoint.load(tmp_path / "ck.pt")["algo"]
     np.testing.assert_array_equal(back["mean"], state["mean"])
     assert back["rows"].dtype == np.float32 and isinstance(back["pending"][0]["obs"], np.ndarray)
 
