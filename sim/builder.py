@@ -15,6 +15,11 @@ from sim.scene import BoxObject, Scene
 _CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
 
 
+def _table_top_plane(thickness: float) -> sapien.Pose:
+    """The table top as a PhysX plane (normal +x locally, turned to +z) in the table actor's frame."""
+    return sapien.Pose([0.0, 0.0, thickness / 2], [np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4), 0.0])
+
+
 @dataclass
 class PhysicsScene:
     """The SAPIEN objects of one task scene."""
@@ -60,7 +65,17 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     t = desc.table
     b = scene.create_actor_builder()
     half = [t.size_x / 2, t.size_y / 2, t.thickness / 2]
-    b.add_box_collision(half_size=half, material=_material(t.friction))
+    if isinstance(desc.object, BoxObject):
+        b.add_box_collision(half_size=half, material=_material(t.friction))
+    else:
+        # Under the disk the table collides as the half-space below its top. PhysX's contact
+        # manifold between the cylinder and the 3 m table box now and then degenerates to two
+        # points on a chord, and the disk, pushed at its side, tips up to 3 cm into the table for
+        # a substep (40,000 random steps, as in tests/test_physics_stress.py); against a plane at
+        # most 2 mm. Nothing changes on the table: the episode ends when the disk's centre leaves
+        # it. The box keeps the box table: box-box contacts are sound (at most 3 mm), and a
+        # plane would change every push (the paper plan's replay ends 0.022 from the goal, not 0.003).
+        b.add_plane_collision(pose=_table_top_plane(t.thickness), material=_material(t.friction))
     if renderer:
         b.add_box_visual(half_size=half, material=[0.8, 0.8, 0.8, 1.0])
     b.set_physx_body_type("static")

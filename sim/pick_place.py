@@ -18,7 +18,8 @@ class PickPlaceEnv(TabletopEnv):
 
     Grasp ("sticky contact"): after every physics substep, if the end effector is
     within ``grasp.radius_xy`` of the disk's axis and 0 < ee_z - disk_z <
-    ``grasp.max_dz``, the disk attaches: it becomes kinematic and follows the end
+    ``grasp.max_dz``, the disk attaches (the end effector resting on the disk's top, which
+    stops its descent, is inside that region): it becomes kinematic and follows the end
     effector at the offset it had at the grasp, upright, from then on. There is no
     release; the flag stays 1 until reset. While the disk is held, the end
     effector cannot go lower than the height that puts the disk on the table.
@@ -33,6 +34,9 @@ class PickPlaceEnv(TabletopEnv):
         self._grasped = False
         self._offset = (0.0, 0.0, 0.0)
         self._held_pose = sapien.Pose()
+
+    def _object_held(self) -> bool:
+        return self._grasped
 
     def _ee_low_z(self) -> float:
         low = float(self._ws_low[2])

@@ -62,6 +62,15 @@ class BoxObject:
         """Radius of the smallest circle around the footprint (any yaw)."""
         return math.hypot(self.size_x, self.size_y) / 2
 
+    @property
+    def top_z(self) -> float:
+        """Height of the top face above the centre."""
+        return self.size_z / 2
+
+    def footprint_distance(self, u: float, v: float) -> float:
+        """Horizontal distance from (u, v), in the box's own frame, to its footprint (0 inside)."""
+        return math.hypot(max(abs(u) - self.size_x / 2, 0.0), max(abs(v) - self.size_y / 2, 0.0))
+
 
 @dataclass(frozen=True)
 class DiskObject:
@@ -91,6 +100,15 @@ class DiskObject:
     def footprint_radius(self) -> float:
         """Radius of the footprint."""
         return self.radius
+
+    @property
+    def top_z(self) -> float:
+        """Height of the top face above the centre."""
+        return self.height / 2
+
+    def footprint_distance(self, u: float, v: float) -> float:
+        """Horizontal distance from (u, v), relative to the disk's axis, to its footprint (0 inside)."""
+        return max(math.hypot(u, v) - self.radius, 0.0)
 
 
 @dataclass(frozen=True)
@@ -131,6 +149,11 @@ class Control:
     def dt_s(self) -> float:
         """Physics time step."""
         return self.step_s / self.substeps
+
+    @property
+    def max_speed(self) -> float:
+        """Fastest end-effector speed (m/s): ``max_step`` along every axis in one control step."""
+        return self.max_step * math.sqrt(3) / self.step_s
 
 
 @dataclass(frozen=True)
@@ -252,6 +275,44 @@ class Scene:
         """3-D start of the object's centre, resting on the table."""
         x, y = self.example.object_start
         return (x, y, self.object.rest_z)
+
+    @property
+    def press_angle_rad(self) -> float:
+        """Steepest contact (angle from the vertical) at which the end effector may push the object.
+
+        Touching the object's top edge more steeply than the friction angles of the
+        object-table and end effector-object contacts together (PhysX averages the two
+        materials' coefficients; with the defaults atan(0.55) + atan(0.1) = 34.5 deg), the
+        end effector presses the object into the table harder than the table lets it slide
+        away, and a kinematic sphere forces it through the table. Just beyond that angle the
+        object does slide, but each push still presses it down by cot(angle) times the push
+        and sinks it up to 9 mm for a substep; from 60 deg within 3 mm
+        (tests/test_physics_stress.py). So: 60 deg, or 10 deg beyond the friction angles if
+        those are steeper.
+        """
+        o = self.object
+        mu_table = (self.table.friction + o.friction) / 2
+        mu_ee = (self.ee.friction + o.friction) / 2
+        wedge = math.atan(mu_table) + math.atan(mu_ee)
+        return min(max(math.radians(60.0), wedge + math.radians(10.0)), math.pi / 2)
+
+    @property
+    def press_reach(self) -> float:
+        """How far beyond the object's footprint (horizontally) the end effector rests on its top.
+
+        Within this distance of the footprint, a sphere touching the object from above
+        would press at a steeper angle than :attr:`press_angle_rad`; the env treats the
+        object's top there as a floor (:meth:`rest_height`). With the defaults 0.052 m.
+        """
+        return self.ee.radius * math.sin(self.press_angle_rad)
+
+    def rest_height(self, footprint_distance: float) -> float:
+        """Height of the end-effector centre above the object's top face when resting on it.
+
+        ``footprint_distance`` is the centre's horizontal distance to the footprint (0 above it).
+        """
+        r = self.ee.radius
+        return math.sqrt(max(r * r - footprint_distance * footprint_distance, 0.0))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary; :meth:`from_dict` inverts it."""
