@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -210,69 +211,263 @@ def _relu_backward_(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     return torch.ops.aten.threshold_backward.grad_input(grad, out, 0.0, grad_input=grad)
 
 
+def _flatten_(params: list[nn.Parameter]) -> torch.Tensor:
+    """Move ``params`` into one new flat tensor, each parameter becoming a view of it (values kept),
+    and return it.
+
+    Why: an optimiser step or a soft target update on one tensor is one kernel call, not one per
+    parameter; the parameters stay the same Python objects (modules and optimisers hold them).
+    """
+    flat = params[0].new_empty(sum(p.numel() for p in params))
+    offset = 0
+    for p in params:
+        view = flat[offset : offset + p.numel()].view_as(p)
+        view.copy_(p.detach())
+        p.data = view
+        offset += p.numel()
+    return flat
+
+
+def _flat_grads_(params: list[nn.Parameter]) -> torch.Tensor:
+    """Give each of ``params`` a zero ``.grad`` that is a view of one new flat tensor, and return it."""
+    flat = params[0].new_zeros(sum(p.numel() for p in params))
+    offset = 0
+    for p in params:
+        p.grad = flat[offset : offset + p.numel()].view_as(p)
+        offset += p.numel()
+    return flat
+
+
+# A stretch of the flat tensors as torch._fused_adam_ takes it: params, grads, exp_avgs, exp_avg_sqs, steps.
+_Span = tuple[
+    list[torch.Tensor], list[torch.Tensor], list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]
+]
+
+
+class _FlatAdam:
+    """Steps a fused :class:`torch.optim.Adam` whose parameters are consecutive views of one flat
+    tensor (see :func:`_flatten_`) with one ``torch._fused_adam_`` call per parameter group, or one in
+    all when the groups' hyper-parameters agree: the kernel ``Adam.step()`` runs, on flat tensors.
+
+    Why: ``Adam.step()`` spends ~0.3 ms of Python per call (grouping and checking a dozen small
+    tensors) around a ~20 us kernel, a sixth of a 64x64 DDPG gradient step. The optimiser keeps its
+    per-parameter state, as views of the flat moments, so its ``state_dict`` is torch's usual one
+    (checkpoints of either layout load into the other) and ``opt.step()`` (the autograd path) works
+    on the same numbers. Call :meth:`adopt_state` after ``opt.load_state_dict``. Where the kernel does
+    not apply (Adam not fused, e.g. on MPS), :meth:`step` is ``opt.step()``.
+    """
+
+    def __init__(self, opt: torch.optim.Adam, flat: torch.Tensor, grad: torch.Tensor) -> None:
+        self.opt = opt
+        self._kernel = getattr(torch, "_fused_adam_", None)
+        groups = opt.param_groups
+        self.fast = self._kernel is not None and all(
+            g["fused"]
+            and not (g["amsgrad"] or g["differentiable"] or g["capturable"])
+            and not g.get("decoupled_weight_decay", False)
+            for g in groups
+        )
+        self._params = [p for g in groups for p in g["params"]]
+        self._offsets: list[int] = []
+        self._exp_avg, self._exp_avg_sq = torch.zeros_like(flat), torch.zeros_like(flat)
+        self._steps = torch.zeros(len(self._params), dtype=torch.float32, device=flat.device)
+        self._one = self._steps.new_tensor(1.0)  # a tensor: adding a Python 1 costs a conversion
+
+        def span(start: int, end: int, k: int) -> _Span:
+            m, v = self._exp_avg, self._exp_avg_sq
+            return [flat[start:end]], [grad[start:end]], [m[start:end]], [v[start:end]], [self._steps[k]]
+
+        self._spans: list[_Span] = []
+        bounds = []
+        for g in groups:
+            k, start = len(self._offsets), self._offset(g["params"][0], flat)
+            end = start
+            for p in g["params"]:
+                if self._offset(p, flat) != end:
+                    raise ValueError(
+                        "_FlatAdam: the optimiser's parameters must tile the flat tensor in order"
+                    )
+                self._offsets.append(end)
+                end += p.numel()
+            self._spans.append(span(start, end, k))
+            bounds.append((start, end))
+        # All groups as one stretch, for when their hyper-parameters agree (their steps always do).
+        adjacent = all(a[1] == b[0] for a, b in zip(bounds, bounds[1:], strict=False))
+        self._all = span(bounds[0][0], bounds[-1][1], 0) if adjacent else None
+        self.adopt_state()
+
+    @staticmethod
+    def _offset(p: torch.Tensor, flat: torch.Tensor) -> int:
+        if p.untyped_storage().data_ptr() != flat.untyped_storage().data_ptr():
+            return -1
+        return int(p.storage_offset() - flat.storage_offset())
+
+    def adopt_state(self) -> None:
+        """Move the optimiser's per-parameter state (e.g. just loaded) into the flat moments and make it
+        views of them again; a parameter without state starts from zeros, as ``Adam`` would."""
+        if not self.fast:
+            return
+        for k, (p, start) in enumerate(zip(self._params, self._offsets, strict=True)):
+            m = self._exp_avg[start : start + p.numel()].view_as(p)
+            v = self._exp_avg_sq[start : start + p.numel()].view_as(p)
+            st = self.opt.state.get(p) or {}
+            if "exp_avg" in st:
+                m.copy_(st["exp_avg"])
+                v.copy_(st["exp_avg_sq"])
+                self._steps[k].fill_(st["step"])
+            else:
+                m.zero_()
+                v.zero_()
+                self._steps[k].zero_()
+            self.opt.state[p] = {"step": self._steps[k], "exp_avg": m, "exp_avg_sq": v}
+
+    def step(self) -> None:
+        """One Adam step of every parameter from its ``.grad`` (the flat gradient tensor)."""
+        if not self.fast:
+            self.opt.step()
+            return
+        self._steps.add_(self._one)
+        hyper = [
+            (g["lr"], g["betas"], g["eps"], g["weight_decay"], g["maximize"]) for g in self.opt.param_groups
+        ]
+        runs = zip(self._spans, hyper)
+        if self._all is not None and hyper.count(hyper[0]) == len(hyper):
+            runs = zip([self._all], hyper)
+        for (params, grads, exp_avgs, exp_avg_sqs, steps), (lr, (beta1, beta2), eps, decay, maximize) in runs:
+            self._kernel(  # type: ignore[misc]
+                params,
+                grads,
+                exp_avgs,
+                exp_avg_sqs,
+                [],
+                steps,
+                lr=lr,
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=decay,
+                eps=eps,
+                amsgrad=False,
+                maximize=maximize,
+                grad_scale=None,
+                found_inf=None,
+            )
+
+
 class _MLPPass:
     """An :class:`MLP`'s forward and hand-written backward pass on up to ``rows`` rows, in tensors
-    allocated once.
+    allocated once; :meth:`bind` fixes the input and output-gradient tensors of a minibatch size.
 
     Why not autograd: it allocates every activation and gradient anew at each step (a fresh 256x256
     float tensor costs page faults, ~1 ms per DDPG step at 256x256) and its per-op bookkeeping is
     most of the step at 64x64. DDPG's graph never changes, so we write it out. The gradients are
     autograd's up to floating-point reassociation (tests/test_ddpg.py checks against autograd).
+    The parameters' ``.grad`` (written in place) must exist unless the pass is forward only. With
+    ``like``, the pass works in that pass's tensors (for a target network, whose pass is over before
+    its online twin's begins).
     """
 
-    def __init__(self, mlp: MLP, rows: int) -> None:
+    def __init__(self, mlp: MLP, rows: int, like: _MLPPass | None = None) -> None:
         params = mlp.flat_params()
         self.weights, self.biases = params[0::2], params[1::2]
-        for p in params:
-            if p.requires_grad and p.grad is None:
-                p.grad = torch.zeros_like(p)  # written in place by backward(), read by the optimiser
-        self.outs = [p.new_empty(rows, p.shape[0]) for p in self.weights]  # layer outputs (after ReLU)
-        self.grads = [p.new_empty(rows, p.shape[0]) for p in self.weights[:-1]]  # dLoss/d pre-ReLU
-        self.x = self.outs[0]
         self.layernorm = mlp.layernorm
-        # With LayerNorm: each hidden layer's linear output (LayerNorm's input) and its row statistics.
-        self.pre = [p.new_empty(rows, p.shape[0]) for p in self.weights[:-1]] if mlp.layernorm else []
-        self.stats: list[tuple[torch.Tensor, torch.Tensor]] = []
+        # Constants as tensors of the parameters' dtype: a Python float costs a conversion per op.
+        self.eps = self.weights[0].new_tensor(LAYERNORM_EPS)
+        self.outs: list[torch.Tensor]  # layer outputs (after ReLU)
+        self.grads: list[torch.Tensor]  # dLoss/d each hidden layer's linear output
+        self.normed: list[torch.Tensor]
+        self.row_stats: list[torch.Tensor]
+        self.row_mean: list[torch.Tensor]
+        self.scratch: list[torch.Tensor]
+        if like is not None:
+            self.outs, self.grads, self.normed = like.outs, like.grads, like.normed
+            self.row_stats, self.row_mean, self.scratch = like.row_stats, like.row_mean, like.scratch
+            return
+        self.outs = [w.new_empty(rows, w.shape[0]) for w in self.weights]
+        self.grads = [w.new_empty(rows, w.shape[0]) for w in self.weights[:-1]]
+        hidden = self.weights[:-1] if mlp.layernorm else []
+        # LayerNorm from matrix products (row means) and in-place ops into these tensors: nothing is
+        # allocated or copied per step, and over a whole step it is as fast as native_layer_norm and
+        # its backward or faster. Per hidden layer: the linear output, normalised in place (kept for
+        # the backward pass), and row statistics; one scratch per width.
+        self.normed = [w.new_empty(rows, w.shape[0]) for w in hidden]
+        self.row_stats = [w.new_empty(rows, 3) for w in hidden]  # mean, 1/std, a second mean
+        self.row_mean = [w.new_full((w.shape[0], 1), 1.0 / w.shape[0]) for w in hidden]
+        scratch = {w.shape[0]: w.new_empty(rows, w.shape[0]) for w in hidden}
+        self.scratch = [scratch[w.shape[0]] for w in hidden]
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """The MLP on the rows of ``x`` (as :meth:`MLP.forward`), keeping the activations for backward."""
-        n, last = len(x), len(self.weights) - 1
-        self.x = x
-        self.stats = []
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if i < last and self.layernorm:
-                z = torch.addmm(b, x, w.t(), out=self.pre[i][:n])
-                y, mean, rstd = torch.native_layer_norm(z, z.shape[-1:], None, None, LAYERNORM_EPS)
-                self.stats.append((mean, rstd))
-                x = torch.relu_(self.outs[i][:n].copy_(y))
+    def bind(self, x: torch.Tensor, grad_out: torch.Tensor | None = None, weight_rows: int = 0) -> _BoundPass:
+        """The pass on input ``x`` (all its rows); ``grad_out``: where the caller writes dLoss/d output
+        before :meth:`_BoundPass.backward`, which takes the weight gradients from the first
+        ``weight_rows`` rows (``None``: forward only)."""
+        return _BoundPass(self, x, grad_out, weight_rows)
+
+
+class _BoundPass:
+    """An :class:`_MLPPass` on fixed tensors, every view it uses taken once: slicing the buffers at
+    each step was ~70 small ops per DDPG step."""
+
+    def __init__(
+        self, net: _MLPPass, x: torch.Tensor, grad_out: torch.Tensor | None, weight_rows: int
+    ) -> None:
+        n, r, last = len(x), weight_rows, len(net.weights) - 1
+        outs = [o[:n] for o in net.outs]
+        inputs = [x, *outs[:-1]]
+        self.out = outs[-1]
+        self.layernorm = net.layernorm
+        self._eps = net.eps
+        self._forward = [
+            (b, w.t(), h, out) for w, b, h, out in zip(net.weights, net.biases, inputs, outs, strict=True)
+        ]
+        self._norm = [
+            (y[:n], s[:n], st[:n, 0:1], st[:n, 1:2], st[:n, 2:3], avg)
+            for y, s, st, avg in zip(net.normed, net.scratch, net.row_stats, net.row_mean, strict=True)
+        ]
+        self._backward: list[tuple[torch.Tensor, ...]] = []
+        if grad_out is None:
+            return
+        grads = [*(g[:n] for g in net.grads), grad_out]  # dLoss/d each layer's linear output
+        for i in reversed(range(last + 1)):
+            w, b, g, h = net.weights[i], net.biases[i], grads[i], inputs[i]
+            assert w.grad is not None and b.grad is not None
+            below = (grads[i - 1], inputs[i]) if i > 0 else (g, h)  # (unused for the first layer)
+            self._backward.append((g[:r].t(), h[:r], w.grad, g[:r], b.grad, g, w, *below))
+        self.first_grad = grads[0]
+
+    def forward(self) -> torch.Tensor:
+        """The MLP on the bound input (as :meth:`MLP.forward`), keeping the activations for backward."""
+        last = len(self._forward) - 1
+        for i, (b, wt, h, out) in enumerate(self._forward):
+            if i == last:
+                return torch.addmm(b, h, wt, out=out)  # = nn.functional.linear(h, w, b)
+            if not self.layernorm:
+                torch.relu_(torch.addmm(b, h, wt, out=out))
                 continue
-            x = torch.addmm(b, x, w.t(), out=self.outs[i][:n])  # = nn.functional.linear(x, w, b)
-            if i < last:
-                torch.relu_(x)
-        return x
+            y, sq, mean, rstd, _, avg = self._norm[i]
+            torch.addmm(b, h, wt, out=y)
+            y.sub_(torch.mm(y, avg, out=mean))
+            # mean((z - mean)^2 + eps): the biased variance plus eps, as layer_norm's.
+            torch.mm(torch.addcmul(self._eps, y, y, out=sq), avg, out=rstd)
+            torch.clamp_min(y.mul_(rstd.rsqrt_()), 0.0, out=out)  # ReLU(LayerNorm(z))
+        return self.out
 
-    def backward(self, grad: torch.Tensor, weight_rows: int) -> torch.Tensor:
-        """Backpropagate ``grad`` (dLoss/d output of the last forward's rows) to every layer.
-
-        Writes the parameters' ``.grad`` from the first ``weight_rows`` rows only (the other rows
-        pass through with the weights held fixed); returns dLoss/d the first layer's output (all
-        rows), from which the caller takes the gradient w.r.t. the input it needs.
-        """
-        n = len(grad)
-        inputs = [self.x, *(out[:n] for out in self.outs[:-1])]
-        for i in reversed(range(len(self.weights))):
-            w, b, h = self.weights[i], self.biases[i], inputs[i]
-            torch.mm(grad[:weight_rows].t(), h[:weight_rows], out=w.grad)
-            torch.sum(grad[:weight_rows], 0, out=b.grad)
-            if i > 0:
-                grad = _relu_backward_(torch.mm(grad, w, out=self.grads[i - 1][:n]), h)
-                if self.layernorm:
-                    mean, rstd = self.stats[i - 1]
-                    z = self.pre[i - 1][:n]
-                    grad = torch.ops.aten.native_layer_norm_backward(
-                        grad, z, z.shape[-1:], mean, rstd, None, None, [True, False, False]
-                    )[0]
-        return grad
+    def backward(self) -> torch.Tensor:
+        """Backpropagate the bound output gradient to every layer, writing the parameters' ``.grad``;
+        returns dLoss/d the first layer's linear output (all rows), from which the caller takes the
+        gradient w.r.t. the input it needs."""
+        last = len(self._backward) - 1
+        for i, (g_t, h, w_grad, g_rows, b_grad, g, w, g_below, out_below) in enumerate(self._backward):
+            torch.mm(g_t, h, out=w_grad)
+            torch.sum(g_rows, 0, out=b_grad)
+            if i == last:
+                break
+            _relu_backward_(torch.mm(g, w, out=g_below), out_below)
+            if self.layernorm:
+                # LayerNorm's backward without affine: (g - mean(g) - y mean(g y)) / std, in place.
+                y, sq, mean, rstd, mean_gy, avg = self._norm[last - 1 - i]
+                torch.mm(g_below, avg, out=mean)
+                torch.mm(torch.mul(g_below, y, out=sq), avg, out=mean_gy)
+                g_below.sub_(mean).addcmul_(y, mean_gy, value=-1.0).mul_(rstd)
+        return self.first_grad
 
 
 class Actor(nn.Module):
@@ -372,6 +567,12 @@ class DDPG:
         self.critic_target.load_state_dict(self.critic.state_dict())
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
             p.requires_grad_(False)
+        self._online = [*self.actor.parameters(), *self.critic.parameters()]
+        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        # Online parameters, their gradients and the target parameters each in one flat tensor (the
+        # parameters are views of it): the soft target update is one lerp, Adam one kernel call.
+        self._params, self._grads = _flatten_(self._online), _flat_grads_(self._online)
+        self._target_params = _flatten_(self._target)
         fused = self.device.type in ("cpu", "cuda")
         if c.actor_optimizer == "adadelta":
             self.optimizers: list[torch.optim.Optimizer] = [
@@ -385,12 +586,19 @@ class DDPG:
                 {"params": list(self.critic.parameters()), "lr": c.critic_lr},
             ]
             self.optimizers = [torch.optim.Adam(groups, fused=fused)]
+        # What the hand-written update calls to step the optimisers (the autograd path: opt.step()).
+        self._flat_adams: list[_FlatAdam] = []
+        self._optimizer_steps: list[Callable[[], Any]] = []
+        for opt in self.optimizers:
+            if isinstance(opt, torch.optim.Adam):
+                self._flat_adams.append(_FlatAdam(opt, self._params, self._grads))
+                self._optimizer_steps.append(self._flat_adams[-1].step)
+            else:
+                self._optimizer_steps.append(opt.step)
         self.buffer = ReplayBuffer(c.buffer_size, obs_dim, act_dim, path=buffer_path)
         self.normalizer = RunningNormalizer(obs_dim) if c.normalize_obs else None
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
-        self._online = [*self.actor.parameters(), *self.critic.parameters()]
-        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
         self.gradient_steps = 0
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
@@ -402,6 +610,12 @@ class DDPG:
         if self.normalizer is None:
             return obs
         return ((obs - self._obs_mean) * self._obs_inv_std).clamp(-10.0, 10.0)
+
+    def _norm_into(self, obs: torch.Tensor, out: torch.Tensor) -> None:
+        if self.normalizer is None:
+            out.copy_(obs)
+        else:
+            torch.sub(obs, self._obs_mean, out=out).mul_(self._obs_inv_std).clamp_(-10.0, 10.0)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -444,7 +658,11 @@ class DDPG:
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout's transitions (arrays ``obs``, ``actions``, ``rewards``, ``next_obs``, ``terminated``)."""
         returns, next_obs, discount = n_step_targets(
-            rollout["rewards"], rollout["next_obs"], rollout["terminated"], self.config.gamma, self.config.n_step
+            rollout["rewards"],
+            rollout["next_obs"],
+            rollout["terminated"],
+            self.config.gamma,
+            self.config.n_step,
         )
         self.buffer.add(rollout["obs"], rollout["actions"], returns, next_obs, discount)
         if self.normalizer is not None:
@@ -495,43 +713,46 @@ class DDPG:
     @torch.no_grad()
     def _gradient_step(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """One DDPG step with a hand-written backward pass: the maths of :meth:`_gradient_step_autograd`."""
-        w, o = self._work, self.obs_dim
-        assert w is not None
-        n = len(idx)
-        rows = self.buffer.sample_into(torch.from_numpy(idx), w.rows[:n]).to(self.device, non_blocking=True)
-        obs, act, rew, next_obs, discount = self.buffer.split(rows)
+        assert self._work is not None
+        v = self._work.views(len(idx))
+        limit = v.act_limit  # scalars as tensors: a Python float costs a conversion per op
+        self.buffer.sample_into(torch.from_numpy(idx), v.sampled)
+        if v.rows is not v.sampled:
+            v.rows.copy_(v.sampled, non_blocking=True)
 
-        # TD target of the target networks.
-        x_next = w.x_next[:n]  # [s' | actor_target(s')]
-        x_next[:, :o] = self._norm(next_obs)
-        x_next[:, o:] = torch.tanh(w.actor_target.forward(x_next[:, :o])) * self.act_limit
-        q_next = w.critic_target.forward(x_next).squeeze(-1)
-        target = rew + discount * q_next
+        # TD target of the target networks on [s' | actor_target(s')].
+        self._norm_into(v.next_obs, v.next_obs_in)
+        torch.mul(torch.tanh_(v.actor_target.forward()), limit, out=v.next_act_in)
+        v.critic_target.forward()
+        torch.addcmul(v.rew, v.discount, v.q_next, out=v.target)
 
         # One critic pass over 2n rows with the same weights: [s | a] for the critic's TD loss, then
         # [s | actor(s)] for the actor's loss -Q.
-        x = w.x[: 2 * n]
-        x[:n, :o] = self._norm(obs)
-        x[n:, :o] = x[:n, :o]
-        x[:n, o:] = act
-        pi = torch.tanh(w.actor.forward(x[n:, :o]))
-        x[n:, o:] = pi * self.act_limit
-        q = w.critic.forward(x).squeeze(-1)
-        critic_loss = (q[:n] - target).square().mean()
-        actor_loss = -q[n:].mean()
+        if self.normalizer is None:
+            v.td_in.copy_(v.obs_act)  # s and a are adjacent in a buffer row
+        else:
+            self._norm_into(v.obs, v.td_obs_in)
+            v.td_act_in.copy_(v.act)
+        v.pi_obs_in.copy_(v.td_obs_in)
+        pi = torch.tanh_(v.actor.forward())
+        torch.mul(pi, limit, out=v.pi_act_in)
+        v.critic.forward()
+        td_error = torch.sub(v.q_td, v.target, out=v.dq_td)
+        critic_loss = torch.dot(td_error, td_error).mul_(v.inv_n)
+        actor_loss = torch.dot(v.q_pi, v.dq_pi)  # dq_pi = -1 / n: -mean(Q(s, actor(s)))
 
         # Backward. dLoss/dq: 2 (q - target) / n for the TD rows (MSE), -1 / n for the actor's rows.
-        dq = w.dq[: 2 * n]
-        torch.mul(q[:n] - target, 2.0 / n, out=dq[:n])
-        dq[n:] = -1.0 / n
+        td_error.mul_(v.two_inv_n)
         # The critic's weight gradients come from the TD rows only: the actor ascends Q through fixed
         # critic weights, from before this step's critic update (as in _gradient_step_autograd).
-        g = w.critic.backward(dq.unsqueeze(1), weight_rows=n)
+        v.critic.backward()
         # The actor's rows: dLoss/da through the critic's first layer, then through a = limit * tanh(z).
-        d_act = g[n:] @ w.critic.weights[0][:, o:]
-        w.actor.backward(d_act * self.act_limit * (1.0 - pi * pi), weight_rows=n)
-        for opt in self.optimizers:
-            opt.step()
+        # Computed transposed: MKL is ~20% faster at W^T g^T than at g W for a 3-column result.
+        torch.mm(v.critic_w_act_t, v.critic_grad_pi_t, out=v.d_act_t)
+        torch.addcmul(limit, pi, pi, value=-self.act_limit, out=v.d_pre_tanh).mul_(v.d_act)
+        v.actor.backward()
+        for step in self._optimizer_steps:
+            step()
         if soft_update:
             self._soft_update()
         self.gradient_steps += 1
@@ -554,8 +775,7 @@ class DDPG:
         # critic update: the simultaneous variant of DDPG's update.
         frozen = [p.detach() for p in self.critic.net.flat_params()]
         actor_loss = -self.critic(obs, self.actor(obs), frozen).mean()
-        for opt in self.optimizers:
-            opt.zero_grad(set_to_none=True)
+        self._grads.zero_()  # backward() adds into the parameters' .grad, views of this tensor
         (critic_loss + actor_loss).backward()
         for opt in self.optimizers:
             opt.step()
@@ -566,7 +786,7 @@ class DDPG:
 
     @torch.no_grad()
     def _soft_update(self) -> None:
-        torch._foreach_lerp_(self._target, self._online, self.config.tau)
+        self._target_params.lerp_(self._params, self.config.tau)
 
     # -- checkpoints ----------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -591,6 +811,8 @@ class DDPG:
         self.critic_target.load_state_dict(st["critic_target"])
         for opt, opt_state in zip(self.optimizers, st["optimizers"], strict=True):
             opt.load_state_dict(opt_state)
+        for flat_adam in self._flat_adams:
+            flat_adam.adopt_state()
         self.buffer.load_state(st["buffer"])
         if self.normalizer is not None and st.get("normalizer") is not None:
             self.normalizer.load_state(st["normalizer"])
@@ -604,12 +826,61 @@ class _UpdateBuffers:
     """Everything :meth:`DDPG._gradient_step` writes, allocated once for minibatches of up to batch_size."""
 
     def __init__(self, agent: DDPG) -> None:
-        b, width = agent.config.batch_size, agent.buffer.width
-        self.rows = torch.empty(b, width)  # the sampled minibatch (CPU, where the replay buffer is)
-        self.x_next = torch.empty(b, agent.obs_dim + agent.act_dim, device=agent.device)
-        self.x = torch.empty(2 * b, agent.obs_dim + agent.act_dim, device=agent.device)
-        self.dq = torch.empty(2 * b, device=agent.device)
+        b, width, dev = agent.config.batch_size, agent.buffer.width, agent.device
+        self.obs_dim, self.act_dim, self.split = agent.obs_dim, agent.act_dim, agent.buffer.split
+        self.sampled = torch.empty(b, width)  # the sampled minibatch (CPU, where the replay buffer is)
+        self.rows = self.sampled if dev.type == "cpu" else torch.empty(b, width, device=dev)
+        self.x_next = torch.empty(b, agent.obs_dim + agent.act_dim, device=dev)
+        self.x = torch.empty(2 * b, agent.obs_dim + agent.act_dim, device=dev)
+        self.target = torch.empty(b, device=dev)
+        self.d_act_t = torch.empty(agent.act_dim, b, device=dev)
+        self.d_pre_tanh = torch.empty(b, agent.act_dim, device=dev)
+        self.act_limit = torch.tensor(agent.act_limit, device=dev)
         self.actor = _MLPPass(agent.actor.net, b)
         self.critic = _MLPPass(agent.critic.net, 2 * b)
-        self.actor_target = _MLPPass(agent.actor_target.net, b)
-        self.critic_target = _MLPPass(agent.critic_target.net, b)
+        # The target passes end (in the TD target) before the online ones begin: they share tensors.
+        self.actor_target = _MLPPass(agent.actor_target.net, b, like=self.actor)
+        self.critic_target = _MLPPass(agent.critic_target.net, b, like=self.critic)
+        self._full: _StepViews | None = None
+        self._last: _StepViews | None = None  # of the last smaller minibatch (a buffer pass's end)
+
+    def views(self, n: int) -> _StepViews:
+        """The views of these tensors for a minibatch of ``n`` rows (made once per size)."""
+        if n == len(self.sampled):
+            if self._full is None:
+                self._full = _StepViews(self, n)
+            return self._full
+        if self._last is None or self._last.n != n:
+            self._last = _StepViews(self, n)
+        return self._last
+
+
+class _StepViews:
+    """The views of :class:`_UpdateBuffers` one minibatch size uses, named for what they hold."""
+
+    def __init__(self, w: _UpdateBuffers, n: int) -> None:
+        o = w.obs_dim
+        self.n = n
+        self.sampled, self.rows = w.sampled[:n], w.rows[:n]
+        self.obs, self.act, self.rew, self.next_obs, self.discount = w.split(self.rows)
+        self.obs_act = self.rows[:, : o + w.act_dim]
+        x_next, x = w.x_next[:n], w.x[: 2 * n]
+        self.next_obs_in, self.next_act_in = x_next[:, :o], x_next[:, o:]
+        self.td_in, self.td_obs_in, self.td_act_in = x[:n], x[:n, :o], x[:n, o:]
+        self.pi_obs_in, self.pi_act_in = x[n:, :o], x[n:, o:]
+        self.target, self.d_pre_tanh = w.target[:n], w.d_pre_tanh[:n]
+        self.d_act_t = w.d_act_t[:, :n]
+        self.d_act = self.d_act_t.t()
+        self.act_limit = w.act_limit
+        # dLoss/dq; its actor rows are a constant (-1 / n), so each size has its own.
+        self.dq = torch.full((2 * n, 1), -1.0 / n, device=x.device)
+        self.dq_td, self.dq_pi = self.dq[:n, 0], self.dq[n:, 0]
+        self.inv_n, self.two_inv_n = x.new_tensor(1.0 / n), x.new_tensor(2.0 / n)
+        self.actor_target = w.actor_target.bind(self.next_obs_in)
+        self.critic_target = w.critic_target.bind(x_next)
+        self.actor = w.actor.bind(self.td_obs_in, self.d_pre_tanh, n)
+        self.critic = w.critic.bind(x, self.dq, n)
+        self.q_next = self.critic_target.out[:, 0]
+        self.q_td, self.q_pi = self.critic.out[:n, 0], self.critic.out[n:, 0]
+        self.critic_grad_pi_t = self.critic.first_grad[n:].t()
+        self.critic_w_act_t = w.critic.weights[0][:, o:].t()

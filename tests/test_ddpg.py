@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 import torch
@@ -68,8 +70,20 @@ def test_authors_preset_is_reachable():
     assert np.abs(a.act(env_obs)).max() <= 0.1 + 1e-7
 
 
-@pytest.mark.parametrize("normalize", [False, True])
-def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
+def _separate_tensors(obj):
+    """``obj`` with every tensor copied into its own storage, as checkpoints were before the flat
+    parameter layout (now a checkpoint's tensors are views of a few flat ones)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.clone()
+    if isinstance(obj, dict):
+        return type(obj)((k, _separate_tensors(v)) for k, v in obj.items())
+    if isinstance(obj, list | tuple):
+        return type(obj)(_separate_tensors(v) for v in obj)
+    return obj
+
+
+@pytest.mark.parametrize("normalize, separate", [(False, False), (True, False), (False, True)])
+def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate):
     def run(agent, env, n):
         out = []
         for _ in range(n):
@@ -85,13 +99,38 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
     run(a, env, 2)
     state = a.state_dict()
     env_state = env.np_random.bit_generator.state
-    torch.save(state, tmp_path / "ck.pt")
+    torch.save(_separate_tensors(state) if separate else state, tmp_path / "ck.pt")
     ref = run(a, env, 2)
 
     b = _agent(99, **kw)  # other initial weights: everything must come from the checkpoint
     b.load_state_dict(torch.load(tmp_path / "ck.pt", weights_only=False))
     env.np_random.bit_generator.state = env_state
     np.testing.assert_array_equal(run(b, env, 2), ref)
+    for opt_a, opt_b in zip(a.optimizers, b.optimizers, strict=True):
+        for sa, sb in zip(
+            opt_a.state_dict()["state"].values(), opt_b.state_dict()["state"].values(), strict=True
+        ):
+            assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_optimiser_state_is_torch_adams_of_plain_tensors():
+    """The flat parameter layout keeps torch's per-parameter Adam state: tensors only, readable with
+    weights_only=True, one entry per parameter, its moments shaped like the parameter."""
+    a, env = _agent(1, learning_starts=8, batch_size=8), PointReachEnv()
+    env.reset(seed=0)
+    r = collect_rollout(env, a, 15)
+    a.observe_rollout(r)
+    a.update(len(r["rewards"]))
+    assert all(f.fast for f in a._flat_adams)  # the one-kernel step, not Adam.step()
+    buf = io.BytesIO()
+    torch.save(a.state_dict()["optimizers"], buf)
+    buf.seek(0)
+    (adam,) = torch.load(buf, weights_only=True)
+    params = [p for g in a.optimizers[0].param_groups for p in g["params"]]
+    assert len(adam["state"]) == len(params) == len(a._online)
+    for p, st in zip(params, adam["state"].values(), strict=True):
+        assert st["exp_avg"].shape == st["exp_avg_sq"].shape == p.shape
+        assert float(st["step"]) == a.gradient_steps
 
 
 @pytest.mark.parametrize(
@@ -101,6 +140,8 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize):
         {"normalize_obs": True, "actor_hidden": (16, 8, 4)},
         {"actor_optimizer": "adadelta", "buffer_epochs": 1.0},
         {"critic_layernorm": True, "n_step": 3, "critic_hidden": (32, 16, 8)},
+        # Partial minibatches through the LayerNorm critic; two learning rates: two Adam kernel calls.
+        {"critic_layernorm": True, "buffer_epochs": 1.0, "critic_lr": 3e-3, "normalize_obs": True},
     ],
 )
 def test_hand_written_update_matches_autograd(kw):

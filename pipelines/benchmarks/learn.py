@@ -15,7 +15,9 @@ Only the schedule differs: fvrs takes a rollout's gradient steps after the rollo
 ``learning_starts`` transitions (no updates yet) from the timing. The losses and
 optimiser maths are the same; fvrs computes its gradients with a hand-written
 backward pass into preallocated tensors (checked against autograd in
-tests/test_ddpg.py) and one fused Adam step, SB3 with autograd and two Adam steps.
+tests/test_ddpg.py), keeps all parameters of actor and critic in one flat tensor
+and steps them with one call of torch's fused Adam kernel (the soft target update
+is one lerp); SB3 uses autograd and two Adam steps.
 """
 
 from __future__ import annotations
