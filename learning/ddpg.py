@@ -127,6 +127,14 @@ class DDPGConfig:
             "critic stable under many gradient steps per transition (paper/authors: off)"
         },
     )
+    scale_critic_action: bool = field(
+        default=False,
+        metadata={
+            "help": "feed the critic actions divided by the action bound (in [-1, 1], as SB3 does) instead "
+            "of in metres (+-0.1), so that its action inputs have the scale of its state inputs "
+            "(paper/authors: raw)"
+        },
+    )
     normalize_obs: bool = field(
         default=False,
         metadata={"help": "normalise observations by running mean and std (paper/authors: off)"},
@@ -492,14 +500,22 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], layernorm: bool = False) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        layernorm: bool = False,
+        action_scale: float = 1.0,
+    ) -> None:
         super().__init__()
         self.net = MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm)
+        self.action_scale = action_scale  # the network sees action * action_scale
 
     def forward(
         self, obs: torch.Tensor, act: torch.Tensor, params: list[torch.Tensor] | None = None
     ) -> torch.Tensor:
-        return self.net(torch.cat([obs, act], dim=-1), params).squeeze(-1)
+        return self.net(torch.cat([obs, act * self.action_scale], dim=-1), params).squeeze(-1)
 
 
 def n_step_targets(
@@ -556,13 +572,18 @@ class DDPG:
         self.actor = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
             self.device
         )
-        self.critic = Critic(obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm).to(self.device)
+        # The critic's action input per metre of action (1 / bound when scaled to [-1, 1]).
+        self.critic_action_scale = 1.0 / self.act_limit if c.scale_critic_action else 1.0
+        self.critic_act_factor = self.act_limit * self.critic_action_scale  # critic input per tanh unit
+        self.critic = Critic(
+            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+        ).to(self.device)
         self.actor_target = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
             self.device
         )
-        self.critic_target = Critic(obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm).to(
-            self.device
-        )
+        self.critic_target = Critic(
+            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+        ).to(self.device)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
@@ -715,14 +736,16 @@ class DDPG:
         """One DDPG step with a hand-written backward pass: the maths of :meth:`_gradient_step_autograd`."""
         assert self._work is not None
         v = self._work.views(len(idx))
-        limit = v.act_limit  # scalars as tensors: a Python float costs a conversion per op
+        # Actions enter the critic as k tanh(z), k = bound * the critic's action scale; scalars as
+        # tensors: a Python float costs a conversion per op.
+        k = v.critic_act_factor
         self.buffer.sample_into(torch.from_numpy(idx), v.sampled)
         if v.rows is not v.sampled:
             v.rows.copy_(v.sampled, non_blocking=True)
 
         # TD target of the target networks on [s' | actor_target(s')].
         self._norm_into(v.next_obs, v.next_obs_in)
-        torch.mul(torch.tanh_(v.actor_target.forward()), limit, out=v.next_act_in)
+        torch.mul(torch.tanh_(v.actor_target.forward()), k, out=v.next_act_in)
         v.critic_target.forward()
         torch.addcmul(v.rew, v.discount, v.q_next, out=v.target)
 
@@ -730,12 +753,14 @@ class DDPG:
         # [s | actor(s)] for the actor's loss -Q.
         if self.normalizer is None:
             v.td_in.copy_(v.obs_act)  # s and a are adjacent in a buffer row
+            if self.critic_action_scale != 1.0:
+                v.td_act_in.mul_(self.critic_action_scale)
         else:
             self._norm_into(v.obs, v.td_obs_in)
-            v.td_act_in.copy_(v.act)
+            torch.mul(v.act, self.critic_action_scale, out=v.td_act_in)
         v.pi_obs_in.copy_(v.td_obs_in)
         pi = torch.tanh_(v.actor.forward())
-        torch.mul(pi, limit, out=v.pi_act_in)
+        torch.mul(pi, k, out=v.pi_act_in)
         v.critic.forward()
         td_error = torch.sub(v.q_td, v.target, out=v.dq_td)
         critic_loss = torch.dot(td_error, td_error).mul_(v.inv_n)
@@ -746,10 +771,11 @@ class DDPG:
         # The critic's weight gradients come from the TD rows only: the actor ascends Q through fixed
         # critic weights, from before this step's critic update (as in _gradient_step_autograd).
         v.critic.backward()
-        # The actor's rows: dLoss/da through the critic's first layer, then through a = limit * tanh(z).
+        # The actor's rows: dLoss/d(critic action input) through the critic's first layer, then
+        # through k tanh(z).
         # Computed transposed: MKL is ~20% faster at W^T g^T than at g W for a 3-column result.
         torch.mm(v.critic_w_act_t, v.critic_grad_pi_t, out=v.d_act_t)
-        torch.addcmul(limit, pi, pi, value=-self.act_limit, out=v.d_pre_tanh).mul_(v.d_act)
+        torch.addcmul(k, pi, pi, value=-self.critic_act_factor, out=v.d_pre_tanh).mul_(v.d_act)
         v.actor.backward()
         for step in self._optimizer_steps:
             step()
@@ -835,7 +861,7 @@ class _UpdateBuffers:
         self.target = torch.empty(b, device=dev)
         self.d_act_t = torch.empty(agent.act_dim, b, device=dev)
         self.d_pre_tanh = torch.empty(b, agent.act_dim, device=dev)
-        self.act_limit = torch.tensor(agent.act_limit, device=dev)
+        self.critic_act_factor = torch.tensor(agent.critic_act_factor, device=dev)
         self.actor = _MLPPass(agent.actor.net, b)
         self.critic = _MLPPass(agent.critic.net, 2 * b)
         # The target passes end (in the TD target) before the online ones begin: they share tensors.
@@ -871,7 +897,7 @@ class _StepViews:
         self.target, self.d_pre_tanh = w.target[:n], w.d_pre_tanh[:n]
         self.d_act_t = w.d_act_t[:, :n]
         self.d_act = self.d_act_t.t()
-        self.act_limit = w.act_limit
+        self.critic_act_factor = w.critic_act_factor
         # dLoss/dq; its actor rows are a constant (-1 / n), so each size has its own.
         self.dq = torch.full((2 * n, 1), -1.0 / n, device=x.device)
         self.dq_td, self.dq_pi = self.dq[:n, 0], self.dq[n:, 0]

@@ -142,6 +142,8 @@ def test_optimiser_state_is_torch_adams_of_plain_tensors():
         {"critic_layernorm": True, "n_step": 3, "critic_hidden": (32, 16, 8)},
         # Partial minibatches through the LayerNorm critic; two learning rates: two Adam kernel calls.
         {"critic_layernorm": True, "buffer_epochs": 1.0, "critic_lr": 3e-3, "normalize_obs": True},
+        {"scale_critic_action": True, "critic_layernorm": True},
+        {"scale_critic_action": True, "normalize_obs": True},
     ],
 )
 def test_hand_written_update_matches_autograd(kw):
