@@ -1,6 +1,7 @@
 """fvrs.sim: the scene description and the noisy SAPIEN 3 push and pick-and-place Gymnasium environments.
 
-Importing this package registers ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``.
+Importing this package registers ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``, and their
+goal-conditioned views ``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` (``sim.goal_env``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from sim.scene import EXAMPLES, Example, Scene, make_scene
 warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 
 ENV_IDS = {"push": "fvrs/Push-v0", "pick-place": "fvrs/PickPlace-v0"}
+GOAL_ENV_IDS = {"push": "fvrs/PushGoal-v0", "pick-place": "fvrs/PickPlaceGoal-v0"}
 MAX_EPISODE_STEPS = 300
 
 if "fvrs/Push-v0" not in gym.registry:
@@ -23,14 +25,36 @@ if "fvrs/Push-v0" not in gym.registry:
     gym.register(
         "fvrs/PickPlace-v0", entry_point="sim.pick_place:PickPlaceEnv", max_episode_steps=MAX_EPISODE_STEPS
     )
+if "fvrs/PushGoal-v0" not in gym.registry:
+    gym.register(
+        "fvrs/PushGoal-v0",
+        entry_point="sim.goal_env:make_goal_env",
+        kwargs={"task": "push"},
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+    gym.register(
+        "fvrs/PickPlaceGoal-v0",
+        entry_point="sim.goal_env:make_goal_env",
+        kwargs={"task": "pick-place"},
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
 
 
 def make_env(
-    scene: Scene, *, terminate_on_success: bool = False, max_episode_steps: int = MAX_EPISODE_STEPS, **kw
+    scene: Scene,
+    *,
+    terminate_on_success: bool = False,
+    max_episode_steps: int = MAX_EPISODE_STEPS,
+    goal_conditioned: bool = False,
+    **kw,
 ):
-    """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's)."""
+    """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's).
+
+    ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``sim.goal_env``).
+    """
+    ids = GOAL_ENV_IDS if goal_conditioned else ENV_IDS
     return gym.make(
-        ENV_IDS[scene.task],
+        ids[scene.task],
         scene=scene,
         terminate_on_success=terminate_on_success,
         max_episode_steps=max_episode_steps,
@@ -41,6 +65,7 @@ def make_env(
 __all__ = [
     "COMPARED",
     "ENV_IDS",
+    "GOAL_ENV_IDS",
     "EXAMPLES",
     "LAYOUTS",
     "MAX_EPISODE_STEPS",

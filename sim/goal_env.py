@@ -1,0 +1,175 @@
+"""The goal-conditioned view of fvrs's tasks (the Gymnasium-Robotics convention), for HER and its peers.
+
+``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` are ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``
+seen through :class:`GoalConditionedWrapper`: the same physics, noise, start state and sparse
+reward, with a Dict observation a goal-relabelling learner (SB3's ``HerReplayBuffer``) can use.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sim.layout import OBJ_POS, check_task
+
+# Rows whose vectorised distance lies this close to the tolerance (m) are decided again with the
+# env's own arithmetic (math.dist), so that compute_reward agrees with the env's reward exactly.
+_BORDER_M = 1e-9
+
+
+class GoalConditionedWrapper(gym.Wrapper):
+    """A Dict-observation, goal-conditioned view of an fvrs tabletop env.
+
+    Observation (``gymnasium.spaces.Dict``):
+
+    - ``"observation"``: the task state, exactly the wrapped env's observation (float32; 10-D
+      for push, 11-D with the grasp flag for pick-and-place, see ``sim.layout``);
+    - ``"achieved_goal"``: the object's centre, 3-D, world frame (float64; SAPIEN's poses are
+      float32, so this is the physics' position exactly);
+    - ``"desired_goal"``: the goal of the object's centre, 3-D, world frame (float64): the
+      scene's goal (``scene.goal_position``), or the ``goal`` reset option for that episode.
+
+    Reward: :meth:`compute_reward` of the two goals, the task's sparse reward: 1.0 when the
+    object's centre lies strictly within ``scene.goal_tolerance`` of the desired goal (3-D),
+    else 0.0. The success rule of both tasks (``TabletopEnv._info``) reads the object's centre
+    only, so the achieved goal is the centre and nothing else. For pick-and-place that covers
+    "put down": there is no release (the grasp flag stays 1), and the goal lies at the resting
+    disk's centre height, so the centre's z records whether the disk is down, to within the
+    tolerance (a held disk less than 0.1 above the goal counts, as the env counts it). With the
+    scene's goal, the reward
+    equals the wrapped env's reward on every step, except on a step that the env truncates for
+    non-finite physics: the env then repeats its last finite observation (reward 0), whose
+    achieved goal may lie in the goal region.
+
+    ``info`` is the wrapped env's; with a ``goal`` option, its ``"distance"`` and
+    ``"is_success"`` are recomputed for that goal. Reset options: ``{"goal": (x, y, z)}`` sets
+    the episode's desired goal (world frame, m); without it the scene's goal is used. The
+    option is refused for an env made with ``terminate_on_success``, which ends episodes at the
+    scene's goal.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        scene = getattr(base, "desc", None)
+        if scene is None or not isinstance(env.observation_space, gym.spaces.Box):
+            raise TypeError(f"GoalConditionedWrapper needs an fvrs tabletop env, got {type(base).__name__}")
+        check_task(scene.task)
+        self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
+        self.goal_tolerance = float(scene.goal_tolerance)
+        self._terminate_on_success = bool(getattr(base, "terminate_on_success", False))
+        obs_space = env.observation_space
+        low, high = obs_space.low[OBJ_POS].astype(np.float64), obs_space.high[OBJ_POS].astype(np.float64)
+        self._goal_space = gym.spaces.Box(low, high, dtype=np.float64)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "observation": obs_space,
+                "achieved_goal": gym.spaces.Box(low, high, dtype=np.float64),
+                "desired_goal": self._goal_space,
+            }
+        )
+        self._desired = self.goal_position.copy()
+        self._scene_goal = True
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Reset the wrapped env; ``options={"goal": (x, y, z)}`` sets this episode's desired goal."""
+        rest = dict(options or {})
+        goal = rest.pop("goal", None)
+        if goal is None:
+            self._desired = self.goal_position.copy()
+            self._scene_goal = True
+        else:
+            self._desired = self._check_goal(goal)
+            self._scene_goal = bool(np.array_equal(self._desired, self.goal_position))
+        obs, info = self.env.reset(seed=seed, options=rest or None)
+        out = self._observation(obs)
+        if not self._scene_goal:
+            self._relabel_info(out["achieved_goal"], info)
+        return out, info
+
+    def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        out = self._observation(obs)
+        reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
+        if not self._scene_goal:
+            self._relabel_info(out["achieved_goal"], info)
+        return out, reward, terminated, truncated, info
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray:
+        """The sparse reward of reaching ``desired_goal`` with the object's centre at ``achieved_goal``.
+
+        Both are (..., 3) arrays of world-frame positions (m), broadcast against each other;
+        ``info`` (a dict, an array of dicts or None) is unused. Returns float64 of shape ``(...)``
+        (0-d for one pair): 1.0 where the 3-D distance is strictly below the goal tolerance, else
+        0.0, decided as the env decides it (``math.dist(...) < tolerance``).
+        """
+        del info  # the reward depends on the two goals only
+        a, g = np.broadcast_arrays(
+            np.asarray(achieved_goal, dtype=np.float64), np.asarray(desired_goal, dtype=np.float64)
+        )
+        if a.shape[-1:] != (3,):
+            raise ValueError(
+                f"goals must be (..., 3) positions, got shapes {np.shape(achieved_goal)} and "
+                f"{np.shape(desired_goal)}"
+            )
+        a2, g2 = a.reshape(-1, 3), g.reshape(-1, 3)
+        diff = a2 - g2
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        tol = self.goal_tolerance
+        success = d < tol
+        for i in np.flatnonzero(np.abs(d - tol) < _BORDER_M):
+            success[i] = math.dist(a2[i].tolist(), g2[i].tolist()) < tol
+        return success.astype(np.float64).reshape(a.shape[:-1])
+
+    @property
+    def desired_goal(self) -> np.ndarray:
+        """This episode's desired goal (3-D, world frame, m)."""
+        return self._desired.copy()
+
+    def _observation(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {
+            "observation": obs,
+            "achieved_goal": obs[OBJ_POS].astype(np.float64),
+            "desired_goal": self._desired.copy(),
+        }
+
+    def _relabel_info(self, achieved: np.ndarray, info: dict) -> None:
+        info["distance"] = math.dist(achieved.tolist(), self._desired.tolist())
+        info["is_success"] = bool(self.compute_reward(achieved, self._desired) == 1.0)
+
+    def _check_goal(self, goal: Any) -> np.ndarray:
+        if self._terminate_on_success:
+            raise ValueError(
+                "reset option 'goal': this env was made with terminate_on_success=True, which ends episodes "
+                "at the scene's goal; make it without terminate_on_success to set other goals"
+            )
+        try:
+            g = np.asarray(goal, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"reset option 'goal': expected 3 numbers (x, y, z in m), got {goal!r}"
+            ) from None
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"reset option 'goal': expected 3 finite numbers (x, y, z in m), got {goal!r}")
+        if not self._goal_space.contains(g):
+            raise ValueError(
+                f"reset option 'goal': {g.tolist()} lies outside the observation bounds "
+                f"[{self._goal_space.low.tolist()}, {self._goal_space.high.tolist()}]"
+            )
+        return g
+
+
+def make_goal_env(task: str, **kwargs: Any) -> GoalConditionedWrapper:
+    """The goal-conditioned view of ``task``'s env (the entry point of ``fvrs/PushGoal-v0`` and
+    ``fvrs/PickPlaceGoal-v0``); ``kwargs`` are the task env's (``example``, ``scene``, ``noise_p`` ...)."""
+    check_task(task)
+    if task == "push":
+        from sim.push import PushEnv
+
+        return GoalConditionedWrapper(PushEnv(**kwargs))
+    from sim.pick_place import PickPlaceEnv
+
+    return GoalConditionedWrapper(PickPlaceEnv(**kwargs))
