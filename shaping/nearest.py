@@ -16,10 +16,15 @@ squared distance to the chosen point and the callers' per-state arithmetic (the
 goal test, the potential) then run on contiguous vectors that stay in the cache.
 Inside a block the (chunk, L) score array of the argmin is sized by L
 (:func:`chunk_rows_for`) so that it stays in the core's L2 cache.
+
+:class:`SingleStateNearest` answers one state at a time (an env wrapper's per-step query),
+where the block machinery's fixed cost would outweigh the work: one matrix-vector product of
+precomputed scores, one argmin, and d^2 in plain Python floats.
 """
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Iterator
 from typing import Literal
 
@@ -157,6 +162,59 @@ class NearestPlanPoint:
                 for i in range(2, D):
                     np.add(d2, pk[i], out=d2)
             yield lo, hi, xt, k, d2
+
+
+class SingleStateNearest:
+    """k(s) and d(s, p_k)^2 for one full state at a time, with everything but the L scores precomputed.
+
+    ``nearest`` gives the plan points (L x D), ``cols`` the D compared columns of the full
+    states, of ``width`` coordinates. A call fills one preallocated float64 vector with the
+    state, scores all L points by ``||p||^2 - 2 s.p`` in one matrix-vector product (the
+    ``"matmul"`` ranking; columns not compared have zero weight) and takes its argmin, then
+    recomputes d^2 from the differences in Python floats, adding the squares in the order
+    :meth:`NearestPlanPoint.blocks` adds them, so d^2 is the batched value bit for bit. The
+    index agrees with the batched one up to floating-point ties (see :func:`nearest_plan_point`).
+    """
+
+    def __init__(self, nearest: NearestPlanPoint, cols: np.ndarray, width: int) -> None:
+        p = nearest.points
+        D = p.shape[1]
+        c = np.asarray(cols, dtype=np.intp)
+        if c.shape != (D,) or c.min() < 0 or c.max() >= width:
+            raise ValueError(f"need {D} compared columns in [0, {width}), got {c.tolist()}")
+        self.width = int(width)
+        # A plan that pauses repeats points; only the first of equal points is scored, so that the
+        # first index wins their tie whatever order the matrix-vector kernel adds in.
+        first = np.sort(np.unique(p, axis=0, return_index=True)[1])
+        self._index = first.tolist()
+        # Row i: (-2 p_i scattered to the compared columns, ||p_i||^2) in C order, so scorer @ (s, 1)
+        # is one BLAS matrix-vector product over contiguous rows.
+        scorer = np.zeros((first.size, self.width + 1))
+        scorer[:, c] = -2.0 * p[first]
+        scorer[:, self.width] = nearest._scorer[D, first]
+        self._scorer = scorer
+        self._x = np.empty(self.width + 1)
+        self._x[self.width] = 1.0
+        self._state = self._x[: self.width]  # a view: filling it fills the product's input
+        self._scores = np.empty(first.size)
+        self._pick = operator.itemgetter(*c.tolist()) if D > 1 else lambda xs: (xs[c[0]],)
+        self._points = [tuple(row) for row in p[first].tolist()]
+
+    def __call__(self, state: np.ndarray) -> tuple[int, float, list[float]]:
+        """``(k, d2, xs)`` for one state of ``width`` coordinates; ``xs`` is the state as Python floats.
+
+        ``state`` is a 1-D array of any float dtype (converted exactly to float64).
+        """
+        self._state[...] = state
+        x = self._x
+        self._scorer.dot(x, out=self._scores)
+        i = int(self._scores.argmin())
+        xs = x.tolist()
+        d2 = 0.0  # 0 + e_0^2 is e_0^2 exactly: the sums are the batched ones, term by term
+        for xj, pj in zip(self._pick(xs), self._points[i]):  # noqa: B905 (both have D entries)
+            e = xj - pj
+            d2 += e * e
+        return self._index[i], d2, xs
 
 
 def nearest_plan_point(

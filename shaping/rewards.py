@@ -26,7 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from planning.plan import Plan
-from shaping.nearest import Method, NearestPlanPoint, column_selector
+from shaping.nearest import Method, NearestPlanPoint, SingleStateNearest, column_selector
 from sim.errors import ConfigError
 from sim.layout import OBJ_POS
 
@@ -59,6 +59,19 @@ def _number(name: str, value: Any) -> float:
     if not math.isfinite(x):
         raise ConfigError(f"{name}: expected a finite number, got {value!r}")
     return x
+
+
+def _squared_norm3(diff: np.ndarray) -> np.ndarray:
+    """(e_0^2 + e_1^2) + e_2^2 of each row of a (B, 3) array, in that order.
+
+    Every path adds the three squares in this order (the fused kernel, the single-state path),
+    so a goal test or a distance agrees bit for bit between them; ``np.einsum`` pairs them as its
+    SIMD loop pleases.
+    """
+    out = diff[:, 0] * diff[:, 0]
+    out += diff[:, 1] * diff[:, 1]
+    out += diff[:, 2] * diff[:, 2]
+    return out
 
 
 def _is_torch(x: Any) -> bool:
@@ -149,6 +162,12 @@ class RewardShaper:
         scene = plan.scene
         self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
         self.goal_tolerance = float(scene.goal_tolerance)
+        # The single-state path (sparse_and_potential): the same constants as Python floats.
+        self._single = SingleStateNearest(self._nearest, self.compared_indices, self.dim)
+        self._weights = self._index_weight.tolist()
+        self._goal_xyz = tuple(self.goal_position.tolist())
+        self._final_xyz = tuple(self._final_obj.tolist())
+        self._obj_cols = tuple(range(self.dim)[OBJ_POS])
 
     def __repr__(self) -> str:
         return (
@@ -242,15 +261,42 @@ class RewardShaper:
         phi = self._potential(x)
         return self._out(self.K * phi if self.mode == "pb" else phi, single, s)
 
+    def sparse_and_potential(self, s: np.ndarray) -> tuple[float, float]:
+        """``(sparse(s), shaping_potential(s))`` of one state as Python floats: the wrapper's per-step path.
+
+        ``s`` is one state, a 1-D array in the plan's layout (any float dtype, read exactly as
+        float64; not a torch tensor). Same values as the batched methods give for ``s``, bit for bit
+        (the same float operations in the same order; NumPy's ``exp``), at a fraction of their
+        fixed cost per call: no batch set-up, no temporaries beyond one vector of L scores.
+        """
+        s = np.asarray(s)
+        if s.shape != (self.dim,):
+            raise ValueError(
+                f"s must have shape ({self.dim},) in the {self.plan.task} layout, got shape {tuple(s.shape)}"
+            )
+        if self.potential_kind == "gauss":
+            k, d2, xs = self._single(s)
+            phi = float(np.exp(d2 * -self._inv_2sigma2)) * self._weights[k]
+        else:
+            xs = s.tolist()
+        i0, i1, i2 = self._obj_cols
+        x0, x1, x2 = xs[i0], xs[i1], xs[i2]
+        g0, g1, g2 = self._goal_xyz
+        e0, e1, e2 = x0 - g0, x1 - g1, x2 - g2
+        sparse = 1.0 if (e0 * e0 + e1 * e1) + e2 * e2 < self.goal_tolerance**2 else 0.0
+        if self.potential_kind == "dist":
+            f0, f1, f2 = self._final_xyz
+            e0, e1, e2 = x0 - f0, x1 - f1, x2 - f2
+            phi = -math.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+        return sparse, self.K * phi if self.mode == "pb" else phi
+
     # -- kernels ------------------------------------------------------------
     def _in_goal(self, x: np.ndarray) -> np.ndarray:
-        diff = x[:, OBJ_POS] - self.goal_position
-        return np.einsum("ij,ij->i", diff, diff) < self.goal_tolerance**2
+        return _squared_norm3(x[:, OBJ_POS] - self.goal_position) < self.goal_tolerance**2
 
     def _potential(self, x: np.ndarray) -> np.ndarray:
         if self.potential_kind == "dist":
-            diff = x[:, OBJ_POS] - self._final_obj
-            return -np.sqrt(np.einsum("ij,ij->i", diff, diff))
+            return -np.sqrt(_squared_norm3(x[:, OBJ_POS] - self._final_obj))
         return self._gauss(x, goal_is_one=False)
 
     def _fv_gauss(self, x: np.ndarray) -> np.ndarray:

@@ -25,7 +25,9 @@ class PlanShapingWrapper(gym.Wrapper):
 
     Rewards are computed from the observations the env returns (float32, cast to
     float64), exactly as :meth:`RewardShaper.reward` computes them on a replay batch
-    of those observations, so relabelled and collected rewards agree bit for bit.
+    of those observations, so relabelled and collected rewards agree bit for bit; one state
+    at a time, through :meth:`RewardShaper.sparse_and_potential` (a few microseconds a step,
+    see ``fvrs bench env``).
     For PB-RS the wrapper keeps Phi_PB of the previous observation (from ``reset``).
     The formula is applied as written on every step, terminal ones included (the
     paper's envs never terminate; with ``terminate_on_success`` a learner that cuts
@@ -58,6 +60,7 @@ class PlanShapingWrapper(gym.Wrapper):
             gamma=gamma,
             index_convention=index_convention,
         )
+        self._mode, self._gamma = self.shaper.mode, self.shaper.gamma
         self._last_potential: float | None = None
 
     @property
@@ -66,8 +69,7 @@ class PlanShapingWrapper(gym.Wrapper):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._last_obs = np.asarray(obs, dtype=np.float64)
-        self._last_potential = float(self.shaper.shaping_potential(self._last_obs))
+        self._last_potential = self.shaper.sparse_and_potential(obs)[1]
         info["potential"] = self._last_potential
         return obs, info
 
@@ -75,22 +77,20 @@ class PlanShapingWrapper(gym.Wrapper):
         if self._last_potential is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         obs, _, terminated, truncated, info = self.env.step(action)
-        x = np.asarray(obs, dtype=np.float64)
-        sh = self.shaper
-        sparse = float(sh.sparse(x))
-        phi_next = float(sh.shaping_potential(x))
-        if sh.mode == "none":
+        # One state at a time: RewardShaper's single-state path, the same floats as its batched one.
+        sparse, phi_next = self.shaper.sparse_and_potential(obs)
+        mode = self._mode
+        if mode == "none":
             reward = sparse
-        elif sh.mode == "fv":
+        elif mode == "fv":
             reward = 1.0 if sparse == 1.0 else phi_next
         else:
             # Same operations in the same order as RewardShaper.reward, so the floats agree exactly.
-            reward = sparse + sh.gamma * phi_next - self._last_potential
+            reward = sparse + self._gamma * phi_next - self._last_potential
         self._last_potential = phi_next
-        self._last_obs = x
         info["sparse_reward"] = sparse
         info["potential"] = phi_next
-        return obs, float(reward), terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
 
 def check_plan_matches_env(plan: Plan, env: gym.Env, where: str = "plan") -> None:
