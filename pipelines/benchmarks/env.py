@@ -1,49 +1,77 @@
-"""``fvrs bench env``: control steps per second of each env against raw SAPIEN physics."""
+"""``fvrs bench env``: control steps per second of each env, bare and wrapped for shaping, against raw physics.
+
+Every variant is timed in the same process, in turn within each repeat (bare, wrapped,
+unwrapped, raw, then again), and the best of each is kept: on a busy machine the ratios,
+not the rates, are what carries over.
+"""
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
 import sapien
 
 import sim
+from planning.handmade import straight_plan
+from shaping.rewards import Mode
+from shaping.wrapper import PlanShapingWrapper
 
 NAME = "env"
 HELP = (
-    "control steps/s of each env (noise on, default substeps) against raw scene.step() on the same "
-    "scene and motion, divided by the substeps"
+    "control steps/s of each env (noise on, default substeps), bare and through PlanShapingWrapper, "
+    "against raw scene.step() on the same scene and motion, divided by the substeps"
 )
+# Goals: the env >= 0.5 of raw physics; wrapped for shaping, >= 0.85 of the bare env's steps/s.
+GOAL_RATIO = 0.5
+WRAPPED_GOAL_RATIO = 0.85
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=5000, help="control steps measured per env")
     p.add_argument("--repeats", type=int, default=3, help="best of this many timings")
+    p.add_argument(
+        "--shaping",
+        choices=("fv", "pb", "none"),
+        default="fv",
+        help="mode of the PlanShapingWrapper timed against the bare env (the straight plan of the paper example)",
+    )
 
 
-def _best_rate(fn, n: int, repeats: int) -> float:
-    best = float("inf")
+def _best_rates(fns: dict[str, Callable[[int], None]], n: int, repeats: int) -> dict[str, float]:
+    """Steps/s of each function, best of ``repeats``, the functions alternated within each repeat."""
+    best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(n)
-        best = min(best, time.perf_counter() - t0)
-    return n / best
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn(n)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: n / t for name, t in best.items()}
 
 
-def measure(env_id: str, steps: int, repeats: int) -> dict:
-    """Env control steps/s, raw physics control steps/s and their ratio for one registered env."""
+def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict:
+    """Steps/s of one registered env: bare (``gym.make``), wrapped for shaping, unwrapped, raw physics; ratios."""
     env = gym.make(env_id, max_episode_steps=10**9)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-0.1, 0.1, size=(steps, 3)).astype(np.float32)
     base = env.unwrapped
+    # The wrapped env is a second instance of the same env, so both replay the same episode.
+    plan = straight_plan(base.desc)
+    wrapped = PlanShapingWrapper(gym.make(env_id, max_episode_steps=10**9), plan, mode=shaping)
 
     def run_env(n: int) -> None:
         env.reset(seed=0)
         for a in actions[:n]:
             env.step(a)
+
+    def run_wrapped(n: int) -> None:
+        wrapped.reset(seed=0)
+        for a in actions[:n]:
+            wrapped.step(a)
 
     def run_unwrapped(n: int) -> None:
         base.reset(seed=0)
@@ -67,24 +95,29 @@ def measure(env_id: str, steps: int, repeats: int) -> dict:
             ee_body.set_kinematic_target(pose)
             scene.step()
 
-    env_rate = _best_rate(run_env, steps, repeats)
-    unwrapped_rate = _best_rate(run_unwrapped, steps, repeats)
-    raw_rate = _best_rate(run_raw, steps, repeats)  # control steps/s: scene.step() rate / substeps
+    rates = _best_rates(
+        {"env": run_env, "wrapped": run_wrapped, "unwrapped": run_unwrapped, "raw": run_raw}, steps, repeats
+    )
+    env_rate, wrapped_rate, raw_rate = rates["env"], rates["wrapped"], rates["raw"]  # raw: control steps/s
     return {
         "substeps": substeps,
         "env_steps_per_s": round(env_rate, 1),
-        "unwrapped_steps_per_s": round(unwrapped_rate, 1),
+        "wrapped_steps_per_s": round(wrapped_rate, 1),
+        "unwrapped_steps_per_s": round(rates["unwrapped"], 1),
         "raw_physics_control_steps_per_s": round(raw_rate, 1),
         "raw_scene_steps_per_s": round(raw_rate * substeps, 1),
         "ratio": round(env_rate / raw_rate, 3),
-        "ratio_unwrapped": round(unwrapped_rate / raw_rate, 3),
+        "ratio_unwrapped": round(rates["unwrapped"] / raw_rate, 3),
+        "wrapped_ratio": round(wrapped_rate / env_rate, 3),
+        "shaping": shaping,
+        "plan_length": len(plan),
     }
 
 
 def run(args: argparse.Namespace) -> dict:
     results = {}
     for task, env_id in sim.ENV_IDS.items():
-        r = measure(env_id, args.steps, args.repeats)
+        r = measure(env_id, args.steps, args.repeats, args.shaping)
         results[task] = r
         print(
             f"{env_id}: {r['env_steps_per_s']:.0f} control steps/s through gym.make "
@@ -92,4 +125,18 @@ def run(args: argparse.Namespace) -> dict:
             f"scene.step()/s / {r['substeps']} substeps = {r['raw_physics_control_steps_per_s']:.0f}/s; "
             f"ratio {r['ratio']:.2f} ({r['ratio_unwrapped']:.2f} unwrapped)"
         )
-    return {"envs": results, "goal_ratio": 0.5}
+        print(
+            f"{env_id} through PlanShapingWrapper ({r['shaping']}, straight plan, L = {r['plan_length']}): "
+            f"{r['wrapped_steps_per_s']:.0f} control steps/s = {r['wrapped_ratio']:.3f} x the bare env's"
+        )
+    wrapped_met = all(r["wrapped_ratio"] >= WRAPPED_GOAL_RATIO for r in results.values())
+    print(
+        f"goal (wrapped >= {WRAPPED_GOAL_RATIO} x bare, both timed in turn in this process): "
+        f"{'met' if wrapped_met else 'NOT met'}"
+    )
+    return {
+        "envs": results,
+        "goal_ratio": GOAL_RATIO,
+        "wrapped_goal_ratio": WRAPPED_GOAL_RATIO,
+        "wrapped_goal_met": wrapped_met,
+    }

@@ -1,8 +1,11 @@
-"""``fvrs bench shaping``: states per second of the batched FV-RS reward against a per-state Python loop.
+"""``fvrs bench shaping``: states per second of the batched FV-RS reward against a per-state Python loop,
+and the cost of one state on the single-state path the env wrapper takes each step.
 
 Both run in the same process on the same states (float32, as a replay buffer holds
 them) and the same plan: a straight push plan for the paper's example, resampled to
-L states. The loop is written the way the authors' code computes its reward: per
+L states. The single-state path (``RewardShaper.sparse_and_potential``, what
+``PlanShapingWrapper.step`` calls) is timed per state against the batched API called on
+one state (``sparse`` + ``shaping_potential``, what the wrapper called before). The loop is written the way the authors' code computes its reward: per
 state, the Gaussian of the distance to every plan point (``np.linalg.norm``), its
 ``np.argmax``, the goal test. BLAS and OpenMP are pinned to one thread: with
 ``threadpoolctl`` when it is installed, otherwise by running the measurement in a
@@ -24,7 +27,10 @@ from typing import Any
 import numpy as np
 
 NAME = "shaping"
-HELP = "states/s of the batched FV-RS reward vs a per-state Python loop (one thread)"
+HELP = (
+    "states/s of the batched FV-RS reward vs a per-state Python loop, and the single-state cost "
+    "of the wrapper's per-step path (one thread)"
+)
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -33,6 +39,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plan-length", type=int, nargs="+", default=[32, 128], help="plan lengths L to measure")
     p.add_argument("--batch", type=int, default=200_000, help="states per batched call")
     p.add_argument("--loop-states", type=int, default=10_000, help="states timed with the per-state loop")
+    p.add_argument(
+        "--single-states",
+        type=int,
+        default=20_000,
+        help="states timed one at a time on the single-state path",
+    )
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; the best is reported")
     p.add_argument("--seed", type=int, default=0, help="seed of the random states and plan queries")
 
@@ -78,8 +90,10 @@ def _best_rate(fn, n: int, repeats: int) -> float:
     return n / best
 
 
-def measure(lengths: list[int], batch: int, loop_states: int, repeats: int, seed: int) -> dict[str, Any]:
-    """Measure, for each plan length, batched (matmul and broadcast nearest point) and loop rates."""
+def measure(
+    lengths: list[int], batch: int, loop_states: int, repeats: int, seed: int, single_states: int = 20_000
+) -> dict[str, Any]:
+    """Measure, for each plan length, batched (matmul and broadcast nearest point), loop and single-state rates."""
     from shaping.rewards import RewardShaper
 
     rng = np.random.default_rng(seed)
@@ -109,8 +123,35 @@ def measure(lengths: list[int], batch: int, loop_states: int, repeats: int, seed
             row["batched_matmul_states_per_s"], row["batched_broadcast_states_per_s"]
         )
         row["ratio"] = row["batched_states_per_s"] / row["loop_states_per_s"]
+        row.update(_single_state_costs(sh, states[:single_states], repeats))
         rows.append(row)
     return {"rows": rows}
+
+
+def _single_state_costs(sh, states: np.ndarray, repeats: int) -> dict[str, float]:
+    """Microseconds per state of the single-state path and of the batched API called on one state."""
+    few = states[: max(1, len(states) // 10)]  # the batched API is ~10x slower per call
+    pairs = [sh.sparse_and_potential(s) for s in few]
+    want = [(float(sh.sparse(s)), float(sh.shaping_potential(s))) for s in few]
+    if pairs != want:  # same function measured, bit for bit
+        raise AssertionError("the single-state path disagrees with the batched API")
+
+    def single(x=states) -> None:
+        for s in x:
+            sh.sparse_and_potential(s)
+
+    def batched_one(x=few) -> None:
+        for s in x:
+            sh.sparse(s)
+            sh.shaping_potential(s)
+
+    single_us = 1e6 / _best_rate(single, len(states), repeats)
+    batched_us = 1e6 / _best_rate(batched_one, len(few), repeats)
+    return {
+        "single_state_us": single_us,
+        "batched_api_single_state_us": batched_us,
+        "single_state_speedup": batched_us / single_us,
+    }
 
 
 def _measure_in_child(args: argparse.Namespace) -> dict[str, Any]:
@@ -118,7 +159,7 @@ def _measure_in_child(args: argparse.Namespace) -> dict[str, Any]:
     code = (
         "import json, sys; from pipelines.benchmarks.shaping import measure; "
         f"print(json.dumps(measure({list(args.plan_length)!r}, {args.batch}, {args.loop_states}, "
-        f"{args.repeats}, {args.seed})))"
+        f"{args.repeats}, {args.seed}, {args.single_states})))"
     )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
@@ -131,7 +172,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1):
-            result = measure(list(args.plan_length), args.batch, args.loop_states, args.repeats, args.seed)
+            result = measure(
+                list(args.plan_length),
+                args.batch,
+                args.loop_states,
+                args.repeats,
+                args.seed,
+                args.single_states,
+            )
         pinned = "threadpoolctl (1 thread)"
     except ImportError:
         result = _measure_in_child(args)
@@ -144,6 +192,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         print(
             f"{r['L']:>5} {r['batched_matmul_states_per_s']:>14.3g}/s {r['batched_broadcast_states_per_s']:>16.3g}/s "
             f"{r['loop_states_per_s']:>14.3g}/s {r['ratio']:>7.0f}x"
+        )
+    print("single state (PlanShapingWrapper.step's path: sparse reward and potential of one float32 state)")
+    print(f"{'L':>5} {'single-state path':>18} {'batched API, 1 state':>21} {'speed-up':>9}")
+    for r in result["rows"]:
+        print(
+            f"{r['L']:>5} {r['single_state_us']:>15.2f} us {r['batched_api_single_state_us']:>18.2f} us "
+            f"{r['single_state_speedup']:>8.1f}x"
         )
     goal_met = all(
         r["batched_states_per_s"] >= 1e6 and r["ratio"] >= 100 for r in result["rows"] if r["L"] <= 128
