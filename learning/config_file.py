@@ -118,10 +118,11 @@ def to_dict(config: Any) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+def from_dict(cls: type[T], data: dict[str, Any], where: str = "config", base: T | None = None) -> T:
     """Build ``cls`` from a dictionary (a config file's content), rejecting unknown keys.
 
-    Missing keys keep their defaults. Errors name ``where`` and the dotted field.
+    Missing keys keep their values in ``base`` (nested tables too), or the defaults without
+    one. Errors name ``where`` and the dotted field.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table of {cls.__name__} fields, got {type(data).__name__}")
@@ -132,9 +133,15 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
         raise ConfigError(
             f"{where}: unknown field(s) {', '.join(unknown)} for {cls.__name__} (known: {', '.join(sorted(names))})"
         )
-    values = {name: convert(hints[name], v, f"{where}: {name}") for name, v in data.items()}
+    values: dict[str, Any] = {}
+    for name, v in data.items():
+        inner, _ = strip_optional(hints[name])
+        if base is not None and is_dataclass_type(inner) and isinstance(v, dict):
+            values[name] = from_dict(inner, v, f"{where}: {name}", base=getattr(base, name))
+        else:
+            values[name] = convert(hints[name], v, f"{where}: {name}")
     try:
-        return cls(**values)
+        return dataclasses.replace(base, **values) if base is not None else cls(**values)  # type: ignore[type-var]
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
 

@@ -5,14 +5,27 @@ the failures as ``{(strategy, index): message}``. A task that raises a Python
 error fails at once (a deterministic bug would only fail again); a worker that
 dies (killed, out of memory, segfault) is restarted up to ``max_retries`` times,
 and the restarted agent continues from its last checkpoint.
+
+Stopping: pool workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process
+group) and die with the process that started them (``PR_SET_PDEATHSIG`` on Linux, and
+a watchdog thread everywhere), so a ``kill -9`` of the experiment leaves no agent
+training behind the run directory's lock. On Ctrl-C the executor asks every worker to
+stop after its current rollout (each checkpoints first), waits
+:data:`STOP_GRACE_S` seconds and kills the workers still running, then re-raises
+``KeyboardInterrupt``; the agents continue from their checkpoints on ``--resume``.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import multiprocessing as mp
 import os
+import signal
+import sys
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -27,7 +40,16 @@ logger = logging.getLogger(__name__)
 Key = tuple[str, int]
 
 
-def _init_worker() -> None:
+STOP_GRACE_S = 10.0  # after Ctrl-C, how long workers get to finish their rollout before they are killed
+_stop: Any = None  # in a pool worker: the executor's stop event
+
+
+def _init_worker(stop: Any = None, parent_pid: int | None = None) -> None:
+    global _stop
+    _stop = stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides how to stop
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     # One agent per core: intra-op threads would only contend with the other workers.
     import torch
 
@@ -35,10 +57,37 @@ def _init_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """Exit when ``parent_pid`` dies: at once by the kernel on Linux, else within a second."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="fvrs-parent-watchdog", daemon=True).start()
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _stop_requested() -> bool:
+    return _stop is not None and _stop.is_set()
+
+
 def _local_task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     from learning.experiment import _task
 
-    return _task(run_dir, strategy, index)
+    return _task(run_dir, strategy, index, _stop_requested)
 
 
 def run_local(
@@ -51,19 +100,23 @@ def run_local(
 ) -> dict[Key, str]:
     """Train the agents ``keys`` on a spawn-context process pool of ``workers`` processes."""
     ctx = mp.get_context("spawn")  # fork would copy SAPIEN and torch state; spawn starts clean
+    stop = ctx.Event()
     remaining = list(keys)
     deaths: dict[Key, int] = {}
     failures: dict[Key, str] = {}
     while remaining:
         broken: list[Key] = []
         pool = ProcessPoolExecutor(
-            max_workers=max(1, min(workers, len(remaining))), mp_context=ctx, initializer=_init_worker
+            max_workers=max(1, min(workers, len(remaining))),
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(stop, os.getpid()),
         )
+        futures: dict[Future, Key] = {}
+        running: set[Key] = set()
         try:
-            futures: dict[Future, Key] = {
-                pool.submit(_local_task, run_dir, s, i): (s, i) for s, i in remaining
-            }
-            running: set[Key] = set()
+            for s, i in remaining:
+                futures[pool.submit(_local_task, run_dir, s, i)] = (s, i)
             while futures:
                 done, _ = wait(list(futures), timeout=poll_s, return_when=FIRST_COMPLETED)
                 for fut, key in futures.items():
@@ -79,6 +132,9 @@ def run_local(
                         failures[key] = f"{type(e).__name__}: {e}"
                         logger.error("agent %s #%d failed: %s", key[0], key[1], e)
                 poll()
+        except KeyboardInterrupt:
+            _stop_pool(pool, stop, list(futures))
+            raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         remaining = []
@@ -97,6 +153,26 @@ def run_local(
                 "a worker died; restarting %d unfinished agent(s) from their checkpoints", len(remaining)
             )
     return failures
+
+
+def _stop_pool(pool: ProcessPoolExecutor, stop: Any, futures: list[Future]) -> None:
+    """Ask the workers to stop after their rollout, wait up to :data:`STOP_GRACE_S`, then end them all."""
+    stop.set()
+    logger.info("stopping: each agent checkpoints after its current rollout")
+    for fut in futures:
+        fut.cancel()  # those not handed to a worker yet
+    try:
+        wait(futures, timeout=STOP_GRACE_S)
+    except KeyboardInterrupt:  # a second Ctrl-C: do not wait
+        pass
+    # The workers are idle now or did not stop in time. ProcessPoolExecutor has no public way
+    # to end them (Python 3.14 adds terminate_workers).
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in processes:
+        if proc.is_alive():
+            proc.kill()
+    for proc in processes:
+        proc.join(timeout=5.0)
 
 
 def run_ray(
@@ -132,7 +208,12 @@ def run_ray(
         refs = {remote.remote(str(Path(run_dir).resolve()), s, i): (s, i) for s, i in keys}
         failures: dict[Key, str] = {}
         while refs:
-            ready, _ = ray.wait(list(refs), num_returns=1, timeout=poll_s)
+            try:
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=poll_s)
+            except KeyboardInterrupt:
+                for ref in refs:  # the agents continue from their checkpoints on --resume
+                    ray.cancel(ref, force=True)
+                raise
             for ref in ready:
                 key = refs.pop(ref)
                 try:

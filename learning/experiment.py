@@ -34,7 +34,7 @@ from learning import rundir
 from learning.ddpg import DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.ppo import PPOConfig
-from learning.training import TrainConfig
+from learning.training import TrainConfig, TrainingInterrupted
 from learning.validation import Rule, at_least, check_fields, field_label
 from shaping.rewards import SIGMA_MAX, SIGMA_MIN
 from sim.errors import ConfigError, FvrsError
@@ -93,7 +93,13 @@ class ExperimentConfig:
         default="",
         metadata={"help": "with no plan: the task to plan for first (push, pick-place); with one: checked"},
     )
-    example: str = field(default="paper", metadata={"help": "with no plan: the named start/goal to plan for"})
+    example: str = field(
+        default="",
+        metadata={
+            "help": "with no plan: the named start/goal to plan for (default: paper); with one: checked "
+            "(config.json records the plan's: a name, or custom for coordinates)"
+        },
+    )
     strategies: tuple[str, ...] = field(
         default=("fv", "pb", "none"),
         metadata={
@@ -112,12 +118,17 @@ class ExperimentConfig:
         default=0, metadata={"help": "experiment seed; agents' seeds derive from it", "flag": "--seed"}
     )
     out: str = field(
-        default="", metadata={"help": "run directory (default: runs/<task>-<time>)", "flag": "--out"}
+        default="",
+        metadata={
+            "help": "run directory: new, empty or holding a run to --resume (default: runs/<task>-<time>)",
+            "flag": "--out",
+        },
     )
     resume: bool = field(
         default=False,
         metadata={
-            "help": "continue the run in --out from its config.json and checkpoints",
+            "help": "continue the run in --out from its config.json and checkpoints; a larger --rollouts "
+            "extends it, and --workers, --executor, --address, --max-retries, --device may change",
             "flag": "--resume",
         },
     )
@@ -295,12 +306,16 @@ def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.
     return algo.act
 
 
-def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
+def train_one_agent(
+    run_dir: str, strategy: str, index: int, should_stop: Callable[[], bool] | None = None
+) -> dict[str, Any]:
     """Train (or continue) agent ``index`` of ``strategy`` in ``run_dir``; returns its ``done.json`` content.
 
     Everything it needs is read from the run directory (``config.json``,
     ``plan.npz``), so the task is a few strings and can run in any process or on
-    any node that sees the directory.
+    any node that sees the directory. An agent that finished at a smaller rollout budget
+    than the run's (extended on resume) continues from its last checkpoint.
+    ``should_stop``: see :func:`learning.training.train_agent`.
     """
     import torch
 
@@ -314,7 +329,11 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     adir = rundir.agent_dir(run, strategy, index)
     done = adir / rundir.DONE
     if done.exists():
-        return rundir.read_json(done)
+        if not needs_more_training(rundir.read_json(done), cfg):
+            return rundir.read_json(done)
+        done.unlink()  # the budget was extended: continue from the checkpoint written with done.json
+    if should_stop is not None and should_stop():
+        raise TrainingInterrupted(f"{adir}: not started (stopping)")
     plan = Plan.load(run / rundir.PLAN)
     strat = parse_strategy(strategy, cfg.shaping)
     torch_seed, algo_seed, loop_seed = agent_seed(cfg.seed, index).spawn(3)
@@ -335,6 +354,7 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
         cfg.eval,
         seed=int(loop_seed.generate_state(1)[0]),
         agent_dir=adir,
+        should_stop=should_stop,
     )
     train_env.close()
     test_env.close()
@@ -349,10 +369,21 @@ def train_one_agent(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     return out
 
 
-def _task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
+def needs_more_training(done: dict[str, Any], cfg: ExperimentConfig) -> bool:
+    """Whether a finished agent (its ``done.json``) has rollouts left in ``cfg``'s budget: not halted by
+    success and stopped at a smaller budget than ``cfg.train.rollouts``."""
+    halted = done.get("rollouts_to_success") is not None and cfg.eval.halt_on_success
+    return not halted and int(done.get("rollouts", 0)) < cfg.train.rollouts
+
+
+def _task(
+    run_dir: str, strategy: str, index: int, should_stop: Callable[[], bool] | None = None
+) -> dict[str, Any]:
     """The executor's task: :func:`train_one_agent`, recording a Python error in the agent's directory."""
     try:
-        return train_one_agent(run_dir, strategy, index)
+        return train_one_agent(run_dir, strategy, index, should_stop)
+    except TrainingInterrupted:
+        raise
     except Exception:
         adir = rundir.agent_dir(run_dir, strategy, index)
         try:
@@ -366,11 +397,29 @@ ERROR_FILE = "error.txt"
 
 
 def read_run_config(run_dir: str | Path) -> ExperimentConfig:
-    """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file)."""
+    """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file).
+
+    Its paths (``plan``, ``out``) are relative to the run directory, so a moved run still reads.
+    """
+    return config_from_file(Path(run_dir) / rundir.CONFIG)
+
+
+PATH_FIELDS = ("plan", "out")  # relative to the config file's directory when read from one
+
+
+def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> ExperimentConfig:
+    """An ExperimentConfig from a TOML, YAML or JSON file, layered over ``base`` (default: the defaults).
+
+    Relative paths in the file (``plan``, ``out``) are taken relative to the file's directory.
+    """
     from learning.config_file import from_dict, read_config_file
 
-    path = Path(run_dir) / rundir.CONFIG
-    return from_dict(ExperimentConfig, read_config_file(path), where=str(path))
+    data = read_config_file(path)
+    for name in PATH_FIELDS:
+        value = data.get(name)
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            data[name] = os.path.normpath(Path(path).parent / value)
+    return from_dict(ExperimentConfig, data, where=str(path), base=base)
 
 
 # -- progress ---------------------------------------------------------------------------------------
@@ -379,10 +428,17 @@ class StrategyProgress:
     """Live state of one strategy's agents."""
 
     agents: int
+    budget: int = 0  # the run's rollout budget per agent (config.json's train.rollouts)
     done: int = 0
     successful: int = 0
     rollouts: int = 0  # summed over the agents
     best_d_a: float | None = None
+    left: int = 0  # rollouts the unfinished agents may still train (at most: success halts sooner)
+
+    @property
+    def total_rollouts(self) -> int:
+        """The most rollouts the strategy's agents can train: agents x budget (success halts sooner)."""
+        return self.agents * self.budget
 
 
 def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
@@ -391,24 +447,33 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
     cfg = rundir.read_json(run / rundir.CONFIG)
     out = {}
     for s in cfg["strategies"]:
-        p = StrategyProgress(agents=int(cfg["agents"]))
+        p = StrategyProgress(agents=int(cfg["agents"]), budget=int(cfg["train"]["rollouts"]))
         for i in range(p.agents):
             adir = rundir.agent_dir(run, s, i)
+            rollouts, best = 0, None
             try:
                 if (adir / rundir.DONE).exists():
                     d = rundir.read_json(adir / rundir.DONE)
-                    p.done += 1
-                    p.successful += d.get("rollouts_to_success") is not None
-                    p.rollouts += int(d.get("rollouts", 0))
+                    rollouts = int(d.get("rollouts", 0))
                     best = min((h["d_a"] for h in d.get("history", [])), default=None)
+                    halted = d.get("rollouts_to_success") is not None and cfg["eval"].get(
+                        "halt_on_success", True
+                    )
+                    if halted or rollouts >= p.budget:
+                        p.done += 1
+                        p.successful += d.get("rollouts_to_success") is not None
+                    else:  # finished at a smaller budget; the run was extended
+                        p.left += p.budget - rollouts
                 elif (adir / rundir.STATUS).exists():
                     st = rundir.read_json(adir / rundir.STATUS)
-                    p.rollouts += int(st.get("rollouts", 0))
+                    rollouts = int(st.get("rollouts", 0))
                     best = st.get("best_d_a")
+                    p.left += max(0, p.budget - rollouts)
                 else:
-                    continue
+                    p.left += p.budget
             except (OSError, ValueError):
-                continue  # a file being replaced right now; the next poll reads it
+                p.left += p.budget  # a file being replaced right now; the next poll reads it
+            p.rollouts += rollouts
             if best is not None and (p.best_d_a is None or best < p.best_d_a):
                 p.best_d_a = best
         out[s] = p
@@ -420,10 +485,9 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
     """Create (or, with ``resume``, reopen) the run directory; return it and the config to run.
 
     The run directory's lock (:func:`learning.rundir.locked`) is entered on ``held``: the
-    caller holds it until ``held`` closes.
+    caller holds it until ``held`` closes. ``config.json`` stores the plan and the run
+    directory relative to itself (``plan.npz``, ``.``), so a moved run still reads.
     """
-    from learning.config_file import to_dict
-
     if config.resume:
         if not config.out:
             raise ConfigError("--resume needs --out RUN_DIR")
@@ -431,19 +495,13 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
         if not (run / rundir.CONFIG).is_file():
             raise ConfigError(f"{run}: not a run directory to resume (no {rundir.CONFIG})")
         stored = read_run_config(run)
+        resumed = resumed_config(stored, config, run)
         with rundir.writing(run):
             held.enter_context(rundir.locked(run))
-        # Where and how to run may change on resume; what to run may not.
-        stored = dataclasses.replace(
-            stored,
-            executor=config.executor,
-            address=config.address,
-            workers=config.workers,
-            max_retries=config.max_retries,
-            resume=True,
-            restart_broken=config.restart_broken,
-        )
-        return run, stored
+            if resumed.train.rollouts != stored.train.rollouts:
+                logger.info("%s: rollout budget extended to %d", run, resumed.train.rollouts)
+                rundir.atomic_write_json(run / rundir.CONFIG, _stored_dict(resumed))
+        return run, resumed
 
     config.validate()  # again: fields may have been assigned since the config was built
     if config.device.startswith("cuda"):
@@ -451,6 +509,8 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
 
         if not torch.cuda.is_available():
             raise ConfigError("--device cuda: torch sees no CUDA device on this machine")
+    if config.out:
+        rundir.check_new_run_dir(config.out)
     plan = _resolve_plan(config)
     run = Path(config.out) if config.out else Path("runs") / f"{plan.task}-{datetime.now():%Y%m%d-%H%M%S}"
     if (run / rundir.CONFIG).exists():
@@ -460,12 +520,126 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
         held.enter_context(rundir.locked(run))
         if (run / rundir.CONFIG).exists():  # written while we waited for the directory
             raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
-        plan.save(run / rundir.PLAN)
+        if not (run / rundir.PLAN).exists() or not _same_plan(plan, run / rundir.PLAN):
+            plan.save(run / rundir.PLAN)
         resolved = dataclasses.replace(
-            config, plan=str((run / rundir.PLAN).resolve()), task=plan.task, out=str(run)
+            config,
+            plan=str(run / rundir.PLAN),
+            task=plan.task,
+            example=plan.scene.example.name,
+            out=str(run),
         )
-        rundir.atomic_write_json(run / rundir.CONFIG, to_dict(resolved))
+        rundir.atomic_write_json(run / rundir.CONFIG, _stored_dict(resolved))
     return run, resolved
+
+
+def _stored_dict(config: ExperimentConfig) -> dict[str, Any]:
+    """``config`` as ``config.json`` holds it: the plan and the run directory relative to the run."""
+    from learning.config_file import to_dict
+
+    return to_dict(config) | {"plan": rundir.PLAN, "out": ".", "resume": False, "restart_broken": False}
+
+
+# What may differ from a run's config.json on --resume: where and how it runs, not what it trains.
+CHANGEABLE_ON_RESUME = (
+    "out",
+    "resume",
+    "restart_broken",
+    "executor",
+    "address",
+    "workers",
+    "max_retries",
+    "device",
+)
+
+
+def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: Path) -> ExperimentConfig:
+    """The config a resume of ``run`` runs: ``stored`` with ``requested``'s changes that are safe.
+
+    Safe are the execution settings (:data:`CHANGEABLE_ON_RESUME`) and a larger
+    ``train.rollouts``, which extends the run (agents that stopped at the old budget
+    continue from their checkpoints). Empty ``plan``, ``task`` and ``example`` mean "as
+    stored". Any other difference is a ConfigError naming the options, what the run has
+    and what was asked, so that nothing given is ignored silently.
+    """
+    from learning.config_file import to_dict
+
+    have, want = _flat(to_dict(stored)), _flat(to_dict(requested))
+    refused = []
+    for key, value in want.items():
+        if key in CHANGEABLE_ON_RESUME or value == have.get(key):
+            continue
+        if key in ("plan", "task", "example") and value == "":
+            continue
+        if key == "plan" and _same_plan_file(value, run / rundir.PLAN):
+            continue
+        if key == "train.rollouts" and value > have[key]:
+            continue
+        refused.append(f"{_flag(key)} {_shown(value)} (the run has {_shown(have.get(key))})")
+    if refused:
+        raise ConfigError(
+            f"{run}: --resume continues the run as its {rundir.CONFIG} says; refused: {'; '.join(refused)}. "
+            "Only a larger --rollouts (to extend it), --workers, --executor, --address, --max-retries, "
+            "--device and --restart-broken can change; start a new run for the rest"
+        )
+    changes = {k: getattr(requested, k) for k in CHANGEABLE_ON_RESUME if k not in ("out", "resume")}
+    return dataclasses.replace(
+        stored,
+        **changes,
+        resume=True,
+        out=str(run),
+        train=dataclasses.replace(
+            stored.train, rollouts=max(stored.train.rollouts, requested.train.rollouts)
+        ),
+    )
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _flag(dotted: str) -> str:
+    """The command-line option of a dotted ExperimentConfig field, e.g. ``train.rollouts`` -> ``--rollouts``."""
+    section, _, name = dotted.rpartition(".")
+    cls: Any = ExperimentConfig
+    if section:
+        cls = type(getattr(ExperimentConfig(), section))
+    label = field_label(cls, section, name)
+    return label[label.index("(") + 1 : -1] if "(" in label else label
+
+
+def _shown(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return ",".join(map(str, v))
+    return "none" if v is None else str(v)
+
+
+def _same_plan(plan: Any, path: Path) -> bool:
+    from planning.plan import Plan, PlanError
+
+    try:
+        other = Plan.load(path)
+    except PlanError:
+        return False
+    return other.scene == plan.scene and np.array_equal(other.states, plan.states)
+
+
+def _same_plan_file(path: str, stored: Path) -> bool:
+    """Whether plan file ``path`` holds the run's plan (the same file, or the same states and scene)."""
+    from planning.plan import Plan, PlanError
+
+    if Path(path).resolve() == stored.resolve():
+        return True
+    try:
+        return _same_plan(Plan.load(path), stored)
+    except PlanError:
+        return False
 
 
 def _resolve_plan(config: ExperimentConfig) -> Any:
@@ -475,6 +649,11 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
         plan = Plan.load(config.plan)
         if config.task and config.task != plan.task:
             raise ConfigError(f"{config.plan}: the plan is for task {plan.task!r}, not {config.task!r}")
+        if config.example and config.example != plan.scene.example.name:
+            raise ConfigError(
+                f"{config.plan}: the plan is for example {plan.scene.example.name!r}, not {config.example!r} "
+                "(a plan fixes the start and goal: leave out --example, or plan that example)"
+            )
         return plan
     if not config.task:
         raise ConfigError("give a plan file (--plan) or a task to plan for")
@@ -486,8 +665,9 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
         raise ConfigError(
             f"no planner available ({e}); make a plan with `fvrs plan` and pass --plan"
         ) from None
-    logger.info("planning %s example %s", config.task, config.example)
-    return plan_scene(make_scene(config.task, config.example), seed=config.seed)
+    example = config.example or "paper"
+    logger.info("planning %s example %s", config.task, example)
+    return plan_scene(make_scene(config.task, example), seed=config.seed)
 
 
 ProgressFn = Callable[[dict[str, StrategyProgress]], None]
@@ -502,18 +682,32 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
     the others have finished). The run directory is locked for the whole call: a second
     process running the same directory gets :class:`~learning.rundir.RunLockedError`.
     """
+    from learning import provenance
+
     with contextlib.ExitStack() as held:
         run, cfg = prepare_run(config, held)
-        pending = [
-            (s, i)
-            for s in cfg.strategies
-            for i in range(cfg.agents)
-            if not (rundir.agent_dir(run, s, i) / rundir.DONE).exists()
-        ]
+        pending = [(s, i) for s in cfg.strategies for i in range(cfg.agents) if _pending(run, cfg, s, i)]
         if cfg.resume:
             check_checkpoints(run, cfg, pending)
-        _train(run, cfg, pending, progress, poll_s)
+        session = provenance.start_session(run, cfg.device)
+        try:
+            _train(run, cfg, pending, progress, poll_s)
+        except KeyboardInterrupt:
+            provenance.end_session(run, session, interrupted=True)
+            raise ExperimentInterrupted(
+                f"every agent stopped at its last checkpoint; --resume --out {run} continues the run"
+            ) from None
+        provenance.end_session(run, session)
     return run
+
+
+def _pending(run: Path, cfg: ExperimentConfig, strategy: str, index: int) -> bool:
+    done = rundir.agent_dir(run, strategy, index) / rundir.DONE
+    return not done.exists() or needs_more_training(rundir.read_json(done), cfg)
+
+
+class ExperimentInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped an experiment; its message says how to continue it."""
 
 
 def check_checkpoints(run: Path, cfg: ExperimentConfig, agents: list[tuple[str, int]]) -> None:

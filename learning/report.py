@@ -4,10 +4,17 @@
   training rollouts, per strategy (paper Fig. 2c);
 - ``top_quartile.png``: the top quartile's d_a against training rollouts, median
   and range per strategy (paper Fig. 2d);
-- ``report.md``: the table of rollouts-to-success per strategy (median, quartiles,
-  fraction successful) and the two figures.
+- ``plan.png``: the plan the agents were shaped with (top view; pick-and-place also its
+  heights);
+- ``report.md``: what someone reading it elsewhere needs: the task and example with its
+  start and goal, the plan figure, the shaping and learner settings, the table of
+  rollouts-to-success per strategy (median, quartiles, fraction successful), the two
+  figures, each agent's seed, rollouts to success and best d_a, and the wall time,
+  machine and library versions of the sessions that trained it.
 
-Plots use matplotlib's headless Agg backend; every file is written atomically.
+Plots use matplotlib's headless Agg backend; every file is written atomically. Curves that
+coincide (e.g. two strategies that never succeed) are drawn with distinct markers and
+line styles and a small vertical offset, so that none hides another.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 
 from learning import rundir
 from learning.config_file import read_config_file
+from learning.provenance import read_sessions, wall_time_s
 from learning.results import (
     AgentResult,
     load_results,
@@ -34,11 +42,19 @@ logger = logging.getLogger(__name__)
 
 SUCCESS_PNG = "success_fraction.png"
 TOP_QUARTILE_PNG = "top_quartile.png"
+PLAN_PNG = "plan.png"
 REPORT_MD = "report.md"
 SUMMARY_JSON = "summary.json"
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINESTYLES = ("-", "--", "-.", ":")
+OFFSET = 0.012  # vertical offset between strategies' success-fraction curves (fraction units)
+
 
 def _save(fig: Any, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)  # headless: no pyplot, no display
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
     rundir.atomic_write(path, buf.getvalue())
@@ -52,11 +68,6 @@ def write_report(
     With ``include_running`` agents that have not finished count with their
     progress so far (they are marked in the table). Returns the written paths.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     run = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run
     cfg = read_config_file(run / rundir.CONFIG)  # a ConfigError names a missing or malformed file
@@ -64,40 +75,17 @@ def write_report(
     everyone = [r for lst in results.values() for r in lst]
     grid = rollout_grid(everyone)
     paths: dict[str, Path] = {}
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for s, lst in results.items():
-        ax.step(grid, success_fraction(lst, grid), where="post", label=f"{s} (A={len(lst)})")
-    ax.set_xlabel("training rollouts")
-    ax.set_ylabel("fraction consistently successful")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"consistently successful agents (d_a < {cfg['eval']['success_distance']:.2g})")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    _save(fig, out / SUCCESS_PNG)
-    plt.close(fig)
+    threshold = cfg["eval"]["success_distance"]
+    _save(success_figure(results, grid, threshold), out / SUCCESS_PNG)
     paths["success_fraction"] = out / SUCCESS_PNG
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for s, lst in results.items():
-        top = top_quartile(lst)
-        if not top:
-            continue
-        curves = np.array([r.d_a_at(grid) for r in top])
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(curves, axis=0)
-            lo, hi = np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
-        (line,) = ax.plot(grid, med, label=f"{s} (top {len(top)})")
-        ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
-    ax.axhline(cfg["eval"]["success_distance"], color="k", lw=0.8, ls="--")
-    ax.set_xlabel("training rollouts")
-    ax.set_ylabel("mean final distance d_a")
-    ax.set_title("top quartile: median and range of d_a")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    _save(fig, out / TOP_QUARTILE_PNG)
-    plt.close(fig)
+    _save(top_quartile_figure(results, grid, threshold), out / TOP_QUARTILE_PNG)
     paths["top_quartile"] = out / TOP_QUARTILE_PNG
+
+    plan = _plan(run)
+    if plan is not None:
+        from planning.plot import plot_top_view
+
+        paths["plan"] = plot_top_view(plan, out / PLAN_PNG)
 
     tables = {s: success_table(lst) for s, lst in results.items()}
     running = {s: sum(not r.finished for r in lst) for s, lst in results.items()}
@@ -110,11 +98,101 @@ def write_report(
         "rollout_budget": cfg["train"]["rollouts"],
         "strategies": strategies,
     }
+    sessions = read_sessions(run)
+    if sessions:
+        summary["wall_s"] = round(wall_time_s(sessions), 1)
     rundir.atomic_write_json(out / SUMMARY_JSON, summary)
     paths["summary"] = out / SUMMARY_JSON
-    rundir.atomic_write(out / REPORT_MD, _markdown(cfg, results, tables, running).encode())
+    md = _markdown(cfg, plan, results, tables, running, sessions, has_plan_png="plan" in paths)
+    rundir.atomic_write(out / REPORT_MD, md.encode())
     paths["report"] = out / REPORT_MD
     return paths
+
+
+def success_figure(results: dict[str, list[AgentResult]], grid: np.ndarray, threshold: float) -> Any:
+    """Fig. 2c: the fraction of consistently successful agents per strategy against training rollouts.
+
+    Each strategy's curve is drawn :data:`OFFSET` apart from the next, so equal ones stay visible.
+    """
+    from matplotlib.figure import Figure
+
+    n = len(results)
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    for k, (s, lst) in enumerate(results.items()):
+        offset = (k - (n - 1) / 2) * OFFSET
+        ax.step(
+            grid,
+            success_fraction(lst, grid) + offset,
+            where="post",
+            **_style(k, len(grid)),
+            label=f"{s} (A={len(lst)})",
+        )
+    ax.set_xlabel("training rollouts")
+    ax.set_ylabel("fraction consistently successful")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(f"consistently successful agents (d_a < {threshold:.2g})")
+    if n > 1:
+        ax.text(
+            0.99, 0.98, f"curves drawn {OFFSET:g} apart so that equal ones stay visible", transform=ax.transAxes,
+            ha="right", va="top", fontsize=7, color="0.4",
+        )  # fmt: skip
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def top_quartile_figure(results: dict[str, list[AgentResult]], grid: np.ndarray, threshold: float) -> Any:
+    """Fig. 2d: the top quartile's median d_a (and range) per strategy, with the labelled success threshold."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    for k, (s, lst) in enumerate(results.items()):
+        top = top_quartile(lst)
+        if not top:
+            continue
+        curves = np.array([r.d_a_at(grid) for r in top])
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(curves, axis=0)
+            lo, hi = np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
+        (line,) = ax.plot(grid, med, **_style(k, len(grid)), label=f"{s} (top {len(top)})")
+        ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.15)
+    ax.axhline(threshold, color="k", lw=0.8, ls="--", label=f"success threshold d_a = {threshold:g}")
+    ax.annotate(
+        f"d_a = {threshold:g}: consistently successful below", (0.01, threshold), xycoords=("axes fraction", "data"),
+        xytext=(0, 3), textcoords="offset points", fontsize=7, va="bottom",
+    )  # fmt: skip
+    ax.set_xlabel("training rollouts")
+    ax.set_ylabel("mean final distance d_a")
+    ax.set_title("top quartile: median and range of d_a")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _style(k: int, points: int) -> dict[str, Any]:
+    """Strategy ``k``'s line: its own style and hollow marker, each thinner and smaller than the one
+    before, so that a later curve drawn over an equal earlier one leaves it visible around it."""
+    return {
+        "ls": LINESTYLES[k % len(LINESTYLES)],
+        "lw": max(0.9, 2.4 - 0.5 * k),
+        "marker": MARKERS[k % len(MARKERS)],
+        "ms": max(3.0, 8.0 - 1.6 * k),
+        "mfc": "none",
+        "markevery": max(1, points // 12),
+    }
+
+
+def _plan(run: Path) -> Any:
+    """The run's plan, or None (with a warning) when ``plan.npz`` is missing or unreadable."""
+    from planning.plan import Plan, PlanError
+
+    try:
+        return Plan.load(run / rundir.PLAN)
+    except PlanError as e:
+        logger.warning("report without the plan: %s", e)
+        return None
 
 
 def strategy_curves(results: list[AgentResult], grid: np.ndarray) -> dict[str, Any]:
@@ -159,19 +237,31 @@ def _fmt(v: float | None) -> str:
 
 def _markdown(
     cfg: dict[str, Any],
+    plan: Any,
     results: dict[str, list[AgentResult]],
     tables: dict[str, dict],
     running: dict[str, int],
+    sessions: list[dict[str, Any]],
+    has_plan_png: bool,
 ) -> str:
     ev, tr = cfg["eval"], cfg["train"]
-    lines = [
-        f"# fvrs report: {cfg.get('task')} with {cfg.get('algo', 'ddpg').upper()}",
+    algo = cfg.get("algo", "ddpg")
+    lines = [f"# fvrs report: {cfg.get('task')} with {algo.upper()}", ""]
+    lines += _scene_lines(cfg, plan, has_plan_png)
+    lines += [
+        "## Protocol",
         "",
-        f"Plan `{cfg.get('plan')}`; {cfg['agents']} agents per strategy, at most {tr['rollouts']} rollouts each, "
-        f"seed {cfg['seed']}. Every {ev['every']} rollouts each agent is tested on {ev['episodes']} episodes of up to "
-        f"{ev['max_steps']} steps; it is consistently successful once the mean final object-goal distance "
-        f"d_a < {ev['success_distance']} (its training halts then).",
+        f"{cfg['agents']} agents per strategy, at most {tr['rollouts']} training rollouts each (lengths uniform "
+        f"on {tr['min_rollout_steps']}..{tr['max_rollout_steps']} steps), experiment seed {cfg['seed']}. Every "
+        f"{ev['every']} rollouts each agent is tested on {ev['episodes']} episodes of up to {ev['max_steps']} "
+        f"steps; it is consistently successful once the mean final object-goal distance "
+        f"d_a < {ev['success_distance']}"
+        + (" (its training halts then)." if ev.get("halt_on_success", True) else "."),
         "",
+    ]
+    lines += _shaping_lines(cfg, plan)
+    lines += _learner_lines(cfg, algo)
+    lines += [
         "## Rollouts to consistent success",
         "",
         "Quartiles count agents that never succeeded as never (-).",
@@ -198,4 +288,141 @@ def _markdown(
         f"![top quartile]({TOP_QUARTILE_PNG})",
         "",
     ]
+    lines += _agent_lines(cfg, results)
+    lines += _session_lines(sessions, results)
     return "\n".join(lines)
+
+
+def _scene_lines(cfg: dict[str, Any], plan: Any, has_plan_png: bool) -> list[str]:
+    lines = ["## Task and plan", ""]
+    if plan is None:
+        return [
+            *lines,
+            f"Task {cfg.get('task')}, example {cfg.get('example')}; plan `{cfg.get('plan')}`.",
+            "",
+        ]
+    sc, ex = plan.scene, plan.scene.example
+    obj = "box" if sc.task == "push" else "disk"
+    lines += [
+        f"Task **{sc.task}**, example **{ex.name}**" + (f" [{ex.figure}]" if ex.figure else "") + ": "
+        f"end effector from ({_xyz(ex.ee_start)}), {obj} from ({_xyz(ex.object_start)}) to the goal "
+        f"({_xyz(ex.goal)}) within {sc.goal_tolerance:g} (world frame, table top z = 0). Noise: "
+        f"{sc.noise_p:g} of the steps random; {sc.control.substeps} physics substeps per "
+        f"{sc.control.step_s:g} s control step.",
+        "",
+        f"Plan `{cfg.get('plan')}`: L = {len(plan)} states, final object distance to the goal "
+        f"{plan.final_distance:.4f}, source {plan.source or '-'}"
+        + (f", seed {plan.seed}" if plan.seed is not None else "")
+        + ".",
+        "",
+    ]
+    if has_plan_png:
+        lines += [f"![plan]({PLAN_PNG})", ""]
+    return lines
+
+
+def _xyz(v: Any) -> str:
+    return ", ".join(f"{x:g}" for x in v)
+
+
+def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
+    from learning.experiment import ShapingConfig, parse_strategy
+    from shaping.rewards import DEFAULT_K
+
+    shaping = ShapingConfig(**cfg.get("shaping", {}))
+    algo_gamma = cfg.get(cfg.get("algo", "ddpg"), {}).get("gamma", 0.9)
+    task = plan.task if plan is not None else cfg.get("task")
+    lines = [
+        "## Shaping",
+        "",
+        "| strategy | reward | potential | sigma | K (PB-RS) | gamma~ (PB-RS) | plan index weight |",
+        "|---|---|---|---:|---:|---:|---|",
+    ]
+    for label in cfg["strategies"]:
+        st = parse_strategy(label, shaping)
+        reward = {"fv": "FV-RS", "pb": "PB-RS", "none": "sparse (no shaping)"}[st.mode]
+        shaped = st.mode != "none"
+        K = st.K if st.K is not None else DEFAULT_K.get(str(task), float("nan"))
+        gamma = st.gamma if st.gamma is not None else algo_gamma
+        weight = "(k+1)/L" if st.index_convention == "paper" else "k/L"
+        lines.append(
+            f"| {label} | {reward} | {st.potential if shaped else '-'} | {f'{st.sigma:g}' if shaped else '-'} | "
+            f"{f'{K:g}' if st.mode == 'pb' else '-'} | {f'{gamma:g}' if st.mode == 'pb' else '-'} | "
+            f"{weight if shaped else '-'} |"
+        )
+    return [*lines, ""]
+
+
+def _learner_lines(cfg: dict[str, Any], algo: str) -> list[str]:
+    settings = {k: v for k, v in cfg.get(algo, {}).items() if k != "device"}
+    shown = ", ".join(f"{k} {_value(v)}" for k, v in sorted(settings.items()))
+    return [
+        "## Learner",
+        "",
+        f"{algo.upper()} on {cfg.get('device', 'cpu')}: {shown}.",
+        "",
+    ]
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return "x".join(map(str, v)) if v else "()"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _agent_lines(cfg: dict[str, Any], results: dict[str, list[AgentResult]]) -> list[str]:
+    from learning.experiment import agent_seed
+
+    lines = [
+        "## Agents",
+        "",
+        f"Agent i of every strategy is seeded with `numpy.random.SeedSequence({cfg['seed']}, spawn_key=(i,))` "
+        "(shared across strategies: paired seeds); the torch seed column is the one its networks were "
+        "initialised with.",
+        "",
+        "| strategy | agent | torch seed | rollouts | rollouts to success | best d_a | final d_a | wall time (s) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for s, lst in results.items():
+        for r in lst:
+            torch_seed = int(agent_seed(int(cfg["seed"]), r.index).spawn(3)[0].generate_state(1)[0])
+            lines.append(
+                f"| {s} | {r.index} | {torch_seed} | {r.rollouts}{'' if r.finished else ' (running)'} | "
+                f"{_fmt(r.rollouts_to_success)} | {_d(r.best_d_a)} | {_d(r.final_d_a)} | {r.wall_s:.0f} |"
+            )
+    return [*lines, ""]
+
+
+def _d(v: float) -> str:
+    return f"{v:.3f}" if np.isfinite(v) else "-"
+
+
+def _session_lines(sessions: list[dict[str, Any]], results: dict[str, list[AgentResult]]) -> list[str]:
+    agent_s = sum(r.wall_s for lst in results.values() for r in lst)
+    lines = ["## Where and how long", ""]
+    if not sessions:
+        return [
+            *lines,
+            f"Agents' training time summed: {agent_s:.0f} s (no session records in this run).",
+            "",
+        ]
+    ended = [s for s in sessions if s.get("wall_s") is not None]
+    lines += [
+        f"Wall time {wall_time_s(sessions):.0f} s over {len(sessions)} session(s)"
+        + (f" ({len(sessions) - len(ended)} killed, its time unknown)" if len(ended) < len(sessions) else "")
+        + f"; the agents' training time summed over workers: {agent_s:.0f} s.",
+        "",
+    ]
+    seen: list[str] = []
+    for s in sessions:
+        m, v = s.get("machine", {}), s.get("versions", {})
+        text = (
+            f"{m.get('system')} {m.get('arch')}, {m.get('cpu')}, {m.get('cores')} cores"
+            + (f", GPU {m['gpu']}" if m.get("gpu") else "")
+            + f"; Python {m.get('python')}; "
+            + ", ".join(f"{name} {version}" for name, version in v.items())
+        )
+        if text not in seen:
+            seen.append(text)
+    lines += [f"- {text}" for text in seen]
+    return [*lines, ""]

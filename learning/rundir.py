@@ -5,6 +5,7 @@ Layout of ``RUN_DIR``::
     config.json                 everything needed to rerun (the resolved ExperimentConfig)
     run.lock                    locked (flock) by the process running the experiment; holds its pid
     plan.npz                    a copy of the plan the agents were shaped with
+    sessions.json               machine, library versions and wall time of each session (learning.provenance)
     agents/<strategy>/<i>/
         metrics.jsonl           one JSON object per line: evaluations and training rollouts
         checkpoint.pt           networks, optimisers, RNG states, loop state, the replay buffer's
@@ -84,7 +85,8 @@ def locked(run_dir: str | Path) -> Iterator[Path]:
     """Hold an exclusive OS lock on ``run_dir``'s ``run.lock`` for the block (released when the process dies).
 
     Raises :class:`RunLockedError` naming the holder's pid if another process holds it.
-    The lock is the process's own: pool workers it starts need none.
+    The lock is the process's own: the pool workers it starts die with it
+    (:mod:`learning.executors`), so they never train on after the lock is released.
     """
     path = Path(run_dir) / LOCK
     f = open(path, "a+", encoding="utf-8")  # noqa: SIM115 - closed below, which releases the lock
@@ -116,6 +118,29 @@ def writing(run_dir: str | Path) -> Iterator[None]:
         raise ConfigError(
             f"{run_dir}: cannot write the run directory ({what}: {e.filename or run_dir})"
         ) from None
+
+
+# What a directory may already hold when a run starts in it: `fvrs run` saves the plan first, and an
+# attempt that failed before writing config.json leaves its lock file.
+_BEFORE_A_RUN = (PLAN, LOCK)
+
+
+def check_new_run_dir(run_dir: str | Path) -> None:
+    """Raise a ConfigError unless ``run_dir`` can hold a new run: absent, empty, or holding only a plan.
+
+    A file, or a directory of other files, is refused rather than written into; a directory
+    that holds a run already is the caller's to refuse or resume.
+    """
+    run = Path(run_dir)
+    if run.exists() and not run.is_dir():
+        raise ConfigError(f"--out {run}: is a file, not a run directory; give a new or empty directory")
+    if run.is_dir() and not (run / CONFIG).exists():
+        other = sorted(p.name for p in run.iterdir() if p.name not in _BEFORE_A_RUN)
+        if other:
+            shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+            raise ConfigError(
+                f"--out {run}: holds other files ({shown}) but no run ({CONFIG}); give a new or empty directory"
+            )
 
 
 def read_json(path: str | Path) -> Any:

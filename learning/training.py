@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -73,6 +74,10 @@ class Algorithm(Protocol):
     def update(self, new_transitions: int) -> dict[str, float]: ...
     def state_dict(self) -> dict[str, Any]: ...
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class TrainingInterrupted(Exception):
+    """Training stopped on request (``should_stop``) after a checkpoint; starting it again continues it."""
 
 
 @dataclass
@@ -135,12 +140,15 @@ def train_agent(
     *,
     seed: int = 0,
     agent_dir: str | Path | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrainResult:
     """Train ``algo`` in ``train_env`` (shaped rewards), testing it in ``test_env`` (terminates on success).
 
     ``seed`` seeds the rollout lengths and both envs' noise. With ``agent_dir`` the
     run is checkpointed there and resumed from its checkpoint if one exists; a
-    ``done.json`` is written when the agent finishes.
+    ``done.json`` is written when the agent finishes. ``should_stop`` is asked before
+    every rollout: when it returns True the loop checkpoints and raises
+    :class:`TrainingInterrupted` (a Ctrl-C of the experiment).
     """
     train = train or TrainConfig()
     evaluation = evaluation or EvalConfig()
@@ -241,6 +249,9 @@ def train_agent(
             done = test() and evaluation.halt_on_success
             checkpoint()
         while not done and rollouts < train.rollouts:
+            if should_stop is not None and should_stop():
+                checkpoint()
+                raise TrainingInterrupted(f"{adir or 'agent'}: stopped after {rollouts} rollouts")
             steps = int(rng.integers(train.min_rollout_steps, train.max_rollout_steps + 1))
             rollout = collect_rollout(train_env, algo, steps)
             n = len(rollout["rewards"])

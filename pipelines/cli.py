@@ -19,11 +19,77 @@ import pipelines.commands
 from sim.errors import FvrsError
 
 
+class _DefaultsOnceFormatter(argparse.HelpFormatter):
+    """Show each option's default once: appended unless its help already says it (or there is none)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "default" in text
+            or default is None
+            or default is argparse.SUPPRESS
+            or isinstance(default, bool)
+            or (isinstance(default, str) and default.startswith("__fvrs"))  # unset dataclass options
+            or not action.option_strings
+        ):
+            return text
+        return f"{text} (default: {default})"
+
+
 class FvrsArgumentParser(argparse.ArgumentParser):
-    """An argparse parser whose usage errors are one line (the full usage is in ``--help``)."""
+    """An argparse parser whose usage errors are one line (the full usage is in ``--help``).
+
+    Abbreviated options are refused (``--agent`` is not ``--agents``): with dozens of
+    options, a prefix that argparse completes silently is a typo more often than not.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", _DefaultsOnceFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _add_global_options(parser: argparse.ArgumentParser, default: object) -> None:
+    """--debug and -v; on subcommands with SUPPRESS defaults, so they work before or after the command."""
+    parser.add_argument(
+        "--debug", action="store_true", default=default, help="show full tracebacks of errors"
+    )
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", default=default, help="log progress details (INFO level)"
+    )
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The subcommand parsers directly below ``parser``, by name."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def _dest_of_subcommands(parser: argparse.ArgumentParser) -> str | None:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.dest
+    return None
+
+
+def _all_subparsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    out = []
+    for child in _subcommands(parser).values():
+        out += [child, *_all_subparsers(child)]
+    return out
+
+
+def _parser_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The (sub)command parser that ``args`` were parsed by: ``fvrs bench env``'s for ``bench env``."""
+    while (dest := _dest_of_subcommands(parser)) is not None and getattr(args, dest, None):
+        parser = _subcommands(parser)[getattr(args, dest)]
+    return parser
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,12 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fvrs",
         description="Plan-based Final-Volume-Preserving Reward Shaping: plans, shaped rewards, agents, reports.",
     )
-    parser.add_argument("--debug", action="store_true", help="show full tracebacks of errors")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details (INFO level)")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_global_options(parser, default=False)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=FvrsArgumentParser)
     for info in sorted(pkgutil.iter_modules(pipelines.commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"pipelines.commands.{info.name}")
         module.register(sub)
+    for child in _all_subparsers(parser):
+        _add_global_options(child, default=argparse.SUPPRESS)
     return parser
 
 
@@ -64,7 +131,11 @@ def _join_negative_vectors(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fvrs`` console script."""
     parser = build_parser()
-    args = parser.parse_args(_join_negative_vectors(list(sys.argv[1:] if argv is None else argv)))
+    args, unknown = parser.parse_known_args(
+        _join_negative_vectors(list(sys.argv[1:] if argv is None else argv))
+    )
+    if unknown:  # name the subcommand whose --help lists the options, not the top level's
+        _parser_of(parser, args).error(f"unrecognized arguments: {' '.join(unknown)}")
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
@@ -81,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into e.g. `head`, which closed it: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print(f"fvrs {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        print(f"fvrs {args.command}: interrupted" + (f": {e}" if str(e) else ""), file=sys.stderr)
         return 130
 
 

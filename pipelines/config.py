@@ -83,15 +83,10 @@ def add_dataclass_arguments(
         if is_dataclass_type(tp):
             nested.append((f, tp))
             continue
-        default = _field_default(f)
-        help_text = field_help(f)
-        shown = _format_value(default)
-        kwargs: dict[str, Any] = {"dest": _dest(prefix, f.name), "default": _UNSET}
+        kwargs: dict[str, Any] = {"dest": _dest(prefix, f.name), "default": _UNSET, "help": _help(f)}
         if tp is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
-            kwargs["help"] = f"{help_text} (default: {shown})"
         else:
-            kwargs["help"] = f"{help_text} (default: {shown})"
             kwargs["metavar"] = _metavar(tp)
             if get_origin(tp) is Literal:
                 kwargs["choices"] = [str(c) for c in get_args(tp)]
@@ -104,6 +99,15 @@ def add_dataclass_arguments(
         group.add_argument(*flags, **kwargs)
     for f, tp in nested:
         add_dataclass_arguments(parser, tp, prefix=f"{prefix}{f.name}.")
+
+
+def _help(f: dataclasses.Field) -> str:
+    """The field's help with its default, once: a help text that explains its default keeps it."""
+    text = field_help(f)
+    default = _field_default(f)
+    if "default" in text or default is None or default == "":
+        return text
+    return f"{text} (default: {_format_value(default)})"
 
 
 def _field_default(f: dataclasses.Field) -> Any:

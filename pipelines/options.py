@@ -3,19 +3,29 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
+from collections.abc import Iterator
+from pathlib import Path
 
+from sim.errors import ConfigError
 from sim.scene import EXAMPLES, Scene, make_scene
 
 
-def add_scene_arguments(parser: argparse.ArgumentParser, task_positional: bool = True) -> None:
-    """Add TASK, --example, --ee-start, --object-start, --goal, --noise and --substeps to ``parser``."""
+def add_scene_arguments(
+    parser: argparse.ArgumentParser, task_positional: bool = True, tasks: tuple[str, ...] = tuple(EXAMPLES)
+) -> None:
+    """Add TASK, --example, --ee-start, --object-start, --goal, --noise and --substeps to ``parser``.
+
+    ``tasks`` are the tasks the command takes; ``--example``'s help lists each one's names.
+    """
     if task_positional:
-        parser.add_argument("task", choices=list(EXAMPLES), help="the manipulation task")
-    names = sorted({n for ex in EXAMPLES.values() for n in ex})
+        parser.add_argument("task", choices=list(tasks), help="the manipulation task")
+    names = "; ".join(f"{task}: {', '.join(EXAMPLES[task])}" for task in tasks)
     parser.add_argument(
         "--example",
         default=None,
-        help=f"named start/goal ({', '.join(names)}; default: paper unless coordinates are given)",
+        help=f"named start/goal ({names}; default: paper unless coordinates are given)",
     )
     parser.add_argument(
         "--ee-start", metavar="X,Y,Z", help="end-effector start (world frame, table top z = 0)"
@@ -42,4 +52,32 @@ def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene:
     example = args.example
     if example is None and not all(v is not None for v in coords.values()):
         example = "paper"
-    return make_scene(task or args.task, example, noise_p=args.noise, substeps=args.substeps, **coords)
+    scene = make_scene(task or args.task, example, noise_p=args.noise, substeps=args.substeps, **coords)
+    (ox, oy), (gx, gy) = scene.example.object_start, scene.example.goal
+    if math.hypot(gx - ox, gy - oy) < scene.goal_tolerance:
+        raise ConfigError(
+            f"--goal {gx:g},{gy:g}: the object starts inside the goal region (distance "
+            f"{math.hypot(gx - ox, gy - oy):.3f} < tolerance {scene.goal_tolerance:g}): nothing to plan or learn"
+        )
+    return scene
+
+
+def output_file(path: str, option: str) -> Path:
+    """``path`` as a file to write for ``option``: a ConfigError if it names a directory."""
+    out = Path(path)
+    if out.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory; give a file name, e.g. {out / 'plan.npz'}")
+    return out
+
+
+@contextlib.contextmanager
+def writing_file(path: str | Path, option: str) -> Iterator[None]:
+    """Turn an OSError while writing ``path`` (unwritable, no such folder, disk full) into a ConfigError."""
+    try:
+        yield
+    except (FileExistsError, NotADirectoryError) as e:  # a file where a folder of the path should be
+        raise ConfigError(f"{option} {path}: cannot write it ({e.filename} is not a directory)") from None
+    except OSError as e:
+        raise ConfigError(
+            f"{option} {path}: cannot write it ({e.strerror or type(e).__name__}: {e.filename or path})"
+        ) from None

@@ -196,8 +196,13 @@ class Plan:
         path = Path(path)
         if not path.is_file():
             raise PlanError(f"{path}: no such plan file")
+        if path.suffix.lower() in _STATE_ARRAY_SUFFIXES:
+            raise PlanError(_bare_states_message(path))
         try:
-            with np.load(path, allow_pickle=False) as z:
+            loaded = np.load(path, allow_pickle=False)
+            if isinstance(loaded, np.ndarray):  # a .npy file under another name
+                raise PlanError(_bare_states_message(path))
+            with loaded as z:
                 keys = set(z.files)
                 if "states" not in keys or "metadata" not in keys:
                     raise PlanError(
@@ -313,3 +318,13 @@ def _check_metadata_types(meta: dict[str, Any], where: str) -> None:
             continue
         if not ok(value):
             raise PlanError(f"{where}: metadata field {name}: expected {expected}, got {value!r}")
+
+
+_STATE_ARRAY_SUFFIXES = (".npy", ".csv", ".txt")
+
+
+def _bare_states_message(path: Path) -> str:
+    return (
+        f"{path}: a bare state array, not a plan file (.npz with states and metadata); make one with "
+        f"`fvrs plan-import {path} --task TASK --example NAME -o plan.npz`"
+    )

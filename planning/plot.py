@@ -1,64 +1,106 @@
-"""Top view of a plan, like the paper's Fig. 2b: table outline, end-effector and object paths, start, goal, tolerance."""
+"""Figures of a plan, like the paper's Fig. 2b: the top view (table, paths, start, goal, tolerance) and,
+for pick-and-place, the heights along the plan (the lift and put-down a top view cannot show).
+
+Headless: drawn on ``matplotlib.figure.Figure`` with the Agg canvas (no pyplot, no display),
+written atomically.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from planning.plan import Plan
 from sim.atomic_file import atomic_path
+from sim.layout import GRASP
 from sim.scene import BoxObject
 
+EE, OBJECT, GOAL = "tab:blue", "tab:orange", "tab:green"
 
-def plot_top_view(plan: Plan, path: str | os.PathLike) -> Path:
-    """Draw ``plan`` from above into an image file (format from the suffix), written atomically, headless."""
-    import matplotlib
 
-    matplotlib.use("Agg")  # headless: no display on CI or the cluster
+def plan_figure(plan: Plan) -> Any:
+    """The plan's figure: the top view, with a heights panel beside it for pick-and-place.
+
+    The legend sits outside the table's axes, so it never covers the goal or a path.
+    """
+    from matplotlib.figure import Figure
+
+    heights = plan.task == "pick-place"
+    fig = Figure(figsize=(11.5 if heights else 7.0, 5.2), layout="constrained")
+    if heights:
+        top, side = fig.subplots(1, 2, width_ratios=[1.0, 0.9])
+    else:
+        top, side = fig.subplots(1, 1), None
+    _top_view(top, plan)
+    fig.legend(*top.get_legend_handles_labels(), loc="outside right upper", fontsize=7, framealpha=0.9)
+    if side is not None:
+        _heights(side, plan)
+    fig.suptitle(f"{plan.task} plan, example {plan.scene.example.name}: L = {len(plan)}")
+    return fig
+
+
+def _top_view(ax: Any, plan: Plan) -> None:
     import matplotlib.patches as mpatches
-    import matplotlib.pyplot as plt
 
-    sc = plan.scene
-    s = plan.states
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    sc, s = plan.scene, plan.states
     tx, ty = sc.table.size_x / 2, sc.table.size_y / 2
     ax.add_patch(mpatches.Rectangle((-tx, -ty), 2 * tx, 2 * ty, fill=False, lw=1.5, ec="0.3", label="table"))
     o = sc.object
     start = sc.example.object_start
     if isinstance(o, BoxObject):
         shape = mpatches.Rectangle(
-            (start[0] - o.size_x / 2, start[1] - o.size_y / 2),
-            o.size_x,
-            o.size_y,
-            fc="tab:orange",
-            alpha=0.35,
+            (start[0] - o.size_x / 2, start[1] - o.size_y / 2), o.size_x, o.size_y, fc=OBJECT, alpha=0.35
         )
     else:
-        shape = mpatches.Circle(start, o.radius, fc="tab:orange", alpha=0.35)
+        shape = mpatches.Circle(start, o.radius, fc=OBJECT, alpha=0.35)
     ax.add_patch(shape)
     gx, gy = sc.example.goal
     ax.add_patch(
         mpatches.Circle(
-            (gx, gy), sc.goal_tolerance, fill=False, ec="tab:green", lw=1.5, ls="--", label="goal tolerance"
+            (gx, gy), sc.goal_tolerance, fill=False, ec=GOAL, lw=1.5, ls="--", label="goal tolerance"
         )
     )
-    ax.plot(s[:, 0], s[:, 1], "-o", ms=2, lw=0.8, color="tab:blue", label="end effector", zorder=3)
-    ax.plot(s[:, 3], s[:, 4], "-o", ms=2.5, lw=1.5, color="tab:orange", label="object")
-    ax.plot(*sc.example.ee_start[:2], "s", color="tab:blue", ms=7, label="end-effector start")
-    ax.plot(*start, "s", color="tab:orange", ms=7, label="object start")
-    ax.plot(gx, gy, "*", color="tab:green", ms=12, label="goal")
+    ax.plot(s[:, 0], s[:, 1], "-o", ms=2, lw=0.8, color=EE, label="end effector", zorder=3)
+    ax.plot(s[:, 3], s[:, 4], "-o", ms=2.5, lw=1.5, color=OBJECT, label="object")
+    ax.plot(*sc.example.ee_start[:2], "s", color=EE, ms=7, label="end-effector start")
+    ax.plot(*start, "s", color=OBJECT, ms=7, label="object start")
+    ax.plot(gx, gy, "*", color=GOAL, ms=12, label="goal", zorder=4)
     ax.set_xlim(-tx - 0.1, tx + 0.1)
     ax.set_ylim(-ty - 0.1, ty + 0.1)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{plan.task} plan, example {sc.example.name}: L = {len(plan)}")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
-    fig.tight_layout()
+    ax.set_title("top view")
+
+
+def _heights(ax: Any, plan: Plan) -> None:
+    s = plan.states
+    steps = np.arange(len(plan))
+    ax.plot(steps, s[:, 2], "-o", ms=2, lw=0.8, color=EE, label="end effector z")
+    ax.plot(steps, s[:, 5], "-o", ms=2.5, lw=1.5, color=OBJECT, label="object z")
+    held = s[:, GRASP] > 0.5
+    if held.any():
+        first = int(np.argmax(held))
+        ax.axvspan(first, len(plan) - 1, color="0.85", zorder=0, label="grasped")
+        ax.text(first, ax.get_ylim()[1], " grasped", va="top", ha="left", fontsize=8, color="0.35")
+    ax.axhline(plan.scene.object.rest_z, color=GOAL, lw=0.8, ls="--", label="object at rest on the table")
+    ax.set_xlabel("plan step k")
+    ax.set_ylabel("height z (m, table top z = 0)")
+    ax.set_title("heights along the plan")
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(alpha=0.3)
+
+
+def plot_top_view(plan: Plan, path: str | os.PathLike) -> Path:
+    """Draw :func:`plan_figure` into an image file (format from the suffix), written atomically, headless."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plan_figure(plan)
+    FigureCanvasAgg(fig)
     path = Path(path)
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120)
-    finally:
-        plt.close(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     return path

@@ -43,20 +43,44 @@ def save_png(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
     return path
 
 
+TABLE_CMAP = "RdBu"
+
+
+def text_colour(rgba: tuple[float, ...]) -> str:
+    """Black or white, whichever reads better on a cell of colour ``rgba``.
+
+    The one of higher WCAG contrast ratio with the cell: black above a relative luminance of
+    about 0.18 (where both contrast 4.6:1), so every number is at least 4.5:1 (WCAG AA).
+    """
+    luminance = relative_luminance(rgba)
+    return "black" if (luminance + 0.05) / 0.05 >= 1.05 / (luminance + 0.05) else "white"
+
+
+def relative_luminance(rgba: tuple[float, ...]) -> float:
+    """WCAG 2 relative luminance of an sRGB colour (components in 0..1): 0 black, 1 white."""
+    lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in rgba[:3]]
+    return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+
 def toy_figure(cfg: ToyConfig | None = None) -> Figure:
     """Fig. 1 (b, c): reward tables (top row) and Q tables of pi = right (bottom row), one column per shaping."""
     cfg = (cfg or ToyConfig()).validate()
     rewards, q = toy_tables(cfg)
     fig = Figure(figsize=(4.0 * len(SHAPINGS), 5.2), layout="constrained")
     axes = fig.subplots(2, len(SHAPINGS))
-    for row, (label, tables) in enumerate((("reward R(s, a)", rewards), ("Q(s, a), pi(s) = right", q))):
+    rows = (("reward R(s, a)", "R(s, a)", rewards), ("Q(s, a), pi(s) = right", "Q(s, a)", q))
+    for row, (label, bar, tables) in enumerate(rows):
         vmax = max(1e-9, max(float(np.abs(t).max()) for t in tables.values()))
+        image = None
         for col, name in enumerate(SHAPINGS):
             ax = axes[row, col]
             t = tables[name].T  # actions as rows, states as columns
-            ax.imshow(t, cmap="RdBu", vmin=-vmax, vmax=vmax, aspect="auto")
+            image = ax.imshow(t, cmap=TABLE_CMAP, vmin=-vmax, vmax=vmax, aspect="auto")
             for (i, j), v in np.ndenumerate(t):
-                ax.text(j, i, f"{v:.2f}".replace("-0.00", "0.00"), ha="center", va="center", fontsize=8)
+                ax.text(
+                    j, i, f"{v:.2f}".replace("-0.00", "0.00"), ha="center", va="center", fontsize=8,
+                    color=text_colour(image.cmap(image.norm(v))),
+                )  # fmt: skip
             ax.set_xticks(range(cfg.n_states))
             ax.set_xticklabels(
                 [
@@ -67,6 +91,7 @@ def toy_figure(cfg: ToyConfig | None = None) -> Figure:
             ax.set_yticks(range(len(ACTIONS)))
             ax.set_yticklabels(ACTIONS)
             ax.set_title(f"{SHAPING_TITLES[name]}: {label}", fontsize=9)
+        fig.colorbar(image, ax=list(axes[row]), shrink=0.9, label=bar)
     fig.suptitle(
         f"toy chain: {cfg.n_states} cells, start S = {cfg.start_cell}, flag F = {cfg.finish_cell}, "
         f"gamma = {cfg.gamma}, two {cfg.episode_steps}-step rollouts (right, left)",

@@ -38,7 +38,7 @@ COMMANDS = _commands()
 
 def test_the_documented_commands_exist():
     names = {tuple(c) for c in COMMANDS}
-    for expected in [("demo",), ("plan-import",), ("bench",), ("bench", "env")]:
+    for expected in [("scripted-push",), ("plan-import",), ("bench",), ("bench", "env")]:
         assert expected in names
 
 
@@ -72,23 +72,23 @@ def test_no_command_prints_help_and_fails():
 
 
 def test_bad_option_value_is_one_line_and_nonzero():
-    r = _fvrs("demo", "--goal", "9,9")
+    r = _fvrs("scripted-push", "--goal", "9,9")
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "off the table" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_malformed_coordinates_are_named():
-    r = _fvrs("demo", "--ee-start", "1,2")
+    r = _fvrs("scripted-push", "--ee-start", "1,2")
     assert r.returncode == 2 and "--ee-start must be 3 comma-separated numbers" in r.stderr
 
 
 def test_debug_shows_the_traceback():
-    r = _fvrs("--debug", "demo", "--example", "nope")
+    r = _fvrs("--debug", "scripted-push", "--example", "nope")
     assert r.returncode != 0 and "Traceback" in r.stderr and "ConfigError" in r.stderr
 
 
-def test_demo_pushes_the_box_to_the_goal():
-    r = _fvrs("demo", "--example", "paper", "--noise", "0")
+def test_scripted_push_pushes_the_box_to_the_goal():
+    r = _fvrs("scripted-push", "--example", "paper", "--noise", "0")
     assert r.returncode == 0, r.stderr
     assert "success: True" in r.stdout and "box path" in r.stdout
 
@@ -106,7 +106,15 @@ def test_bench_env_ends_with_a_json_line():
 
 def test_negative_coordinates_need_no_equals_sign():
     r = _fvrs(
-        "demo", "--ee-start", "-1.0,0.0,0.09", "--object-start", "-0.5,0", "--goal", "0.6,0", "--noise", "0"
+        "scripted-push",
+        "--ee-start",
+        "-1.0,0.0,0.09",
+        "--object-start",
+        "-0.5,0",
+        "--goal",
+        "0.6,0",
+        "--noise",
+        "0",
     )
     assert r.returncode == 0, r.stderr
     assert "success: True" in r.stdout
@@ -141,7 +149,10 @@ def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_pa
         summary = json.loads((results / name / "summary.json").read_text())
         assert len(summary["strategies"]["fv"]["rollouts_to_success"]) == 1
     first = json.loads(r.stdout.strip().splitlines()[-1])
-    assert [(x["task"], x["example"]) for x in first["runs"]][:2] == [("push", "paper"), ("pick-place", "paper")]
+    assert [(x["task"], x["example"]) for x in first["runs"]][:2] == [
+        ("push", "paper"),
+        ("pick-place", "paper"),
+    ]
 
     again = _fvrs(*args, "--resume")  # every agent is done: nothing is retrained, the wall time adds up
     assert again.returncode == 0, again.stderr
@@ -165,3 +176,60 @@ def test_usage_errors_are_one_line(args, text):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0]
+
+
+def _main(capsys, *args: str) -> tuple[int, str]:
+    """Run the real CLI entry point in this process: (exit code, stderr)."""
+    from pipelines.cli import main
+
+    try:
+        code = main(list(args))
+    except SystemExit as e:  # usage errors exit from argparse
+        code = int(e.code or 0)
+    return code, capsys.readouterr().err
+
+
+def test_abbreviated_options_are_refused_and_point_to_the_commands_help(capsys):
+    code, err = _main(capsys, "train", "--agent", "1", "--plan", "p.npz")
+    assert code == 2 and err.count("\n") == 1
+    assert "unrecognized arguments: --agent 1" in err and "(see fvrs train --help)" in err
+    code, err = _main(capsys, "bench", "env", "--step", "3")
+    assert code == 2 and "unrecognized arguments: --step 3 (see fvrs bench env --help)" in err
+
+
+def test_debug_and_verbose_work_after_the_command_too(tmp_path):
+    r = _fvrs("scripted-push", "--example", "nope", "--debug")
+    assert r.returncode != 0 and "Traceback" in r.stderr and "ConfigError" in r.stderr
+    r = _fvrs("plan", "push", "--example", "easy", "-o", str(tmp_path / "p.npz"), "-v")
+    assert r.returncode == 0 and "INFO" in r.stderr
+
+
+def _help_texts(path: list[str]) -> dict[str, str]:
+    parser = _parser_for(path)
+    formatter = parser._get_formatter()
+    return {
+        name: formatter._expand_help(a)
+        for a in parser._actions
+        if a.help and a.help != argparse.SUPPRESS
+        for name in (a.option_strings or [a.dest])
+    }
+
+
+@pytest.mark.parametrize("path", COMMANDS, ids=[" ".join(c) for c in COMMANDS])
+def test_help_shows_each_default_once(path):
+    for option, text in _help_texts(path).items():
+        assert text.count("default") <= 1, f"fvrs {' '.join(path)} {option}: {text}"
+
+
+def test_help_shows_defaults_of_options_that_have_one():
+    train = _help_texts(["train"])
+    assert train["--out"].endswith("(default: runs/<task>-<time>)")
+    assert train["--agents"].endswith("(default: 40)") and train["--rollouts"].endswith("(default: 1500)")
+    assert _help_texts(["scripted-push"])["--steps"].endswith("(default: 300)")
+    assert "default" not in train["--config"]
+
+
+def test_example_help_lists_the_names_of_each_task():
+    assert "push: paper, easy, hard; pick-place: paper, second" in _help_texts(["plan"])["--example"]
+    push_only = _help_texts(["scripted-push"])["--example"]
+    assert "push: paper, easy, hard" in push_only and "second" not in push_only

@@ -178,3 +178,26 @@ def test_video_renders_the_best_agent(end_to_end_run, tmp_path):
     assert r.returncode == 0, r.stderr
     assert out.stat().st_size > 1000
     assert "agent fv/0" in r.stdout or "agent none/0" in r.stdout
+
+
+def test_the_report_says_what_ran_how_and_where(end_to_end_run):
+    report = (end_to_end_run / "report.md").read_text()
+    # the task and example with start and goal, and the plan figure
+    assert "Task **push**, example **easy**" in report
+    assert "end effector from (-1, 0, 0.09), box from (-0.5, 0) to the goal (0.6, 0)" in report
+    assert "![plan](plan.png)" in report and (end_to_end_run / "plan.png").stat().st_size > 0
+    # the shaping and learner settings
+    assert "| fv | FV-RS | gauss | 0.2 | - | - | (k+1)/L |" in report
+    assert "| none | sparse (no shaping) |" in report
+    assert "DDPG on cpu:" in report and "epsilon 0.2" in report and "gamma 0.9" in report
+    # each agent's seed, rollouts to success and best d_a
+    from learning.experiment import agent_seed
+
+    torch_seed = int(agent_seed(0, 0).spawn(3)[0].generate_state(1)[0])
+    done = json.loads((end_to_end_run / "agents" / "fv" / "000" / "done.json").read_text())
+    best = min(h["d_a"] for h in done["history"])
+    assert f"| fv | 0 | {torch_seed} | {done['rollouts']} |" in report and f"| {best:.3f} |" in report
+    # wall time, machine and versions
+    assert "Wall time " in report and "over 1 session(s)" in report and f"{os.cpu_count()} cores" in report
+    for library in ("fvrs", "torch", "sapien", "ompl", "toppra"):
+        assert f"{library} " in report.split("## Where and how long")[1]

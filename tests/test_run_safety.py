@@ -207,7 +207,7 @@ def test_an_agent_error_is_reported_even_when_its_error_file_cannot_be_written(f
     (adir / rundir.DONE).unlink()
     (run / rundir.PLAN).write_bytes(b"not a plan any more")
     (adir / "error.txt").mkdir()  # the error file cannot be written
-    cfg = dataclasses.replace(tiny_config(Path(""), run, strategies=("fv",), workers=1), resume=True)
+    cfg = dataclasses.replace(tiny_config(Path(""), run, strategies=("fv",), workers=1), resume=True, plan="")
     with pytest.raises(AgentFailedError, match="PlanError") as e:
         run_experiment(cfg)
     assert "error.txt" not in str(e.value) and "IsADirectoryError" not in str(e.value)

@@ -55,8 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out",
         default=None,
-        help="run directory (default: runs/repro-<task>-<time>); with --all the parent of one directory "
-        "per example (default: runs/repro-all-<time>)",
+        help="run directory (default: runs/repro-<task>-<time>; with --all the parent of one directory "
+        "per example, runs/repro-all-<time>)",
     )
     p.add_argument("--resume", action="store_true", help="continue the runs in --out (needs --out)")
     p.add_argument(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pipelines.options import add_scene_arguments, scene_from_args
+from pipelines.options import add_scene_arguments, output_file, scene_from_args, writing_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,14 +27,18 @@ def run(args: argparse.Namespace) -> int:
     from planning.summary import summary_lines
     from shaping.theory import fv_bound_line
 
+    output = output_file(args.output, "-o")
+    plot = output_file(args.plot, "--plot") if args.plot else None
     scene = scene_from_args(args)
     plan = plan_scene(scene, seed=args.seed)
-    out = plan.save(args.output)
+    with writing_file(output, "-o"):
+        out = plan.save(output)
     print(f"wrote {out}")
     for line in [*summary_lines(plan), fv_bound_line(plan)]:
         print(line)
-    if args.plot:
+    if plot is not None:
         from planning.plot import plot_top_view
 
-        print(f"wrote {plot_top_view(plan, args.plot)}")
+        with writing_file(plot, "--plot"):
+            print(f"wrote {plot_top_view(plan, plot)}")
     return 0

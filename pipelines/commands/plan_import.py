@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pipelines.options import add_scene_arguments, scene_from_args
+from pipelines.options import add_scene_arguments, output_file, scene_from_args, writing_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,9 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from planning.importer import import_plan
 
+    output = output_file(args.output, "-o")
     scene = scene_from_args(args, task=args.task)
     plan = import_plan(args.states, scene)
-    out = plan.save(args.output)
+    with writing_file(output, "-o"):
+        out = plan.save(output)
     print(f"wrote {out}: {len(plan)} states, {args.task}, example {scene.example.name}")
     print(f"final object distance to goal: {plan.final_distance:.4f} (tolerance {scene.goal_tolerance})")
     return 0

@@ -8,9 +8,13 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from pipelines.commands.train import add_experiment_arguments, config_from_args, run_with_progress
+from pipelines.commands.train import add_experiment_arguments, config_from_args, print_outcome
 from pipelines.config import option_given
 from pipelines.options import add_scene_arguments, scene_from_args
+from pipelines.progress import run_with_progress
+
+# The options that pick a scene; a plan (--plan, or a config file's plan) fixes all of them.
+SCENE_OPTIONS = ("example", "ee_start", "object_start", "goal", "noise", "substeps")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Plans a noise-free approximate plan for the task's start and goal (OMPL, CasADi, toppra), "
         "saves it (plan.npz, plan.png) in the run directory, trains A agents per shaping strategy with the "
         "paper's protocol, and writes the report (report.md, success_fraction.png, top_quartile.png). "
-        "Defaults are the paper's (40 agents, 1500 rollouts). `fvrs run --config RUN_DIR/config.json` reruns "
+        "Defaults are the paper's (40 agents x 1500 rollouts per strategy: hours on a workstation; "
+        "--agents 2 --rollouts 30 finishes in a few minutes). `fvrs run --config RUN_DIR/config.json` reruns "
         "a run with its plan, into a new directory unless --out names one.",
     )
     p.add_argument(
@@ -36,10 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learning import rundir
-    from learning.report import outcome_line, write_report
-    from learning.results import load_results, success_table
-    from planning import Plan, plan_scene
-    from planning.plot import plot_top_view
+    from learning.report import write_report
+    from planning import plan_scene
     from sim.errors import ConfigError
 
     cfg = config_from_args(args)
@@ -49,6 +52,15 @@ def run(args: argparse.Namespace) -> int:
     if not cfg.resume:
         if not task and not cfg.plan:
             raise ConfigError("give the task (push or pick-place), or --config FILE")
+        given = [name for name in SCENE_OPTIONS if getattr(args, name) is not None]
+        if cfg.plan and [g for g in given if g != "example"]:
+            options = ", ".join("--" + g.replace("_", "-") for g in given)
+            raise ConfigError(
+                f"{options} and the plan {cfg.plan} contradict: a plan fixes the start, goal and physics; "
+                "give the plan or the scene options, not both"
+            )
+        if args.example is not None:
+            cfg = dataclasses.replace(cfg, example=args.example)  # with a plan, checked against it
         out = Path(cfg.out) if cfg.out else None
         if out is None or (not option_given(args, "out") and (out / rundir.CONFIG).exists()):
             fresh = Path("runs") / f"{task or 'run'}-{datetime.now():%Y%m%d-%H%M%S}"
@@ -57,11 +69,13 @@ def run(args: argparse.Namespace) -> int:
             out = fresh
         if (out / rundir.CONFIG).exists():
             raise ConfigError(f"{out}: already holds a run; use --resume to continue it or another --out")
-        cfg = dataclasses.replace(cfg, out=str(out))
-        scene_given = any(getattr(args, k) for k in ("example", "ee_start", "object_start", "goal"))
-        if scene_given or not cfg.plan:
-            if not scene_given:
-                args.example = cfg.example
+        rundir.check_new_run_dir(out)
+        cfg = dataclasses.replace(cfg, out=str(out), task=task or "")
+        if not cfg.plan:
+            if args.example is None and not any(
+                getattr(args, k) for k in ("ee_start", "object_start", "goal")
+            ):
+                args.example = cfg.example or None
             scene = scene_from_args(args, task=task)
             t0 = time.perf_counter()
             plan = plan_scene(scene, seed=cfg.seed)
@@ -71,14 +85,11 @@ def run(args: argparse.Namespace) -> int:
                 f"planned {task} example {scene.example.name}: L = {len(plan)} states in "
                 f"{time.perf_counter() - t0:.2f} s, final object distance {plan.final_distance:.4f}"
             )
-            cfg = dataclasses.replace(cfg, plan=str(path), task=task)
-    run_dir = Path(run_with_progress(cfg, show=not args.no_progress))
-    plan_png = plot_top_view(Plan.load(run_dir / rundir.PLAN), run_dir / "plan.png")
+            cfg = dataclasses.replace(cfg, plan=str(path), example=scene.example.name)
+    run_dir = Path(run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every))
     paths = write_report(run_dir, None, include_running=False)
-    for strategy, results in load_results(run_dir).items():  # in the config's order
-        print(outcome_line(strategy, success_table(results)))
+    print_outcome(run_dir)
     print(f"run directory: {run_dir}")
-    print(f"plan plot: {plan_png}")
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0

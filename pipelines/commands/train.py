@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
+from pathlib import Path
 
-from pipelines.config import add_dataclass_arguments, dataclass_from_args, from_dict, read_config_file
+from pipelines.config import add_dataclass_arguments, dataclass_from_args
+from pipelines.progress import PROGRESS_EVERY_S, run_with_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -15,43 +16,76 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="train agents per shaping strategy on a saved plan (learn-from-saved-plans job)",
         description="Train A agents per shaping strategy (fv, pb, none) on the env rebuilt from a plan's scene, "
         "testing each every E rollouts with the paper's protocol; writes config, metrics, checkpoints and "
-        "TensorBoard logs to a run directory that --resume continues after any kill. "
-        "Defaults are the paper's values; every option is also a field of a --config file (TOML/YAML/JSON).",
+        "TensorBoard logs to a run directory that --resume continues after any kill or Ctrl-C. "
+        "Defaults are the paper's values (40 agents x 1500 rollouts per strategy: hours on a workstation; "
+        "--agents 2 --rollouts 30 finishes in a few minutes). Every option is also a field of a --config file "
+        "(TOML/YAML/JSON); precedence: defaults < --preset < --config file < options.",
     )
     add_experiment_arguments(p)
     p.set_defaults(func=run)
 
 
 def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
-    """--config, --preset, --no-progress and one option per ExperimentConfig field but ``skip`` (shared with run)."""
+    """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``."""
     from learning.experiment import ExperimentConfig
 
     p.add_argument(
         "--config",
         metavar="FILE",
-        help="a TOML, YAML or JSON file of these options (e.g. a run's config.json)",
+        help="a TOML, YAML or JSON file of these options (e.g. a run's config.json); relative paths in it "
+        "are relative to the file",
     )
     p.add_argument(
         "--preset",
         choices=["paper", "authors"],
         default=None,
-        help="DDPG defaults: the paper's (default) or the authors' code's (deep nets, epsilon 0.8, 10 buffer passes)",
+        help="DDPG settings: the paper's (default) or the authors' code's (deep nets, epsilon 0.8, 10 buffer "
+        "passes); a --config file and options override it",
     )
-    p.add_argument("--no-progress", action="store_true", help="no live progress display")
+    p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
+    p.add_argument(
+        "--progress-every",
+        type=float,
+        default=PROGRESS_EVERY_S,
+        metavar="S",
+        help="when stdout is not a terminal (a log file, a pipe), print a progress line every S seconds",
+    )
     add_dataclass_arguments(p, ExperimentConfig, skip=skip)
 
 
 def config_from_args(args: argparse.Namespace):
-    """The ExperimentConfig the options describe: defaults < --preset < --config file < options."""
-    from learning.ddpg import DDPGConfig
-    from learning.experiment import ExperimentConfig
+    """The ExperimentConfig the options describe: defaults < --preset < --config file < options.
 
-    base = ExperimentConfig()
-    if args.config:
-        base = from_dict(ExperimentConfig, read_config_file(args.config), where=args.config)
-    if args.preset == "authors":
-        base = dataclasses.replace(base, ddpg=DDPGConfig.authors())
-    return dataclass_from_args(ExperimentConfig, args, base)
+    With ``--resume`` the run's own ``config.json`` takes the defaults' place, so the options
+    given are exactly what differs from it (:func:`learning.experiment.resumed_config` applies
+    the safe changes and refuses the others).
+    """
+    from learning import rundir
+    from learning.ddpg import DDPGConfig
+    from learning.experiment import ExperimentConfig, config_from_file, read_run_config
+
+    def layered(base: ExperimentConfig) -> ExperimentConfig:
+        if args.preset:
+            base = dataclasses.replace(
+                base, ddpg=DDPGConfig.authors() if args.preset == "authors" else DDPGConfig()
+            )
+        if args.config:
+            base = config_from_file(args.config, base=base)
+        return dataclass_from_args(ExperimentConfig, args, base)
+
+    cfg = layered(ExperimentConfig())
+    if cfg.resume and cfg.out and (Path(cfg.out) / rundir.CONFIG).is_file():
+        cfg = dataclasses.replace(layered(read_run_config(cfg.out)), resume=True, out=cfg.out)
+    return cfg
+
+
+def print_outcome(run_dir: Path) -> None:
+    """One line per strategy: agents consistently successful, median rollouts to success, best d_a."""
+    from learning.report import outcome_line
+    from learning.results import load_results, success_table
+
+    for strategy, results in load_results(run_dir).items():  # in the config's order
+        print(outcome_line(strategy, success_table(results)))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,40 +94,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if not cfg.plan and not cfg.task and not cfg.resume:
         raise ConfigError("give --plan FILE (a plan made by `fvrs plan`), or --resume --out RUN_DIR")
-    run_dir = run_with_progress(cfg, show=not args.no_progress)
+    run_dir = run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every)
+    print_outcome(run_dir)
     print(f"run directory: {run_dir}")
     print(f"report: fvrs report {run_dir}")
     return 0
-
-
-def progress_table(snapshot, total_rollouts: int):
-    """A rich table of the progress snapshot: agents done per strategy, rollouts, best d_a."""
-    from rich.table import Table
-
-    t = Table(title="fvrs train")
-    for col in ("strategy", "done", "successful", "rollouts", "best d_a"):
-        t.add_column(col, justify="right" if col != "strategy" else "left")
-    for name, p in snapshot.items():
-        best = "-" if p.best_d_a is None else f"{p.best_d_a:.3f}"
-        t.add_row(
-            name, f"{p.done}/{p.agents}", str(p.successful), f"{p.rollouts}/{p.agents * total_rollouts}", best
-        )
-    return t
-
-
-def run_with_progress(cfg, show: bool = True):
-    """Run the experiment, with a live rich table on a terminal; returns the run directory."""
-    from rich.console import Console
-    from rich.live import Live
-
-    from learning.experiment import run_experiment
-
-    if not (show and sys.stderr.isatty()):
-        return run_experiment(cfg)
-    console = Console(stderr=True)
-    with Live(console=console, refresh_per_second=2, transient=False) as live:
-
-        def show(snapshot):
-            live.update(progress_table(snapshot, cfg.train.rollouts))
-
-        return run_experiment(cfg, progress=show)

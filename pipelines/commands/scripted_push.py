@@ -1,4 +1,8 @@
-"""``fvrs demo``: a scripted push rollout that reports the box's path and whether it reached the goal."""
+"""``fvrs scripted-push``: a scripted push rollout that reports the box's path and whether it reached the goal.
+
+A check of the push env and an example's geometry without any learning (a few seconds). It
+was ``fvrs demo``, which read like ``make demo`` (the end-to-end run) but is not it.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +15,13 @@ from pipelines.options import add_scene_arguments, scene_from_args
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "demo",
-        help="scripted rollout: go behind the box, push it to the goal, report its path",
+        "scripted-push",
+        help="a scripted (not learned) push: go behind the box, push it to the goal, report its path",
         description="A scripted (not learned) push rollout in the noisy SAPIEN env: the end effector goes "
-        "around the box and pushes it along x, then along y. Prints the box's path and success.",
+        "around the box and pushes it along x, then along y. Prints the box's path and success; a few "
+        "seconds. A check of the env and an example's geometry, not `make demo` (the end-to-end job).",
     )
-    add_scene_arguments(p, task_positional=False)
+    add_scene_arguments(p, task_positional=False, tasks=("push",))
     p.add_argument("--seed", type=int, default=0, help="seed of the env's noise")
     p.add_argument("--steps", type=int, default=300, help="episode length (control steps)")
     p.set_defaults(func=run, task="push")

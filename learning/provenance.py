@@ -1,0 +1,111 @@
+"""What ran an experiment: the machine and library versions of each session, in ``sessions.json``.
+
+A run may be trained over several sessions (``--resume`` after a kill, on another
+machine); each appends one record when it starts and completes it when it ends::
+
+    {"started": "2026-12-14T17:00:00", "started_unix": 1797268800.0, "ended": "...", "wall_s": 812.4,
+     "interrupted": false,
+     "machine": {"system": "Linux", "arch": "x86_64", "cpu": "AMD EPYC", "cores": 2, "python": "3.11.9"},
+     "versions": {"fvrs": "0.1.0", "torch": "2.13.0+cpu", "sapien": "3.0.3", ...}}
+
+A killed session keeps ``ended: null``. The report names each distinct machine and
+the versions, and sums the sessions' wall time.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import platform
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from learning import rundir
+
+SESSIONS = "sessions.json"
+# The libraries whose versions change what an experiment computes (the plan file records the planners').
+VERSIONED = ("fvrs", "torch", "sapien", "ompl", "toppra", "numpy", "gymnasium")
+
+
+def library_versions() -> dict[str, str]:
+    """Installed versions of :data:`VERSIONED` ("not installed" for a missing one)."""
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def machine(device: str = "cpu") -> dict[str, Any]:
+    """This machine: OS, architecture, CPU model, cores, Python and, for a CUDA device, the GPU."""
+    info: dict[str, Any] = {
+        "system": platform.system(),
+        "arch": platform.machine(),
+        "cpu": _cpu_model(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+    }
+    if device.startswith("cuda"):
+        import torch
+
+        info["gpu"] = torch.cuda.get_device_name(torch.device(device))
+    return info
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def read_sessions(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The session records of a run (empty for runs made before fvrs kept them)."""
+    path = Path(run_dir) / SESSIONS
+    try:
+        data = rundir.read_json(path)
+    except (OSError, ValueError):
+        return []
+    return data if isinstance(data, list) else []
+
+
+def start_session(run_dir: str | Path, device: str = "cpu") -> int:
+    """Append this session's record to the run's ``sessions.json``; returns its index."""
+    sessions = read_sessions(run_dir)
+    sessions.append(
+        {
+            "started": datetime.now().isoformat(timespec="seconds"),
+            "ended": None,
+            "wall_s": None,
+            "interrupted": False,
+            "machine": machine(device),
+            "versions": library_versions(),
+            "started_unix": round(time.time(), 3),
+        }
+    )
+    rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
+    return len(sessions) - 1
+
+
+def end_session(run_dir: str | Path, index: int, interrupted: bool = False) -> None:
+    """Complete session ``index``'s record: when it ended, its wall time, whether Ctrl-C stopped it."""
+    sessions = read_sessions(run_dir)
+    if not 0 <= index < len(sessions):
+        return
+    s = sessions[index]
+    s["ended"] = datetime.now().isoformat(timespec="seconds")
+    s["wall_s"] = round(time.time() - float(s.get("started_unix", time.time())), 1)
+    s["interrupted"] = interrupted
+    rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
+
+
+def wall_time_s(sessions: list[dict[str, Any]]) -> float:
+    """The summed wall time of the sessions that ended (a killed one's is unknown)."""
+    return float(sum(s.get("wall_s") or 0.0 for s in sessions))
