@@ -168,6 +168,11 @@ class RewardShaper:
         self._goal_xyz = tuple(self.goal_position.tolist())
         self._final_xyz = tuple(self._final_obj.tolist())
         self._obj_cols = tuple(range(self.dim)[OBJ_POS])
+        self._single_shape = (self.dim,)
+        self._gauss_potential = self.potential_kind == "gauss"
+        self._pb = self.mode == "pb"
+        self._neg_inv_2sigma2 = -self._inv_2sigma2  # the batched kernel multiplies by this same float
+        self._tol2 = self.goal_tolerance**2
 
     def __repr__(self) -> str:
         return (
@@ -269,26 +274,28 @@ class RewardShaper:
         (the same float operations in the same order; NumPy's ``exp``), at a fraction of their
         fixed cost per call: no batch set-up, no temporaries beyond one vector of L scores.
         """
-        s = np.asarray(s)
-        if s.shape != (self.dim,):
+        if type(s) is not np.ndarray:
+            s = np.asarray(s)
+        if s.shape != self._single_shape:
             raise ValueError(
                 f"s must have shape ({self.dim},) in the {self.plan.task} layout, got shape {tuple(s.shape)}"
             )
-        if self.potential_kind == "gauss":
+        gauss = self._gauss_potential
+        if gauss:
             k, d2, xs = self._single(s)
-            phi = float(np.exp(d2 * -self._inv_2sigma2)) * self._weights[k]
+            phi = float(np.exp(d2 * self._neg_inv_2sigma2)) * self._weights[k]
         else:
             xs = s.tolist()
         i0, i1, i2 = self._obj_cols
         x0, x1, x2 = xs[i0], xs[i1], xs[i2]
         g0, g1, g2 = self._goal_xyz
         e0, e1, e2 = x0 - g0, x1 - g1, x2 - g2
-        sparse = 1.0 if (e0 * e0 + e1 * e1) + e2 * e2 < self.goal_tolerance**2 else 0.0
-        if self.potential_kind == "dist":
+        sparse = 1.0 if (e0 * e0 + e1 * e1) + e2 * e2 < self._tol2 else 0.0
+        if not gauss:
             f0, f1, f2 = self._final_xyz
             e0, e1, e2 = x0 - f0, x1 - f1, x2 - f2
             phi = -math.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
-        return sparse, self.K * phi if self.mode == "pb" else phi
+        return sparse, self.K * phi if self._pb else phi
 
     # -- kernels ------------------------------------------------------------
     def _in_goal(self, x: np.ndarray) -> np.ndarray:

@@ -32,7 +32,12 @@ WRAPPED_GOAL_RATIO = 0.85
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=5000, help="control steps measured per env")
-    p.add_argument("--repeats", type=int, default=3, help="best of this many timings")
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="best of this many timings (each variant timed in turn within a repeat)",
+    )
     p.add_argument(
         "--shaping",
         choices=("fv", "pb", "none"),
