@@ -54,7 +54,7 @@ class ProgressClock:
         """``elapsed 0:01:02, ETA at most 0:20:00`` (or that the workers are still starting)."""
         text = f"elapsed {_clock(self.elapsed_s())}"
         if not self.started(snapshot) and any(p.left for p in snapshot.values()):
-            return f"{text}; starting {workers} worker(s): loading torch and SAPIEN, reading checkpoints"
+            return f"{text}; starting {workers} worker(s): loading torch and SAPIEN"
         eta = self.eta_s(snapshot)
         return f"{text}, ETA at most {_clock(eta)}" if eta is not None else text
 

@@ -216,7 +216,7 @@ def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
     clock.t0 -= 60  # a minute into the session
     start = {"fv": StrategyProgress(agents=2, budget=100, rollouts=20, left=180)}
     assert clock.status(start, workers=2) == (
-        "elapsed 0:01:00; starting 2 worker(s): loading torch and SAPIEN, reading checkpoints"
+        "elapsed 0:01:00; starting 2 worker(s): loading torch and SAPIEN"
     )
     later = {"fv": StrategyProgress(agents=2, budget=100, rollouts=50, left=150, best_d_a=0.31)}
     assert clock.status(later, workers=2) == "elapsed 0:01:00, ETA at most 0:05:00"  # 30 rollouts a minute

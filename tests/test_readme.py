@@ -1,0 +1,66 @@
+"""The README as a new user follows it: its commands exist and parse, training examples say their
+budget and what they cost, and its config-file example is a valid configuration."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from learning.config_file import from_dict
+from learning.experiment import ExperimentConfig
+from pipelines.cli import _join_negative_vectors, build_parser
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+
+
+def _blocks(language: str) -> list[str]:
+    return re.findall(rf"```{language}\n(.*?)```", README, flags=re.S)
+
+
+def _commands() -> list[tuple[list[str], str]]:
+    """Every `.venv/bin/fvrs ...` command of the README's bash blocks: (arguments, trailing comment)."""
+    out = []
+    for block in _blocks("bash"):
+        for line in block.replace("\\\n", " ").splitlines():
+            code, _, comment = line.partition("#")
+            if ".venv/bin/fvrs " in code:
+                out.append((shlex.split(code.split(".venv/bin/fvrs ", 1)[1]), comment.strip()))
+    return out
+
+
+COMMANDS = _commands()
+
+
+@pytest.mark.parametrize(("args", "comment"), COMMANDS, ids=[" ".join(a[:2]) for a, _ in COMMANDS])
+def test_every_readme_command_parses(args, comment):
+    parser = build_parser()
+    parsed, unknown = parser.parse_known_args(_join_negative_vectors(args))
+    assert not unknown, f"fvrs {' '.join(args)}: unknown {unknown}"
+    assert getattr(parsed, "func", None)
+
+
+@pytest.mark.parametrize(("args", "comment"), COMMANDS, ids=[" ".join(a[:2]) for a, _ in COMMANDS])
+def test_every_readme_training_example_gives_its_budget_and_cost(args, comment):
+    if args[0] not in ("run", "train") or "--resume" in args:
+        return
+    assert "--agents" in args and "--rollouts" in args, f"fvrs {' '.join(args)}: no budget"
+    assert re.search(r"minute|hour|\bh\b", comment), f"fvrs {' '.join(args)}: no cost in {comment!r}"
+
+
+def test_every_command_the_readme_names_exists():
+    commands = set(build_parser()._subparsers._group_actions[0].choices)  # type: ignore[union-attr]
+    named = re.findall(r"(formerly )?`fvrs ([a-z][a-z-]*)", README)
+    assert named
+    for formerly, name in named:
+        assert formerly or name in commands, f"README names `fvrs {name}`, which is no command"
+    assert "`fvrs demo`" not in README.replace("formerly `fvrs demo`", "")
+
+
+def test_the_readme_config_file_example_is_a_valid_configuration():
+    (toml,) = _blocks("toml")
+    cfg = from_dict(ExperimentConfig, tomllib.loads(toml), where="README")
+    assert cfg.example == "hard" and cfg.train.rollouts == 800
