@@ -157,7 +157,7 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
     assert cfg().ddpg == DDPGConfig() and cfg("--preset", "paper").ddpg == DDPGConfig()
 
 
-def test_config_json_records_the_plans_example(plans, tmp_path):
+def test_config_json_records_the_example_really_run(plans, tmp_path):
     from learning.experiment import read_run_config
 
     run = tmp_path / "run"
@@ -169,3 +169,10 @@ def test_config_json_records_the_plans_example(plans, tmp_path):
     assert stored["example"] == "hard" and stored["task"] == "push"
     assert stored["plan"] == "plan.npz" and stored["out"] == "."  # relative to the run directory
     assert Path(read_run_config(run).plan) == run / "plan.npz"
+    custom = tmp_path / "custom"
+    code = main(["run", "push", "--ee-start=-1,0.2,0.09", "--object-start=-0.5,0.2", "--goal", "0.1,0.2",
+                 "--strategies", "fv", "--agents", "1", "--rollouts", "1", "--test-episodes", "1",
+                 "--test-steps", "5", "--train.max-rollout-steps", "5", "--workers", "1", "--no-progress",
+                 "--out", str(custom)])  # fmt: skip
+    assert code == 0
+    assert json.loads((custom / "config.json").read_text())["example"] == "custom"

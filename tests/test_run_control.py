@@ -187,6 +187,10 @@ def test_resume_extends_a_run_with_a_larger_budget_and_refuses_other_changes(pla
         adir = rundir.agent_dir(out, strategy, 0)
         assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
         assert _contiguous(adir) == [1, 2, 3, 4]
+    # a resume that gives no budget shows the run's own totals, not the default 1500 per agent
+    code, stdout, err = _fvrs(capsys, "train", "--resume", "--out", str(out), "--progress-every", "0.2")
+    assert code == 0, err
+    assert "4/4 rollouts" in stdout and "/1500" not in stdout and "/3000" not in stdout
 
 
 def test_a_moved_run_directory_reruns_resumes_and_reports(plan_file, tmp_path, capsys):
@@ -227,3 +231,31 @@ def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
     )
     table = progress_table(later, "elapsed 0:01:00")
     assert table.caption == "elapsed 0:01:00" and [c.header for c in table.columns][3] == "rollouts"
+
+
+def test_on_a_terminal_the_live_table_shows_elapsed_time_and_the_budget(plan_file, tmp_path):
+    import pty
+
+    master, slave = pty.openpty()  # stderr on a terminal, stdout into a pipe: `fvrs train ... | tee log`
+    cmd = [
+        *FVRS, "train", "--plan", str(plan_file), "--strategies", "fv", "--agents", "1", "--workers", "1",
+        "--rollouts", "2", "--eval-every", "1", "--test-episodes", "1", "--test-steps", "10",
+        "--train.max-rollout-steps", "10", "--no-train.tensorboard", "--out", str(tmp_path / "run"),
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=slave, text=True)
+    os.close(slave)
+    screen = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the terminal's other end closed: the command ended
+            break
+        if not chunk:
+            break
+        screen += chunk
+    stdout = proc.communicate(timeout=300)[0]
+    os.close(master)
+    assert proc.returncode == 0, screen.decode(errors="replace")
+    text = screen.decode(errors="replace")
+    assert "fvrs train" in text and "elapsed 0:00:" in text and "2/2" in text, text
+    assert "fv: 0/1 agents consistently successful" in stdout or "fv: 1/1 agents" in stdout
