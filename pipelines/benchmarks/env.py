@@ -1,8 +1,9 @@
 """``fvrs bench env``: control steps per second of each env, bare and wrapped for shaping, against raw physics.
 
 Every variant is timed in the same process, in turn within each repeat (bare, wrapped,
-unwrapped, raw, then again), and the best of each is kept: on a busy machine the ratios,
-not the rates, are what carries over.
+unwrapped, raw, then again); rates are the best of the repeats, and the wrapped/bare ratio
+is the median of the ratios within each repeat. On a busy machine the ratios, not the
+rates, are what carries over.
 """
 
 from __future__ import annotations
@@ -31,12 +32,12 @@ WRAPPED_GOAL_RATIO = 0.85
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--steps", type=int, default=5000, help="control steps measured per env")
+    p.add_argument("--steps", type=int, default=3000, help="control steps measured per env and repeat")
     p.add_argument(
         "--repeats",
         type=int,
-        default=5,
-        help="best of this many timings (each variant timed in turn within a repeat)",
+        default=7,
+        help="timings per variant, the variants run in turn within each repeat (rates: the best)",
     )
     p.add_argument(
         "--shaping",
@@ -46,15 +47,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _best_rates(fns: dict[str, Callable[[int], None]], n: int, repeats: int) -> dict[str, float]:
-    """Steps/s of each function, best of ``repeats``, the functions alternated within each repeat."""
-    best = dict.fromkeys(fns, float("inf"))
+def _timings(fns: dict[str, Callable[[int], None]], n: int, repeats: int) -> dict[str, list[float]]:
+    """Seconds of each function per repeat, the functions run in turn within each repeat."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
             t0 = time.perf_counter()
             fn(n)
-            best[name] = min(best[name], time.perf_counter() - t0)
-    return {name: n / t for name, t in best.items()}
+            times[name].append(time.perf_counter() - t0)
+    return times
 
 
 def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict:
@@ -100,10 +101,14 @@ def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict
             ee_body.set_kinematic_target(pose)
             scene.step()
 
-    rates = _best_rates(
+    times = _timings(
         {"env": run_env, "wrapped": run_wrapped, "unwrapped": run_unwrapped, "raw": run_raw}, steps, repeats
     )
+    rates = {name: steps / min(t) for name, t in times.items()}  # best of the repeats
     env_rate, wrapped_rate, raw_rate = rates["env"], rates["wrapped"], rates["raw"]  # raw: control steps/s
+    # The wrapped/bare ratio pairs the two runs of each repeat, which ran seconds apart under the same
+    # load, and takes the median over repeats: steadier on a busy machine than a ratio of two bests.
+    paired = float(np.median(np.divide(times["env"], times["wrapped"])))
     return {
         "substeps": substeps,
         "env_steps_per_s": round(env_rate, 1),
@@ -113,7 +118,7 @@ def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict
         "raw_scene_steps_per_s": round(raw_rate * substeps, 1),
         "ratio": round(env_rate / raw_rate, 3),
         "ratio_unwrapped": round(rates["unwrapped"] / raw_rate, 3),
-        "wrapped_ratio": round(wrapped_rate / env_rate, 3),
+        "wrapped_ratio": round(paired, 3),
         "shaping": shaping,
         "plan_length": len(plan),
     }
@@ -132,7 +137,8 @@ def run(args: argparse.Namespace) -> dict:
         )
         print(
             f"{env_id} through PlanShapingWrapper ({r['shaping']}, straight plan, L = {r['plan_length']}): "
-            f"{r['wrapped_steps_per_s']:.0f} control steps/s = {r['wrapped_ratio']:.3f} x the bare env's"
+            f"{r['wrapped_steps_per_s']:.0f} control steps/s; {r['wrapped_ratio']:.3f} x the bare env's "
+            "(median over repeats of the paired ratio)"
         )
     wrapped_met = all(r["wrapped_ratio"] >= WRAPPED_GOAL_RATIO for r in results.values())
     print(
