@@ -165,3 +165,11 @@ def test_sb3_td3_with_her_replay_buffer_learns_on_the_goal_view():
     achieved = sample.next_observations["achieved_goal"].numpy()
     desired = sample.observations["desired_goal"].numpy()
     np.testing.assert_array_equal(rewards, env.get_wrapper_attr("compute_reward")(achieved, desired, None))
+
+
+def test_make_env_builds_the_goal_view_of_a_plan_scene():
+    scene = make_scene("pick-place", "paper")
+    env = sim.make_env(scene, goal_conditioned=True)
+    obs, _ = env.reset(seed=0)
+    assert env.spec.id == "fvrs/PickPlaceGoal-v0" and obs["observation"].shape == (11,)
+    np.testing.assert_array_equal(obs["desired_goal"], scene.goal_position)
