@@ -1,0 +1,70 @@
+"""Collect the learner study's runs into study.json and study.png (run: python collect.py RUN_DIR...).
+
+Reads each run directory's config.json and every agent's metrics.jsonl (evaluations only), so it
+works on finished and on still-running runs alike. Not part of the package: it documents how the
+figure in learner-study.md was made.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+HERE = Path(__file__).resolve().parent
+DDPG_KEYS = ("critic_layernorm", "n_step", "updates_per_transition", "scale_critic_action", "batch_size")
+
+
+def collect(run: Path) -> dict:
+    cfg = json.loads((run / "config.json").read_text())
+    agents = []
+    for adir in sorted((run / "agents").glob("*/*")):
+        evals = [json.loads(x) for x in (adir / "metrics.jsonl").read_text().splitlines() if '"eval"' in x]
+        done = adir / "done.json"
+        agents.append(
+            {
+                "agent": f"{adir.parent.name}/{adir.name}",
+                "evals": [[e["rollouts"], round(e["d_a"], 4)] for e in evals],
+                "best_d_a": round(min(e["d_a"] for e in evals), 4) if evals else None,
+                "rollouts_to_success": next((e["rollouts"] for e in evals if e["d_a"] < 0.1), None),
+                "finished": done.exists(),
+                "wall_s": round(json.loads(done.read_text())["wall_s"]) if done.exists() else None,
+            }
+        )
+    return {
+        "name": run.name,
+        "seed": cfg["seed"],
+        "strategies": cfg["strategies"],
+        "ddpg": {k: cfg["ddpg"].get(k) for k in DDPG_KEYS},
+        "agents": agents,
+    }
+
+
+def main(runs: list[str]) -> None:
+    study = [collect(Path(r)) for r in runs]
+    (HERE / "study.json").write_text(json.dumps(study, indent=1) + "\n")
+    fig, axes = plt.subplots(
+        1, len(study), figsize=(3.2 * len(study), 3.4), sharey=True, squeeze=False, layout="constrained"
+    )
+    for ax, run in zip(axes[0], study, strict=True):
+        for a in run["agents"]:
+            xs, ys = zip(*a["evals"], strict=True) if a["evals"] else ((), ())
+            ax.plot(xs, ys, marker=".", label=a["agent"])
+        ax.axhline(0.1, color="k", lw=0.8, ls="--")
+        ax.text(5, 0.12, "d_a = 0.1 (success)", fontsize=7)
+        ax.set_title(run["name"], fontsize=8)
+        ax.set_xlabel("training rollouts")
+        ax.set_xlim(0, 300)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("d_a (mean final distance, 30 tests)")
+    axes[0][0].set_ylim(0, 2.0)
+    fig.savefig(HERE / "study.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
