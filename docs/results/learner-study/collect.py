@@ -63,6 +63,7 @@ def main(runs: list[str]) -> None:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("d_a (mean final distance, 30 tests)")
     axes[0][0].set_ylim(0, 2.0)
+    axes[0][0].legend(fontsize=7, loc="upper right")
     fig.savefig(HERE / "study.png", dpi=110)
 
 
