@@ -44,9 +44,22 @@ def _rollouts(adir: Path) -> int:
         return -1
 
 
+def _interruptible() -> None:
+    # As in a terminal's foreground: a test run from a background job (CI, nohup) inherits SIGINT
+    # ignored, and Python keeps an ignored SIGINT ignored, so Ctrl-C could not be tested there.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(cmd: list[str], adir: Path, more_than: int) -> tuple[subprocess.Popen, list[int]]:
     """Start ``cmd`` in its own session, wait until agent ``adir`` trained past ``more_than`` rollouts."""
-    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_interruptible,
+    )
     deadline = time.time() + 120
     while _rollouts(adir) <= more_than:
         if time.time() > deadline or proc.poll() is not None:
