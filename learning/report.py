@@ -36,6 +36,7 @@ from learning.results import (
     success_fraction,
     success_table,
     top_quartile,
+    top_quartile_d_a,
 )
 
 logger = logging.getLogger(__name__)
@@ -152,10 +153,7 @@ def top_quartile_figure(results: dict[str, list[AgentResult]], grid: np.ndarray,
         top = top_quartile(lst)
         if not top:
             continue
-        curves = np.array([r.d_a_at(grid) for r in top])
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(curves, axis=0)
-            lo, hi = np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
+        med, lo, hi = top_quartile_d_a(lst, grid)
         (line,) = ax.plot(grid, med, **_style(k, len(grid)), label=f"{s} (top {len(top)})")
         ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.15)
     ax.axhline(threshold, color="k", lw=0.8, ls="--", label=f"success threshold d_a = {threshold:g}")
@@ -199,13 +197,7 @@ def strategy_curves(results: list[AgentResult], grid: np.ndarray) -> dict[str, A
     """What a script needs to check a strategy's claims: each agent's rollouts to success (None if
     never), the fraction consistently successful and the top quartile's median d_a at every rollout
     count in ``grid`` (as ``[rollouts, value]`` pairs), and the agents' wall times in seconds."""
-    top = top_quartile(results)
-    with np.errstate(all="ignore"):
-        top_d_a = (
-            np.nanmedian(np.array([r.d_a_at(grid) for r in top]), axis=0)
-            if top
-            else np.full(len(grid), np.nan)
-        )
+    top_d_a, _, _ = top_quartile_d_a(results, grid)
     return {
         "rollouts_to_success": [r.rollouts_to_success for r in results],
         "best_d_a_per_agent": [

@@ -102,6 +102,20 @@ def success_fraction(results: list[AgentResult], rollouts: np.ndarray) -> np.nda
     return (hit[None, :] <= np.asarray(rollouts, dtype=float)[:, None]).mean(axis=1)
 
 
+def top_quartile_d_a(
+    results: list[AgentResult], grid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The top quartile's median, minimum and maximum d_a at each rollout count (paper Fig. 2d);
+    NaN where no agent of it had been tested yet, or for no agents."""
+    top = top_quartile(results)
+    if not top:
+        nan = np.full(len(grid), np.nan)
+        return nan, nan.copy(), nan.copy()
+    curves = np.array([r.d_a_at(grid) for r in top])
+    with np.errstate(all="ignore"):
+        return np.nanmedian(curves, axis=0), np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
+
+
 def rollout_grid(results: list[AgentResult]) -> np.ndarray:
     """All rollout counts at which any agent was tested, sorted."""
     xs = sorted({h.rollouts for r in results for h in r.history})
