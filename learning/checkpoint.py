@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import pickle
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -81,15 +82,7 @@ def _encode(obj: Any) -> Any:
             return {_NUMPY: obj.tolist(), "dtype": obj.dtype.str}
     if isinstance(obj, np.generic):
         return obj.item()
-    if isinstance(obj, dict):
-        items = {k: _encode(v) for k, v in obj.items()}
-        return obj if all(items[k] is v for k, v in obj.items()) else items
-    if isinstance(obj, list | tuple):
-        values = [_encode(v) for v in obj]
-        if all(a is b for a, b in zip(values, obj, strict=True)):
-            return obj
-        return values if isinstance(obj, list) else tuple(values)
-    return obj
+    return _map_children(obj, _encode)
 
 
 def _decode(obj: Any) -> Any:
@@ -100,10 +93,17 @@ def _decode(obj: Any) -> Any:
             if "dtype" in obj:
                 return np.array(value, dtype=np.dtype(obj["dtype"]))
             return value.cpu().numpy()
-        items = {k: _decode(v) for k, v in obj.items()}
+    return _map_children(obj, _decode)
+
+
+def _map_children(obj: Any, fn: Callable[[Any], Any]) -> Any:
+    """``obj`` with ``fn`` applied to the values of a dict or the items of a list or tuple (the same
+    object when ``fn`` changed none of them); any other value as it is."""
+    if isinstance(obj, dict):
+        items = {k: fn(v) for k, v in obj.items()}
         return obj if all(items[k] is v for k, v in obj.items()) else items
     if isinstance(obj, list | tuple):
-        values = [_decode(v) for v in obj]
+        values = [fn(v) for v in obj]
         if all(a is b for a, b in zip(values, obj, strict=True)):
             return obj
         return values if isinstance(obj, list) else tuple(values)
