@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import fvrs_in_process
 
 from pipelines.cli import build_parser, main
 from planning import Plan, plan_scene
@@ -28,17 +29,8 @@ def plans(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-def _fvrs(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(args))
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def _one_line(capsys, *args: str) -> str:
-    code, _, err = _fvrs(capsys, *args)
+    code, _, err = fvrs_in_process(capsys, *args)
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
     return err
 
@@ -77,10 +69,10 @@ def test_plan_check_replay_that_misses_the_goal_exits_non_zero(plans, tmp_path, 
     idle = plan.states.copy()
     idle[:, 0:3] = idle[0, 0:3]  # the end effector never moves: the box stays at its start
     path = Plan(idle, plan.scene).save(tmp_path / "idle.npz")
-    code, out, err = _fvrs(capsys, "plan-check", str(path), "--replay")
+    code, out, err = fvrs_in_process(capsys, "plan-check", str(path), "--replay")
     assert code == 1, (out, err)
     assert "success False" in out and "the open-loop replay misses the goal" in err
-    code, out, _ = _fvrs(capsys, "plan-check", str(plans["push-easy"]), "--replay")
+    code, out, _ = fvrs_in_process(capsys, "plan-check", str(plans["push-easy"]), "--replay")
     assert code == 0 and "success True" in out
 
 

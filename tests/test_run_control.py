@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_helpers import fvrs_in_process
 from learning_helpers import short_push_plan
 
 from learning import rundir
@@ -150,20 +151,8 @@ def test_workers_die_with_the_main_process_after_kill_9(plan_file, tmp_path):
     assert not (first / rundir.DONE).exists()
 
 
-def _fvrs(capsys, *args: str) -> tuple[int, str, str]:
-    """The real CLI entry point in this process (its pool workers are processes of their own)."""
-    from pipelines.cli import main
-
-    try:
-        code = main(list(args))
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def _tiny(capsys, plan_file: Path, out: Path, *extra: str) -> tuple[int, str, str]:
-    return _fvrs(
+    return fvrs_in_process(
         capsys, "train", "--plan", str(plan_file), "--strategies", "fv,none", "--agents", "1", "--workers", "1",
         "--rollouts", "2", "--eval-every", "1", "--test-episodes", "1", "--test-steps", "10",
         "--train.max-rollout-steps", "10", "--no-train.tensorboard", "--out", str(out), *extra,
@@ -187,11 +176,11 @@ def test_resume_extends_a_run_with_a_larger_budget_and_refuses_other_changes(pla
         (["--strategies", "fv", "--agents", "3"], "--strategies fv (the run has fv,none); --agents 3 (the run has 1)"),
         (["--eval-every", "5"], "--eval-every 5 (the run has 1)"),
     ]:  # fmt: skip
-        code, _, err = _fvrs(capsys, "train", "--resume", "--out", str(out), *args)
+        code, _, err = fvrs_in_process(capsys, "train", "--resume", "--out", str(out), *args)
         assert code == 2 and err.count("\n") == 1, err
         assert f"refused: {named}" in err and "Only a larger --rollouts" in err
 
-    code, stdout, err = _fvrs(capsys, "train", "--resume", "--out", str(out), "--rollouts", "4", "--workers", "1",
+    code, stdout, err = fvrs_in_process(capsys, "train", "--resume", "--out", str(out), "--rollouts", "4", "--workers", "1",
                               "--progress-every", "0.2")  # fmt: skip
     assert code == 0, err
     assert "/4 rollouts" in stdout and "/1500 rollouts" not in stdout
@@ -201,7 +190,9 @@ def test_resume_extends_a_run_with_a_larger_budget_and_refuses_other_changes(pla
         assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
         assert _contiguous(adir) == [1, 2, 3, 4]
     # a resume that gives no budget shows the run's own totals, not the default 1500 per agent
-    code, stdout, err = _fvrs(capsys, "train", "--resume", "--out", str(out), "--progress-every", "0.2")
+    code, stdout, err = fvrs_in_process(
+        capsys, "train", "--resume", "--out", str(out), "--progress-every", "0.2"
+    )
     assert code == 0, err
     assert "4/4 rollouts" in stdout and "/1500" not in stdout and "/3000" not in stdout
 
@@ -213,13 +204,13 @@ def test_a_moved_run_directory_reruns_resumes_and_reports(plan_file, tmp_path, c
     moved.parent.mkdir()
     shutil.move(str(out), moved)
     again = tmp_path / "again"
-    code, _, err = _fvrs(
+    code, _, err = fvrs_in_process(
         capsys, "run", "--config", str(moved / "config.json"), "--out", str(again), "--no-progress"
     )
     assert code == 0, err
-    code, _, err = _fvrs(capsys, "train", "--resume", "--out", str(moved), "--no-progress")
+    code, _, err = fvrs_in_process(capsys, "train", "--resume", "--out", str(moved), "--no-progress")
     assert code == 0, err
-    code, _, err = _fvrs(capsys, "report", str(moved))
+    code, _, err = fvrs_in_process(capsys, "report", str(moved))
     assert code == 0, err
     report = (moved / "report.md").read_text()
     assert "Plan `plan.npz`" in report and str(tmp_path) not in report
