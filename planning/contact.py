@@ -133,9 +133,9 @@ class ContactOptimizer:
         sc, st = self.scene, self.settings
         o = sc.object
         assert isinstance(o, BoxObject)
-        half = (o.size_x / 2, o.size_y / 2)
-        reach = [half[a] + sc.ee.radius for a in (0, 1)]  # face-centre distance of the touching end effector
-        table_half = (sc.table.size_x / 2, sc.table.size_y / 2)
+        half = o.half_size
+        reach = sc.push_reach  # face-centre distance of the touching end effector
+        table_half = sc.table.half_size
         ws = (sc.workspace.x, sc.workspace.y)
         k = len(axes)
         unit = [ca.DM([1.0, 0.0]) if a == 0 else ca.DM([0.0, 1.0]) for a in axes]
@@ -208,9 +208,7 @@ class ContactOptimizer:
         if not isinstance(o, DiskObject) or g is None:
             raise PlanningError("a grasp needs a disk object and a grasp region")
         disk = np.array(self.scene.object_start_position, dtype=float)
-        top_touch = (
-            o.height / 2 + self.scene.ee.radius
-        )  # ee centre height above the disk centre when touching
+        top_touch = self.scene.top_contact_height  # ee centre height above the disk centre when touching
         dz = g.max_dz - self.settings.grasp_depth
         if dz <= top_touch:
             raise PlanningError(

@@ -14,9 +14,8 @@ import math
 import numpy as np
 
 from planning.plan import Plan
+from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.scene import BoxObject, Scene
-
-_UPRIGHT = (1.0, 0.0, 0.0, 0.0)
 
 
 def _segment(a: np.ndarray, b: np.ndarray, max_step: float) -> np.ndarray:
@@ -31,18 +30,17 @@ def straight_push_plan(scene: Scene, push_z: float = 0.09, step: float | None = 
 
     The end effector first rises to 0.35 m, moves above the point behind the box on
     the box-goal line, descends to ``push_z`` and pushes; the box moves with it once
-    in contact (contact distance from the box's half-size along the push direction
-    for an axis-aligned box, plus the end-effector radius).
+    in contact (at :meth:`Scene.push_reach_along` the push direction: the distance to the
+    axis-aligned box's edge plus the end-effector radius).
     """
     if scene.task != "push" or not isinstance(scene.object, BoxObject):
         raise ValueError(f"straight_push_plan needs a push scene, got task {scene.task!r}")
     step = scene.control.max_step if step is None else step
-    ex, o, z_obj = scene.example, scene.object, scene.object.rest_z
+    ex, z_obj = scene.example, scene.object.rest_z
     obj0 = np.array([*ex.object_start, z_obj])
     goal = np.array([*ex.goal, z_obj])
     u = (goal - obj0) / max(np.linalg.norm(goal - obj0), 1e-12)
-    # Distance from box centre to its face along u (axis-aligned box), plus the sphere radius.
-    reach = min(o.size_x / 2 / max(abs(u[0]), 1e-12), o.size_y / 2 / max(abs(u[1]), 1e-12)) + scene.ee.radius
+    reach = scene.push_reach_along(u[0], u[1])
     contact = obj0 - reach * u
     contact[2] = push_z
     lift = 0.35
@@ -61,7 +59,7 @@ def straight_push_plan(scene: Scene, push_z: float = 0.09, step: float | None = 
     push_obj = push_ee + reach * u - np.array([0.0, 0.0, push_z - z_obj])
     ee = np.vstack([approach, push_ee])
     obj = np.vstack([objs, push_obj])
-    quat = np.broadcast_to(_UPRIGHT, (len(ee), 4))
+    quat = np.broadcast_to(IDENTITY_QUAT_WXYZ, (len(ee), 4))
     return Plan(np.hstack([ee, obj, quat]), scene, planner={"name": "handmade-straight-push"}).validate()
 
 
@@ -87,7 +85,7 @@ def straight_pick_place_plan(scene: Scene, step: float | None = None) -> Plan:
     ee = np.vstack([free_ee, held_ee])
     obj = np.vstack([np.repeat(obj0[None], len(free_ee), axis=0), held_ee - offset])
     grasp = np.concatenate([np.zeros(len(free_ee) - 1), np.ones(len(held_ee) + 1)])
-    quat = np.broadcast_to(_UPRIGHT, (len(ee), 4))
+    quat = np.broadcast_to(IDENTITY_QUAT_WXYZ, (len(ee), 4))
     states = np.hstack([ee, obj, quat, grasp[:, None]])
     return Plan(states, scene, planner={"name": "handmade-straight-pick-place"}).validate()
 

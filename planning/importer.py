@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from planning.plan import Plan, PlanError
-from sim.layout import COMPARED, LAYOUTS, OBJ_QUAT
+from sim.layout import COMPARED, IDENTITY_QUAT_WXYZ, LAYOUTS, OBJ_QUAT
 from sim.scene import Scene
 
 
@@ -81,7 +81,7 @@ def states_to_layout(states: np.ndarray, scene: Scene, header: list[str] | None 
     if missing:
         raise PlanError(f"states lack the column(s) {missing}")
     out = np.zeros((states.shape[0], len(full)))
-    out[:, OBJ_QUAT.start] = 1.0  # identity quaternion (w, x, y, z) unless given
+    out[:, OBJ_QUAT] = IDENTITY_QUAT_WXYZ  # upright unless given
     for j, n in enumerate(names):
         out[:, full.index(n)] = states[:, j]
     return out

@@ -18,7 +18,8 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from planning.errors import PlanningError
-from planning.model import IDENTITY_QUAT_WXYZ, KinematicModel
+from planning.model import KinematicModel
+from sim.layout import IDENTITY_QUAT_WXYZ
 
 logger = logging.getLogger(__name__)
 

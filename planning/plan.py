@@ -28,7 +28,7 @@ import numpy as np
 
 from sim.atomic_file import atomic_open
 from sim.errors import FvrsError
-from sim.layout import COMPARED, GRASP, LAYOUTS, OBJ_POS, check_task
+from sim.layout import COMPARED, EE, GRASP, LAYOUTS, OBJ_POS, check_task
 from sim.scene import Scene
 
 SCHEMA_VERSION = 1
@@ -118,7 +118,7 @@ class Plan:
                 )
         self._validate_phases(where)
         if len(s) > 1:
-            steps = np.abs(np.diff(s[:, 0:3], axis=0))
+            steps = np.abs(np.diff(s[:, EE], axis=0))
             limit = self.scene.control.max_step + STEP_TOLERANCE
             if steps.max() > limit:
                 i, j = np.unravel_index(np.argmax(steps), steps.shape)
@@ -127,7 +127,7 @@ class Plan:
                     f"more than the limit {self.scene.control.max_step} per control step"
                 )
         start = np.array([*self.scene.example.ee_start, *self.scene.object_start_position])
-        off = float(np.abs(s[0, 0:6] - start).max())
+        off = float(np.abs(np.concatenate([s[0, EE], s[0, OBJ_POS]]) - start).max())
         if off > START_TOLERANCE:
             raise PlanError(
                 f"{where}: p_0 is {off:.4f} away from the scene's start state (end effector "

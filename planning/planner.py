@@ -19,10 +19,11 @@ import numpy as np
 
 from planning.contact import ContactOptimizer, ContactSettings, PushSegment
 from planning.errors import PlanningError
-from planning.model import IDENTITY_QUAT_WXYZ, KinematicModel
+from planning.model import KinematicModel
 from planning.motion import MotionPlanner, MotionSettings
 from planning.plan import Plan
 from planning.retime import Retimer, RetimeSettings
+from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.scene import Scene
 
 logger = logging.getLogger(__name__)
@@ -172,8 +173,8 @@ class Planner:
     def _in_grasp_region(self, ee: np.ndarray, obj: np.ndarray) -> bool:
         g = self.scene.grasp
         assert g is not None
-        dz = ee[2] - obj[2]
-        return bool(np.hypot(ee[0] - obj[0], ee[1] - obj[1]) < g.radius_xy and 0.0 < dz < g.max_dz)
+        dx, dy, dz = (ee - obj).tolist()
+        return g.contains(dx, dy, dz)
 
     # -- assembly --------------------------------------------------------------------
     def _assemble(self, phases: list[_Phase], seed: int) -> Plan:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planning.plan import Plan
-from sim.layout import OBJ_POS
+from sim.layout import EE, OBJ_POS
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ def replay_open_loop(plan: Plan, substeps: int | None = None) -> ReplayResult:
     try:
         obs, _ = env.reset(seed=0)
         states = [np.asarray(obs, dtype=np.float64)]
-        actions = np.diff(plan.states[:, 0:3], axis=0)
+        actions = np.diff(plan.states[:, EE], axis=0)
         info = {"distance": env.unwrapped.object_distance(), "is_success": False}
         for a in actions:
             obs, _, _, truncated, info = env.step(a)

@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from planning.plan import Plan
-from sim.layout import GRASP
+from sim.layout import EE, GRASP
 
 
 def summary_lines(plan: Plan) -> list[str]:
     """Lines describing ``plan``: task, example, length, per-stage timings, phases, final object distance."""
     sc = plan.scene
     ex = sc.example
-    steps = np.abs(np.diff(plan.states[:, 0:3], axis=0))
+    steps = np.abs(np.diff(plan.states[:, EE], axis=0))
     lines = [
         f"task {plan.task}, example {ex.name}: end effector {tuple(ex.ee_start)}, object {tuple(ex.object_start)}, "
         f"goal {tuple(ex.goal)}",

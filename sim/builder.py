@@ -64,7 +64,7 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
 
     t = desc.table
     b = scene.create_actor_builder()
-    half = [t.size_x / 2, t.size_y / 2, t.thickness / 2]
+    half = list(t.half_size)
     if isinstance(desc.object, BoxObject):
         b.add_box_collision(half_size=half, material=_material(t.friction))
     else:
@@ -85,7 +85,7 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     o = desc.object
     b = scene.create_actor_builder()
     if isinstance(o, BoxObject):
-        half = [o.size_x / 2, o.size_y / 2, o.size_z / 2]
+        half = list(o.half_size)
         volume = o.size_x * o.size_y * o.size_z
         b.add_box_collision(half_size=half, material=_material(o.friction), density=o.mass_kg / volume)
         if renderer:

@@ -27,10 +27,20 @@ COMPARED: Final[dict[str, tuple[str, ...]]] = {
     "pick-place": ("ee_x", "ee_y", "ee_z", "obj_x", "obj_y", "obj_z", "grasp"),
 }
 
-EE: Final = slice(0, 3)
-OBJ_POS: Final = slice(3, 6)
-OBJ_QUAT: Final = slice(6, 10)
-GRASP: Final = 10
+
+def _span(first: str, last: str) -> slice:
+    return slice(PICK_PLACE_LAYOUT.index(first), PICK_PLACE_LAYOUT.index(last) + 1)
+
+
+# Where each part of the state lies, from the names above: index states with these, never with numbers.
+EE: Final = _span("ee_x", "ee_z")  # end-effector position (world frame)
+EE_XY: Final = _span("ee_x", "ee_y")
+OBJ_POS: Final = _span("obj_x", "obj_z")  # object centre (world frame)
+OBJ_XY: Final = _span("obj_x", "obj_y")
+OBJ_QUAT: Final = _span("obj_qw", "obj_qz")  # object orientation (w, x, y, z)
+GRASP: Final = PICK_PLACE_LAYOUT.index("grasp")  # pick-and-place only: 1.0 while the disk is held
+
+IDENTITY_QUAT_WXYZ: Final = (1.0, 0.0, 0.0, 0.0)  # an upright, unrotated object in OBJ_QUAT's order
 
 
 def layout(task: str) -> tuple[str, ...]:

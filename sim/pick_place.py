@@ -54,8 +54,7 @@ class PickPlaceEnv(TabletopEnv):
         g = self.desc.grasp
         assert g is not None, "make_scene gives every pick-place scene a grasp region"
         p = self.physics.obj.pose.p
-        dz = ee[2] - p[2]
-        if (ee[0] - p[0]) ** 2 + (ee[1] - p[1]) ** 2 < g.radius_xy**2 and 0.0 < dz < g.max_dz:
+        if g.contains(ee[0] - p[0], ee[1] - p[1], ee[2] - p[2]):
             self._grasped = True
             self._offset = tuple((ee - np.asarray(p, dtype=np.float64)).tolist())
             body = self.physics.obj_body

@@ -31,6 +31,11 @@ class Table:
             _require(f"table.{name}", getattr(self, name), POSITIVE_M)
         _require("table.friction", self.friction, NON_NEGATIVE)
 
+    @property
+    def half_size(self) -> tuple[float, float, float]:
+        """Half side lengths (x, y, thickness); the top face spans +-x, +-y around the origin."""
+        return (self.size_x / 2, self.size_y / 2, self.thickness / 2)
+
 
 @dataclass(frozen=True)
 class BoxObject:
@@ -53,6 +58,11 @@ class BoxObject:
             raise ConfigError(f"object.kind: expected 'box', got {self.kind!r}")
 
     @property
+    def half_size(self) -> tuple[float, float, float]:
+        """Half side lengths (x, y, z), the box's own frame."""
+        return (self.size_x / 2, self.size_y / 2, self.size_z / 2)
+
+    @property
     def rest_z(self) -> float:
         """Height of the centre when resting on the table."""
         return self.size_z / 2
@@ -69,7 +79,13 @@ class BoxObject:
 
     def footprint_distance(self, u: float, v: float) -> float:
         """Horizontal distance from (u, v), in the box's own frame, to its footprint (0 inside)."""
-        return math.hypot(max(abs(u) - self.size_x / 2, 0.0), max(abs(v) - self.size_y / 2, 0.0))
+        hx, hy, _ = self.half_size
+        return math.hypot(max(abs(u) - hx, 0.0), max(abs(v) - hy, 0.0))
+
+    def edge_distance(self, ux: float, uy: float) -> float:
+        """Distance from the centre to the footprint's edge along the horizontal unit direction (ux, uy), box frame."""
+        hx, hy, _ = self.half_size
+        return min(hx / max(abs(ux), 1e-12), hy / max(abs(uy), 1e-12))
 
 
 @dataclass(frozen=True)
@@ -109,6 +125,10 @@ class DiskObject:
     def footprint_distance(self, u: float, v: float) -> float:
         """Horizontal distance from (u, v), relative to the disk's axis, to its footprint (0 inside)."""
         return max(math.hypot(u, v) - self.radius, 0.0)
+
+    def edge_distance(self, ux: float, uy: float) -> float:
+        """Distance from the axis to the footprint's edge along any horizontal unit direction: the radius."""
+        return self.radius
 
 
 @dataclass(frozen=True)
@@ -208,6 +228,14 @@ class Grasp:
         _require("grasp.radius_xy", self.radius_xy, POSITIVE_M)
         _require("grasp.max_dz", self.max_dz, POSITIVE_M)
 
+    def contains(self, dx: float, dy: float, dz: float) -> bool:
+        """Whether an end effector at (dx, dy, dz) from the disk's centre (world frame) is in the region.
+
+        The one grasp test: the env grasps (``sim.pick_place``) and the planner places its
+        grasp (``planning.planner``) with it.
+        """
+        return bool(dx**2 + dy**2 < self.radius_xy**2 and 0.0 < dz < self.max_dz)
+
 
 @dataclass(frozen=True)
 class Example:
@@ -276,6 +304,23 @@ class Scene:
         x, y = self.example.object_start
         return (x, y, self.object.rest_z)
 
+    def push_reach_along(self, ux: float, uy: float) -> float:
+        """Horizontal distance from the object's centre to the end-effector centre touching its side along the
+        unit direction (ux, uy) (object frame): the distance to the footprint's edge plus the end-effector radius.
+        """
+        return self.object.edge_distance(ux, uy) + self.ee.radius
+
+    @property
+    def push_reach(self) -> tuple[float, float]:
+        """The end-effector centre's distance from the object's centre when touching the middle of an x face
+        and of a y face: half size + end-effector radius (0.26 m for the default box)."""
+        return (self.push_reach_along(1.0, 0.0), self.push_reach_along(0.0, 1.0))
+
+    @property
+    def top_contact_height(self) -> float:
+        """Height of the end-effector centre above the object's centre when it touches the object's top face."""
+        return self.object.top_z + self.ee.radius
+
     @property
     def press_angle_rad(self) -> float:
         """Steepest contact (angle from the vertical) at which the end effector may push the object.
@@ -341,16 +386,16 @@ class Scene:
                 f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
                 f"control step, got {self.control.max_step!r}"
             )
-        ex, t = self.example, self.table
+        ex, (tx, ty, _) = self.example, self.table.half_size
         for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
             if not lo <= v <= hi:
                 raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
         r = self.object.footprint_radius
         for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
-            if abs(x) + r > t.size_x / 2 or abs(y) + r > t.size_y / 2:
+            if abs(x) + r > tx or abs(y) + r > ty:
                 raise ConfigError(
                     f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
-                    f"{r:.3f} inside the {t.size_x} x {t.size_y} table"
+                    f"{r:.3f} inside the {self.table.size_x} x {self.table.size_y} table"
                 )
         d = sphere_object_distance(self, ex.ee_start, ex.object_start)
         if d <= 0.0:
@@ -461,7 +506,7 @@ def sphere_object_distance(scene: Scene, ee: tuple[float, ...], obj_xy: tuple[fl
     o = scene.object
     dx, dy, dz = ee[0] - obj_xy[0], ee[1] - obj_xy[1], ee[2] - o.rest_z
     if isinstance(o, BoxObject):
-        hx, hy, hz = o.size_x / 2, o.size_y / 2, o.size_z / 2
+        hx, hy, hz = o.half_size
         q = (abs(dx) - hx, abs(dy) - hy, abs(dz) - hz)
         outside = math.sqrt(sum(max(c, 0.0) ** 2 for c in q))
         inside = min(max(q), 0.0)

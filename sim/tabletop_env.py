@@ -17,7 +17,7 @@ import sapien
 
 from sim.builder import build_physics_scene
 from sim.errors import InvalidActionError
-from sim.layout import layout
+from sim.layout import EE, GRASP, OBJ_POS, OBJ_QUAT, layout
 from sim.scene import Scene, make_scene
 
 logger = logging.getLogger(__name__)
@@ -94,7 +94,7 @@ class TabletopEnv(gym.Env):
         self._ws_low, self._ws_high = scene.workspace.low, scene.workspace.high
         self._goal = scene.goal_position
         self._target_pose = sapien.Pose()
-        self._half_table = (scene.table.size_x / 2, scene.table.size_y / 2)
+        self._half_table = scene.table.half_size[:2]
         # The object's top as a floor for the end effector (see _move_over_object).
         self._top_z = scene.object.top_z
         self._press_reach = scene.press_reach
@@ -103,10 +103,10 @@ class TabletopEnv(gym.Env):
         self.action_space = gym.spaces.Box(-self._max_step, self._max_step, shape=(3,), dtype=np.float32)
         low = np.full(len(self.state_names), -_OBS_BOUND, dtype=np.float32)
         high = np.full(len(self.state_names), _OBS_BOUND, dtype=np.float32)
-        low[0:3], high[0:3] = self._ws_low, self._ws_high
-        low[6:10], high[6:10] = -1.0, 1.0
-        if len(low) > 10:
-            low[10:], high[10:] = 0.0, 1.0
+        low[EE], high[EE] = self._ws_low, self._ws_high
+        low[OBJ_QUAT], high[OBJ_QUAT] = -1.0, 1.0
+        if len(low) > GRASP:
+            low[GRASP:], high[GRASP:] = 0.0, 1.0
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self._obs_low, self._obs_high = low, high
 
@@ -205,7 +205,7 @@ class TabletopEnv(gym.Env):
         """
         if self._object_held():
             return False
-        ox, oy, oz = self._last_obs[3:6]
+        ox, oy, oz = self._last_obs[OBJ_POS]
         if z_max < oz + self._top_z - _TILT_MARGIN:
             return False
         nx = min(max(ox, min(x0, x0 + dx)), max(x0, x0 + dx))
@@ -289,11 +289,11 @@ class TabletopEnv(gym.Env):
         return [*self._ee, *p.p.tolist(), *p.q.tolist(), *self._extra_obs()]
 
     def _info(self, obs: list[float], noise: bool) -> dict:
-        d = math.dist(obs[3:6], self._goal)
+        d = math.dist(obs[OBJ_POS], self._goal)
         return {"distance": d, "is_success": d < self.desc.goal_tolerance, "noise": bool(noise)}
 
     def _object_left_table(self, obs: list[float]) -> bool:
-        x, y, z = obs[3], obs[4], obs[5]
+        x, y, z = obs[OBJ_POS]
         return bool(z < -0.05 or abs(x) > self._half_table[0] or abs(y) > self._half_table[1])
 
     def object_distance(self) -> float:

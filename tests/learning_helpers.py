@@ -11,9 +11,10 @@ from learning.evaluation import EvalConfig
 from learning.experiment import ExperimentConfig
 from learning.training import TrainConfig
 from planning.plan import Plan
+from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.scene import make_scene
 
-REACH = 0.26  # box half-size 0.2 + end-effector radius 0.06
+REACH = make_scene("push").push_reach[0]  # box half-size 0.2 + end-effector radius 0.06
 
 
 def short_push_plan(goal_x: float = 0.3) -> Plan:
@@ -26,7 +27,7 @@ def short_push_plan(goal_x: float = 0.3) -> Plan:
         ee.append(ee[-1] + np.array([min(0.05, goal_x - REACH - ee[-1][0]), 0.0, 0.0]))
     ee_a = np.array(ee)
     obj = np.column_stack([np.maximum(ee_a[:, 0] + REACH, 0.0), np.zeros(len(ee_a)), np.full(len(ee_a), 0.1)])
-    return Plan(np.hstack([ee_a, obj, np.tile([1.0, 0.0, 0.0, 0.0], (len(ee_a), 1))]), scene)
+    return Plan(np.hstack([ee_a, obj, np.tile(IDENTITY_QUAT_WXYZ, (len(ee_a), 1))]), scene)
 
 
 def tiny_config(plan_path: Path, out: Path, **kw) -> ExperimentConfig:

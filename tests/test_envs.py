@@ -12,7 +12,16 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sim
 from sim.errors import ConfigError
-from sim.layout import PICK_PLACE_LAYOUT, PUSH_LAYOUT
+from sim.layout import (
+    EE,
+    GRASP,
+    IDENTITY_QUAT_WXYZ,
+    OBJ_POS,
+    OBJ_QUAT,
+    OBJ_XY,
+    PICK_PLACE_LAYOUT,
+    PUSH_LAYOUT,
+)
 from sim.scene import make_scene
 
 ENV_IDS = ["fvrs/Push-v0", "fvrs/PickPlace-v0"]
@@ -22,9 +31,9 @@ def _drive_to(env, obs, target, max_steps=100):
     """Move the end effector to target with full-speed steps; return the last step's results."""
     out = (obs, 0.0, False, False, {})
     for _ in range(max_steps):
-        if np.abs(np.asarray(target) - out[0][:3]).max() < 1e-6:
+        if np.abs(np.asarray(target) - out[0][EE]).max() < 1e-6:
             break
-        out = env.step(np.clip(np.asarray(target) - out[0][:3], -0.1, 0.1))
+        out = env.step(np.clip(np.asarray(target) - out[0][EE], -0.1, 0.1))
     return out
 
 
@@ -45,13 +54,13 @@ def test_observation_follows_the_documented_layout(env_id, names):
     desc = env.unwrapped.desc
     assert obs.dtype == np.float32 and obs.shape == (len(names),)
     assert env.unwrapped.state_names == names
-    np.testing.assert_allclose(obs[0:3], desc.example.ee_start, atol=1e-6)
-    np.testing.assert_allclose(obs[3:6], desc.object_start_position, atol=1e-3)
-    np.testing.assert_allclose(obs[6:10], [1, 0, 0, 0], atol=1e-3)
-    if len(names) == 11:
-        assert obs[10] == 0.0
+    np.testing.assert_allclose(obs[EE], desc.example.ee_start, atol=1e-6)
+    np.testing.assert_allclose(obs[OBJ_POS], desc.object_start_position, atol=1e-3)
+    np.testing.assert_allclose(obs[OBJ_QUAT], IDENTITY_QUAT_WXYZ, atol=1e-3)
+    if "grasp" in names:
+        assert obs[GRASP] == 0.0
     assert info["distance"] == pytest.approx(
-        np.linalg.norm(obs[3:6] - np.asarray(desc.goal_position)), abs=1e-6
+        np.linalg.norm(obs[OBJ_POS] - np.asarray(desc.goal_position)), abs=1e-6
     )
 
 
@@ -81,24 +90,29 @@ def test_straight_push_moves_box_by_push_length_and_leaves_it_at_rest():
     # End effector touching the box's -x face at mid-height, then a 1.0 push through the centre.
     # Quasi-static: the box moves with the sphere, so 1.0 of pushing moves it 1.0; we hold 1 cm
     # (PhysX contact offsets and the 10 substeps' discretisation stay well below that).
+    reach = make_scene("push").push_reach[0]
     scene = make_scene(
-        "push", ee_start=(-0.861, 0.0, 0.1), object_start=(-0.6, 0.0), goal=(0.6, 0.0), noise_p=0.0
+        "push",
+        ee_start=(-0.6 - reach - 0.001, 0.0, 0.1),
+        object_start=(-0.6, 0.0),
+        goal=(0.6, 0.0),
+        noise_p=0.0,
     )
     env = sim.make_env(scene)
     obs, _ = env.reset(seed=0)
-    start = obs[3:6].copy()
+    start = obs[OBJ_POS].copy()
     for _ in range(10):
         obs, *_ = env.step([0.1, 0.0, 0.0])
     obs, *_ = env.step([-0.1, 0.0, 0.0])  # step back, out of contact
     for _ in range(3):
         obs, *_ = env.step([0.0, 0.0, 0.0])
-    rest = obs[3:6].copy()
+    rest = obs[OBJ_POS].copy()
     for _ in range(3):
         obs, *_ = env.step([0.0, 0.0, 0.0])
-    moved = obs[3:6] - start
+    moved = obs[OBJ_POS] - start
     assert moved[0] == pytest.approx(1.0, abs=0.01)
     assert abs(moved[1]) < 0.01 and abs(moved[2]) < 1e-3
-    assert np.abs(obs[3:6] - rest).max() < 1e-4
+    assert np.abs(obs[OBJ_POS] - rest).max() < 1e-4
     assert np.linalg.norm(env.unwrapped.physics.obj_body.linear_velocity) < 1e-3
 
 
@@ -107,10 +121,10 @@ def test_default_substeps_are_converged():
         scene = make_scene("push", "easy", noise_p=0.0, substeps=substeps)
         env = sim.make_env(scene)
         obs, _ = env.reset(seed=0)
-        x0 = obs[3]
+        x0 = obs[OBJ_POS][0]
         for _ in range(12):
             obs, *_ = env.step([0.1, 0.0, 0.0])
-        return obs[3] - x0
+        return obs[OBJ_POS][0] - x0
 
     default, fine = pushed(None), pushed(40)
     assert fine > 0.6
@@ -125,9 +139,10 @@ def test_end_effector_never_leaves_workspace_under_random_actions():
     for _ in range(1500):
         a = rng.choice([-0.1, 0.1], size=3) * rng.uniform(0.5, 1.0, size=3)
         obs, _, _, truncated, _ = env.step(a)
-        assert ws.x[0] - 1e-6 <= obs[0] <= ws.x[1] + 1e-6
-        assert ws.y[0] - 1e-6 <= obs[1] <= ws.y[1] + 1e-6
-        assert ws.z[0] - 1e-6 <= obs[2] <= ws.z[1] + 1e-6
+        x, y, z = obs[EE]
+        assert ws.x[0] - 1e-6 <= x <= ws.x[1] + 1e-6
+        assert ws.y[0] - 1e-6 <= y <= ws.y[1] + 1e-6
+        assert ws.z[0] - 1e-6 <= z <= ws.z[1] + 1e-6
         if truncated:
             env.reset()
 
@@ -137,10 +152,10 @@ def test_noise_replaces_a_fraction_p_of_steps():
     obs, _ = env.reset(seed=3)
     n, noisy, off = 4000, 0, 0
     for _ in range(n):
-        prev = obs[:3].copy()
+        prev = obs[EE].copy()
         obs, _, _, _, info = env.step([0.0, 0.0, 0.0])
         noisy += info["noise"]
-        off += bool(np.abs(obs[:3] - prev).max() > 0)
+        off += bool(np.abs(obs[EE] - prev).max() > 0)
     # Binomial(4000, 0.1): sd 0.0047, so +-0.015 is over 3 sd.
     assert abs(noisy / n - 0.1) < 0.015
     assert off == noisy  # with zero commands, only the noisy steps move the end effector
@@ -149,29 +164,29 @@ def test_noise_replaces_a_fraction_p_of_steps():
 def test_grasp_attaches_disk_carries_it_and_success_is_detected():
     env = gym.make("fvrs/PickPlace-v0", example="paper", noise_p=0.0, terminate_on_success=True)
     obs, _ = env.reset(seed=0)
-    disk = obs[3:5].copy()
+    disk = obs[OBJ_XY].copy()
     goal = env.unwrapped.goal
     obs, *_ = _drive_to(env, obs, [disk[0], disk[1], 0.3])
-    assert obs[10] == 0.0
+    assert obs[GRASP] == 0.0
     obs, *_ = _drive_to(env, obs, [disk[0], disk[1], 0.1])
-    assert obs[10] == 1.0 and env.unwrapped.grasped
+    assert obs[GRASP] == 1.0 and env.unwrapped.grasped
     obs, *_ = _drive_to(env, obs, [disk[0], disk[1], 0.45])
-    assert obs[5] > 0.25  # lifted off the table
+    assert obs[OBJ_POS][2] > 0.25  # lifted off the table
     obs, *_ = _drive_to(env, obs, [goal[0], goal[1], 0.45])
-    np.testing.assert_allclose(obs[3:5], goal[:2], atol=1e-3)
-    assert obs[10] == 1.0
+    np.testing.assert_allclose(obs[OBJ_XY], goal[:2], atol=1e-3)
+    assert obs[GRASP] == 1.0
     obs, reward, terminated, truncated, info = _drive_to(env, obs, [goal[0], goal[1], 0.0])
     assert reward == 1.0 and info["is_success"] and terminated and not truncated
-    assert obs[5] == pytest.approx(env.unwrapped.desc.object.rest_z, abs=1e-3)
+    assert obs[OBJ_POS][2] == pytest.approx(env.unwrapped.desc.object.rest_z, abs=1e-3)
 
 
 def test_no_grasp_when_touching_outside_the_grasp_region():
     env = gym.make("fvrs/PickPlace-v0", example="paper", noise_p=0.0)
     obs, _ = env.reset(seed=0)
-    x, y = obs[3] + 0.15, obs[4]
+    x, y = obs[OBJ_POS][0] + 0.15, obs[OBJ_POS][1]
     obs, *_ = _drive_to(env, obs, [x, y, 0.3])
     obs, *_ = _drive_to(env, obs, [x, y, 0.16])
-    assert obs[10] == 0.0
+    assert obs[GRASP] == 0.0
 
 
 def test_push_success_gives_sparse_reward_and_terminates_when_asked():

@@ -16,6 +16,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import sim
 from planning.handmade import straight_plan
 from sim.goal_env import GoalConditionedWrapper, make_goal_env
+from sim.layout import EE
 from sim.scene import make_scene
 
 CASES = [("push", "easy"), ("pick-place", "paper")]
@@ -31,7 +32,7 @@ def _lockstep(task, example, seed=0, noise_p=0.1):
     rec = {"r_env": [], "r_goal": [], "achieved": [], "desired": [], "info": []}
     for t in range(len(plan) + 15):
         np.testing.assert_array_equal(gobs["observation"], obs)
-        a = np.clip(plan.states[min(t + 1, len(plan) - 1), :3] - obs[:3], -0.1, 0.1)
+        a = np.clip(plan.states[min(t + 1, len(plan) - 1), EE] - obs[EE], -0.1, 0.1)
         obs, r, *_, info = bare.step(a)
         gobs, gr, *_, ginfo = goal.step(a)
         assert isinstance(gr, float) and ginfo == info

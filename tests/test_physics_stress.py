@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import sim
+from sim.layout import EE, GRASP, OBJ_POS, OBJ_XY
 from sim.scene import BoxObject, make_scene
 
 MAX_PENETRATION = 0.01  # m below the table top
@@ -30,8 +31,7 @@ def _lowest_z(env) -> float:
     rot = pose.to_transformation_matrix()[:3, :3]
     z = float(pose.p[2])
     if isinstance(o, BoxObject):
-        half = (o.size_x / 2, o.size_y / 2, o.size_z / 2)
-        return z - sum(h * abs(rot[2, i]) for i, h in enumerate(half))
+        return z - sum(h * abs(rot[2, i]) for i, h in enumerate(o.half_size))
     axis_z = min(abs(float(rot[2, 2])), 1.0)  # the disk's axis is its local z
     return z - o.height / 2 * axis_z - o.radius * math.sqrt(1.0 - axis_z**2)
 
@@ -55,7 +55,7 @@ class _Monitor:
         self.obs = None
         desc = self.base.desc
         self.footprint_radius = desc.object.footprint_radius
-        self.half_table = min(desc.table.size_x, desc.table.size_y) / 2
+        self.half_table = min(desc.table.half_size[:2])
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         self.obs, _ = self.env.reset(seed=seed)
@@ -71,15 +71,15 @@ class _Monitor:
             assert info["truncation_reason"] == "object left the table"
             return self.reset()
         # Over the table's edge an object tips legitimately; measure penetration where all of it is over the table.
-        over_table = max(abs(obs[3]), abs(obs[4])) + self.footprint_radius <= self.half_table
+        over_table = float(np.abs(obs[OBJ_XY]).max()) + self.footprint_radius <= self.half_table
         penetration = -_lowest_z(self.base) if over_table else 0.0
-        speed = float(np.linalg.norm(obs[3:6] - prev[3:6])) / self.step_s
+        speed = float(np.linalg.norm(obs[OBJ_POS] - prev[OBJ_POS])) / self.step_s
         body = self.base.physics.obj_body
         if not body.kinematic:
             speed = max(speed, float(np.linalg.norm(body.linear_velocity)))
         self.x.penetration = max(self.x.penetration, penetration)
         self.x.speed = max(self.x.speed, speed)
-        where = f"step {self.x.steps}, ee {prev[:3]} -> {obs[:3]}, object {prev[3:6]} -> {obs[3:6]}"
+        where = f"step {self.x.steps}, ee {prev[EE]} -> {obs[EE]}, object {prev[OBJ_POS]} -> {obs[OBJ_POS]}"
         assert penetration <= MAX_PENETRATION, f"object {penetration:.4f} m into the table at {where}"
         assert speed <= self.max_speed, (
             f"object at {speed:.3f} m/s (ee at most {self.max_speed:.3f}) at {where}"
@@ -97,22 +97,22 @@ def _make(task: str, ee_start, noise_p: float = 0.0):
 def _adversarial(task: str, extremes: Extremes) -> None:
     """Descend onto the object's top, edges and corners from a grid of offsets, pressing and pushing."""
     scene = make_scene(task, "paper")
-    obj, ee = scene.object, scene.ee
-    half = obj.size_x / 2 if isinstance(obj, BoxObject) else obj.radius
-    top = obj.rest_z + obj.top_z
-    env = _make(task, (0.0, 0.0, top + ee.radius + 0.15))
+    obj = scene.object
+    half, reach = obj.edge_distance(1.0, 0.0), scene.push_reach[0]
+    env = _make(task, (0.0, 0.0, obj.rest_z + scene.top_contact_height + 0.15))
     mon = _Monitor(env, extremes)
     m = scene.control.max_step
     # One quadrant (the objects are symmetric; the sideways pushes vary the direction): the middle,
     # the top face, the edge and the band just beyond it where the sphere meets the rounded top edge.
-    offsets = [0.0, 0.1, half - 0.01, half, half + 0.015, half + 0.03, half + 0.045, half + ee.radius]
+    offsets = [0.0, 0.1, half - 0.01, half, half + 0.015, half + 0.03, half + 0.045, reach]
     for u in offsets:
         for v in offsets:
             inward = -m * np.sign([u, v])
             for side in ((0.0, 0.0), inward, -inward, (inward[1], -inward[0])):
                 obs = mon.reset(seed=0)
                 for _ in range(3):  # above the offset, high up
-                    obs = mon.step(np.clip([u - obs[0], v - obs[1], 0.0], -m, m))
+                    ee_x, ee_y, _ = obs[EE]
+                    obs = mon.step(np.clip([u - ee_x, v - ee_y, 0.0], -m, m))
                 for _ in range(4):  # down onto the object, pushing sideways
                     obs = mon.step([side[0], side[1], -m])
                 for _ in range(2):  # press straight down
@@ -135,8 +135,8 @@ def _random(task: str, seed: int, steps: int, extremes: Extremes) -> None:
     target = np.zeros(3)
     for k in range(steps - steps // 2):
         if k % 8 == 0:  # a new aim: somewhere on or just beside the object, below its top
-            target = np.array([*(obs[3:5] + rng.uniform(-reach, reach, size=2)), top - 0.05])
-        obs = mon.step(np.clip(0.7 * (target - obs[:3]) + rng.uniform(-m, m, size=3) / 2, -m, m))
+            target = np.array([*(obs[OBJ_XY] + rng.uniform(-reach, reach, size=2)), top - 0.05])
+        obs = mon.step(np.clip(0.7 * (target - obs[EE]) + rng.uniform(-m, m, size=3) / 2, -m, m))
 
 
 def test_end_effector_stops_on_the_box_top_as_at_a_workspace_bound():
@@ -145,9 +145,9 @@ def test_end_effector_stops_on_the_box_top_as_at_a_workspace_bound():
     obs, _ = env.reset(seed=0)
     for _ in range(6):
         obs, *_ = env.step([0.0, 0.0, -0.1])
-    resting = desc.object.rest_z + desc.object.top_z + desc.ee.radius
-    assert obs[2] == pytest.approx(resting, abs=1e-4)
-    np.testing.assert_allclose(obs[3:6], desc.object_start_position, atol=1e-3)
+    resting = desc.object.rest_z + desc.top_contact_height
+    assert obs[EE][2] == pytest.approx(resting, abs=1e-4)
+    np.testing.assert_allclose(obs[OBJ_POS], desc.object_start_position, atol=1e-3)
 
 
 def test_end_effector_moving_sideways_at_the_top_edge_rides_over_the_box():
@@ -160,21 +160,21 @@ def test_end_effector_moving_sideways_at_the_top_edge_rides_over_the_box():
     heights = []
     for _ in range(8):
         obs, *_ = env.step([0.1, 0.0, 0.0])
-        heights.append(obs[2])
-    assert obs[0] == pytest.approx(0.4)  # across the box
-    assert max(heights) == pytest.approx(top + desc.ee.radius, abs=1e-4)
-    np.testing.assert_allclose(obs[3:6], env.unwrapped.desc.object_start_position, atol=0.01)
+        heights.append(obs[EE][2])
+    assert obs[EE][0] == pytest.approx(0.4)  # across the box
+    assert max(heights) == pytest.approx(desc.object.rest_z + desc.top_contact_height, abs=1e-4)
+    np.testing.assert_allclose(obs[OBJ_POS], env.unwrapped.desc.object_start_position, atol=0.01)
 
 
 def test_finger_resting_on_the_disk_is_inside_the_grasp_region():
     desc = make_scene("pick-place", "paper")
     assert desc.grasp is not None
-    assert 0.0 < desc.object.top_z + desc.ee.radius < desc.grasp.max_dz
+    assert desc.grasp.contains(0.0, 0.0, desc.top_contact_height)
     env = _make("pick-place", (0.0, 0.0, 0.45))
     obs, _ = env.reset(seed=0)
     for _ in range(4):
         obs, *_ = env.step([0.0, 0.0, -0.1])
-    assert obs[10] == 1.0
+    assert obs[GRASP] == 1.0
 
 
 @pytest.mark.parametrize("task", TASKS)

@@ -11,7 +11,7 @@ import pytest
 from planning import Plan
 from planning.handmade import straight_plan
 from planning.importer import import_plan
-from sim.layout import COMPARED, LAYOUTS
+from sim.layout import COMPARED, IDENTITY_QUAT_WXYZ, LAYOUTS, OBJ_QUAT
 from sim.scene import make_scene
 
 
@@ -43,7 +43,7 @@ def test_csv_with_only_the_compared_columns_gets_an_upright_object(tmp_path):
     np.savetxt(path, full[:, idx], delimiter=",", header=header, comments="")
     plan = import_plan(path, scene)
     np.testing.assert_allclose(plan.states[:, idx], full[:, idx])
-    np.testing.assert_array_equal(plan.states[:, 6], 1.0)
+    np.testing.assert_array_equal(plan.states[:, OBJ_QUAT], np.tile(IDENTITY_QUAT_WXYZ, (len(plan), 1)))
 
 
 @pytest.mark.parametrize(

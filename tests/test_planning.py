@@ -16,7 +16,7 @@ from planning.planner import Planner, plan_scene
 from planning.replay import replay_open_loop
 from planning.retime import Retimer
 from sim.errors import ConfigError
-from sim.layout import EE, GRASP, OBJ_POS, OBJ_QUAT
+from sim.layout import EE, GRASP, IDENTITY_QUAT_WXYZ, OBJ_POS, OBJ_QUAT, OBJ_XY
 from sim.scene import EXAMPLES, Table, Workspace, make_scene
 
 STEP_LIMIT = 0.1 + 1e-9
@@ -108,7 +108,7 @@ def test_object_moves_only_in_contact_phases_and_only_when_touched(task, name):
     for i in np.flatnonzero(moved):
         assert kinds[i] == "contact", i
         assert model.state_distances(s[i + 1]).ee_object < 0.01, i  # the end effector is at the object
-    np.testing.assert_allclose(s[:, OBJ_QUAT], np.tile([1.0, 0.0, 0.0, 0.0], (len(s), 1)))
+    np.testing.assert_allclose(s[:, OBJ_QUAT], np.tile(IDENTITY_QUAT_WXYZ, (len(s), 1)))
 
 
 @pytest.mark.parametrize(("task", "name"), [c for c in CASES if c[0] == "push"])
@@ -132,17 +132,15 @@ def test_grasp_flag_changes_once_at_the_grasp(task, name):
     assert len(changes) == 1 and flag[-1] == 1.0
     k = changes[0] + 1
     g = plan.scene.grasp
-    ee, obj = s[k, EE], s[k, OBJ_POS]
-    assert np.hypot(*(ee[:2] - obj[:2])) < g.radius_xy and 0.0 < ee[2] - obj[2] < g.max_dz
+    assert g.contains(*(s[k, EE] - s[k, OBJ_POS]))
     for j in range(k):  # as in the env: the first state in the grasp region is the grasp
-        ee, obj = s[j, EE], s[j, OBJ_POS]
-        assert not (np.hypot(*(ee[:2] - obj[:2])) < g.radius_xy and 0.0 < ee[2] - obj[2] < g.max_dz), j
+        assert not g.contains(*(s[j, EE] - s[j, OBJ_POS])), j
     offsets = s[k:, EE] - s[k:, OBJ_POS]
     np.testing.assert_allclose(offsets, np.tile(offsets[0], (len(offsets), 1)), atol=1e-12)
     np.testing.assert_allclose(s[-1, OBJ_POS], plan.scene.goal_position, atol=1e-9)  # resting at the goal
     carried = s[k:, OBJ_POS]
     lifted = carried[np.linalg.norm(carried[:, :2] - carried[0, :2], axis=1) > plan.scene.object.radius]
-    lifted = lifted[np.linalg.norm(lifted[:, :2] - s[-1, 3:5], axis=1) > plan.scene.object.radius]
+    lifted = lifted[np.linalg.norm(lifted[:, :2] - s[-1, OBJ_XY], axis=1) > plan.scene.object.radius]
     assert np.all(lifted[:, 2] > plan.scene.object.rest_z + 0.05), "carried clear of the table"
 
 
@@ -189,7 +187,9 @@ def test_model_signed_distances_match_the_scene_geometry():
     scene = make_scene("push")
     model = KinematicModel(scene)
     box = np.array([0.0, 0.0, 0.1])
-    assert model.ee_object_distance(np.array([0.3, 0.0, 0.1]), box) == pytest.approx(0.3 - 0.2 - 0.06)
+    assert model.ee_object_distance(np.array([0.3, 0.0, 0.1]), box) == pytest.approx(
+        0.3 - scene.push_reach[0]
+    )
     assert model.ee_object_distance(np.array([0.22, 0.0, 0.1]), box) < 0.0
     d = model.distances(model.configuration_at(np.array([1.0, 1.0, 0.05]), box))
     assert d.ee_table == pytest.approx(-0.01) and d.object_table == pytest.approx(0.0, abs=1e-9)

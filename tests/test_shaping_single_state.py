@@ -13,6 +13,7 @@ from planning.handmade import straight_plan
 from planning.plan import Plan
 from shaping import PlanShapingWrapper, RewardShaper
 from shaping.nearest import NearestPlanPoint, SingleStateNearest
+from sim.layout import EE, GRASP, OBJ_POS
 from sim.scene import make_scene
 
 SETTINGS = list(itertools.product(["fv", "pb", "none"], ["gauss", "dist"], ["paper", "authors"]))
@@ -23,9 +24,9 @@ def _random_states(plan: Plan, n: int, seed: int) -> np.ndarray:
     """float32 states around the plan (as a replay buffer holds them), some in the goal region, random grasp flags."""
     rng = np.random.default_rng(seed)
     s = plan.states[rng.integers(0, len(plan), n)] + rng.normal(scale=0.15, size=(n, plan.states.shape[1]))
-    s[: n // 10, 3:6] = np.asarray(plan.scene.goal_position) + rng.uniform(-0.08, 0.08, size=(n // 10, 3))
+    s[: n // 10, OBJ_POS] = np.asarray(plan.scene.goal_position) + rng.uniform(-0.08, 0.08, size=(n // 10, 3))
     if plan.task == "pick-place":
-        s[:, 10] = rng.integers(0, 2, n)
+        s[:, GRASP] = rng.integers(0, 2, n)
     return s.astype(np.float32)
 
 
@@ -98,7 +99,7 @@ def test_wrapper_rewards_equal_the_batched_rewards_on_real_states(
     obs, info = env.reset(seed=0)
     s, s_next, r, sparse, phi = [], [], [], [], [info["potential"]]
     for t in range(len(plan) + 10):
-        a = np.clip(plan.states[min(t + 1, len(plan) - 1), :3] - obs[:3], -0.1, 0.1)
+        a = np.clip(plan.states[min(t + 1, len(plan) - 1), EE] - obs[EE], -0.1, 0.1)
         nxt, reward, *_, info = env.step(a.astype(np.float32))
         s.append(obs)
         s_next.append(nxt)
@@ -109,7 +110,7 @@ def test_wrapper_rewards_equal_the_batched_rewards_on_real_states(
     s, s_next = np.asarray(s), np.asarray(s_next)
     sh = RewardShaper(plan, **kw)
     if task == "pick-place":
-        assert s_next[:, 10].max() == 1.0, "the disk is grasped on the way"
+        assert s_next[:, GRASP].max() == 1.0, "the disk is grasped on the way"
     assert 0 < np.sum(sparse) < len(sparse), "the goal region is reached"
     assert np.array_equal(r, sh.reward(s, None, s_next))
     assert np.array_equal(sparse, sh.sparse(s_next))

@@ -12,6 +12,7 @@ import sim  # noqa: F401  (registers the envs)
 from planning.handmade import straight_plan
 from planning.plan import PlanError
 from shaping import PlanShapingWrapper, RewardShaper
+from sim.layout import EE
 from sim.scene import make_scene
 
 
@@ -20,8 +21,8 @@ def _follow_plan(env, plan, steps, seed=0):
     obs, info = env.reset(seed=seed)
     rec = {"s": [], "s_next": [], "r": [], "sparse": [], "potential": [info["potential"]]}
     for t in range(steps):
-        target = plan.states[min(t + 1, len(plan) - 1), :3]
-        a = np.clip(target - obs[:3], -0.1, 0.1)
+        target = plan.states[min(t + 1, len(plan) - 1), EE]
+        a = np.clip(target - obs[EE], -0.1, 0.1)
         nxt, r, terminated, truncated, info = env.step(a)
         assert isinstance(r, float)
         rec["s"].append(obs)

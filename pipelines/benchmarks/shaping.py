@@ -65,6 +65,8 @@ def _bench_plan(L: int):
 
 def _loop_fv_reward(plan, states: np.ndarray, sigma: float = 0.2) -> np.ndarray:
     """The authors' style: per state, a Gaussian of the distance to every plan point, its argmax, the goal test."""
+    from sim.layout import OBJ_POS
+
     idx = plan.compared_indices
     pts = plan.states[:, idx]
     goal = np.asarray(plan.scene.goal_position)
@@ -72,7 +74,7 @@ def _loop_fv_reward(plan, states: np.ndarray, sigma: float = 0.2) -> np.ndarray:
     L = len(plan)
     out = np.empty(len(states))
     for i, s in enumerate(states):
-        if np.linalg.norm(s[3:6] - goal) < tol:
+        if np.linalg.norm(s[OBJ_POS] - goal) < tol:
             out[i] = 1.0
             continue
         gauss = np.exp(-(np.linalg.norm(s[idx][None, :] - pts, axis=-1) ** 2) / 2 / sigma**2)

@@ -11,6 +11,7 @@ import argparse
 import numpy as np
 
 from pipelines.options import add_scene_arguments, scene_from_args
+from sim.layout import EE, OBJ_XY
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,9 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def scripted_push_waypoints(scene) -> list[np.ndarray]:
     """Waypoints of a two-push script (x first, then y) for an axis-aligned box."""
     (bx, by), (gx, gy) = scene.example.object_start, scene.example.goal
-    o, r = scene.object, scene.ee.radius
     z = 0.09
-    hx, hy = o.size_x / 2 + r, o.size_y / 2 + r
+    hx, hy = scene.push_reach
     sx = 1.0 if gx >= bx else -1.0
     sy = 1.0 if gy >= by else -1.0
     lift = 0.35
@@ -58,20 +58,20 @@ def run(args: argparse.Namespace) -> int:
     env = gym.make(sim.ENV_IDS["push"], scene=scene, terminate_on_success=True, max_episode_steps=args.steps)
     obs, info = env.reset(seed=args.seed)
     waypoints = scripted_push_waypoints(scene)
-    path = [obs[3:5].copy()]
+    path = [obs[OBJ_XY].copy()]
     k, t = 0, 0
     done = False
     while not done:
         target = waypoints[k]
-        if np.abs(target - obs[:3]).max() < 1e-3 and k < len(waypoints) - 1:
+        if np.abs(target - obs[EE]).max() < 1e-3 and k < len(waypoints) - 1:
             k += 1
             continue
-        obs, _, terminated, truncated, info = env.step(np.clip(target - obs[:3], -0.1, 0.1))
+        obs, _, terminated, truncated, info = env.step(np.clip(target - obs[EE], -0.1, 0.1))
         t += 1
         if t % 10 == 0:
-            path.append(obs[3:5].copy())
+            path.append(obs[OBJ_XY].copy())
         done = terminated or truncated
-    path.append(obs[3:5].copy())
+    path.append(obs[OBJ_XY].copy())
     print(f"scripted push, example {scene.example.name}, noise p = {scene.noise_p}, seed {args.seed}")
     print("box path (x, y) every 10 steps:")
     print("  " + " -> ".join(f"({x:+.2f}, {y:+.2f})" for x, y in path))
