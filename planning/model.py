@@ -18,10 +18,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from sim.layout import EE, OBJ_POS, OBJ_QUAT
+from sim.layout import EE, IDENTITY_QUAT_WXYZ, OBJ_POS, OBJ_QUAT
 from sim.scene import BoxObject, Scene
-
-IDENTITY_QUAT_WXYZ = (1.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -37,7 +35,8 @@ class KinematicModel:
     """Pinocchio/coal model of ``scene``: end-effector sphere, object, table.
 
     Configuration ``q`` (nq = 10): end effector (x, y, z), object position (x, y, z),
-    object quaternion (x, y, z, w), all in the world frame.
+    object quaternion (x, y, z, w), all in the world frame: the env state's first ten
+    coordinates (``sim.layout``'s ``EE``, ``OBJ_POS``, ``OBJ_QUAT``) with the quaternion reordered.
     """
 
     def __init__(self, scene: Scene) -> None:
@@ -96,9 +95,9 @@ class KinematicModel:
     def state(q: np.ndarray, grasp: float | None = None) -> np.ndarray:
         """Env state (w, x, y, z quaternion order) of a configuration; ``grasp`` appends the flag."""
         q = np.asarray(q, dtype=np.float64)
-        x, y, z, w = q[6:10]
+        x, y, z, w = q[OBJ_QUAT]
         tail = [] if grasp is None else [float(grasp)]
-        return np.concatenate([q[0:3], q[3:6], [w, x, y, z], tail])
+        return np.concatenate([q[EE], q[OBJ_POS], [w, x, y, z], tail])
 
     def configuration_at(
         self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ

@@ -15,7 +15,8 @@ import numpy as np
 
 from planning.plan import Plan
 from sim.atomic_file import atomic_path
-from sim.layout import GRASP
+from sim.layout import EE as EE_POS
+from sim.layout import EE_XY, GRASP, OBJ_POS, OBJ_XY
 from sim.scene import BoxObject
 
 EE, OBJECT, GOAL = "tab:blue", "tab:orange", "tab:green"
@@ -46,13 +47,13 @@ def _top_view(ax: Any, plan: Plan) -> None:
     import matplotlib.patches as mpatches
 
     sc, s = plan.scene, plan.states
-    tx, ty = sc.table.size_x / 2, sc.table.size_y / 2
+    tx, ty, _ = sc.table.half_size
     ax.add_patch(mpatches.Rectangle((-tx, -ty), 2 * tx, 2 * ty, fill=False, lw=1.5, ec="0.3", label="table"))
     o = sc.object
     start = sc.example.object_start
     if isinstance(o, BoxObject):
         shape = mpatches.Rectangle(
-            (start[0] - o.size_x / 2, start[1] - o.size_y / 2), o.size_x, o.size_y, fc=OBJECT, alpha=0.35
+            (start[0] - o.half_size[0], start[1] - o.half_size[1]), o.size_x, o.size_y, fc=OBJECT, alpha=0.35
         )
     else:
         shape = mpatches.Circle(start, o.radius, fc=OBJECT, alpha=0.35)
@@ -63,8 +64,8 @@ def _top_view(ax: Any, plan: Plan) -> None:
             (gx, gy), sc.goal_tolerance, fill=False, ec=GOAL, lw=1.5, ls="--", label="goal tolerance"
         )
     )
-    ax.plot(s[:, 0], s[:, 1], "-o", ms=2, lw=0.8, color=EE, label="end effector", zorder=3)
-    ax.plot(s[:, 3], s[:, 4], "-o", ms=2.5, lw=1.5, color=OBJECT, label="object")
+    ax.plot(*s[:, EE_XY].T, "-o", ms=2, lw=0.8, color=EE, label="end effector", zorder=3)
+    ax.plot(*s[:, OBJ_XY].T, "-o", ms=2.5, lw=1.5, color=OBJECT, label="object")
     ax.plot(*sc.example.ee_start[:2], "s", color=EE, ms=7, label="end-effector start")
     ax.plot(*start, "s", color=OBJECT, ms=7, label="object start")
     ax.plot(gx, gy, "*", color=GOAL, ms=12, label="goal", zorder=4)
@@ -79,8 +80,8 @@ def _top_view(ax: Any, plan: Plan) -> None:
 def _heights(ax: Any, plan: Plan) -> None:
     s = plan.states
     steps = np.arange(len(plan))
-    ax.plot(steps, s[:, 2], "-o", ms=2, lw=0.8, color=EE, label="end effector z")
-    ax.plot(steps, s[:, 5], "-o", ms=2.5, lw=1.5, color=OBJECT, label="object z")
+    ax.plot(steps, s[:, EE_POS][:, 2], "-o", ms=2, lw=0.8, color=EE, label="end effector z")
+    ax.plot(steps, s[:, OBJ_POS][:, 2], "-o", ms=2.5, lw=1.5, color=OBJECT, label="object z")
     held = s[:, GRASP] > 0.5
     if held.any():
         first = int(np.argmax(held))

@@ -15,6 +15,7 @@ from cli_helpers import fvrs_in_process
 
 from pipelines.cli import build_parser, main
 from planning import Plan, plan_scene
+from sim.layout import EE
 from sim.scene import make_scene
 
 
@@ -67,7 +68,7 @@ def test_plan_output_that_is_a_directory_or_cannot_be_written_is_one_line(tmp_pa
 def test_plan_check_replay_that_misses_the_goal_exits_non_zero(plans, tmp_path, capsys):
     plan = Plan.load(plans["push-easy"])
     idle = plan.states.copy()
-    idle[:, 0:3] = idle[0, 0:3]  # the end effector never moves: the box stays at its start
+    idle[:, EE] = idle[0, EE]  # the end effector never moves: the box stays at its start
     path = Plan(idle, plan.scene).save(tmp_path / "idle.npz")
     code, out, err = fvrs_in_process(capsys, "plan-check", str(path), "--replay")
     assert code == 1, (out, err)

@@ -12,6 +12,7 @@ from planning.plan import Plan
 from shaping import DEFAULT_K, RewardShaper
 from shaping.nearest import nearest_plan_point
 from sim.errors import ConfigError
+from sim.layout import GRASP, OBJ_POS, OBJ_QUAT
 from sim.scene import make_scene
 
 CASES = [("push", "paper"), ("push", "hard"), ("pick-place", "paper")]
@@ -28,9 +29,9 @@ def _random_states(plan: Plan, n: int, seed: int = 0) -> np.ndarray:
     scale = rng.choice([0.01, 0.1, 0.5, 2.0], size=(n, 1))
     s = base + scale * rng.normal(size=base.shape)
     if plan.task == "pick-place":
-        s[:, 10] = rng.integers(0, 2, n)
+        s[:, GRASP] = rng.integers(0, 2, n)
     goal = np.asarray(plan.scene.goal_position)
-    s[: n // 8, 3:6] = goal + rng.uniform(-0.05, 0.05, size=(n // 8, 3))
+    s[: n // 8, OBJ_POS] = goal + rng.uniform(-0.05, 0.05, size=(n // 8, 3))
     return s
 
 
@@ -51,11 +52,11 @@ def _direct_phi_fv(plan: Plan, s: np.ndarray, sigma: float, offset: int) -> floa
 
 
 def _direct_phi_dist(plan: Plan, s: np.ndarray) -> float:
-    return -math.dist(s[3:6], plan.states[-1, 3:6])
+    return -math.dist(s[OBJ_POS], plan.states[-1, OBJ_POS])
 
 
 def _direct_in_goal(plan: Plan, s: np.ndarray) -> bool:
-    return math.dist(s[3:6], plan.scene.goal_position) < plan.scene.goal_tolerance
+    return math.dist(s[OBJ_POS], plan.scene.goal_position) < plan.scene.goal_tolerance
 
 
 @pytest.mark.parametrize("task,example", CASES)
@@ -75,13 +76,13 @@ def test_nearest_plan_index_is_the_argmin_of_the_compared_distance(task, example
 def test_orientation_is_ignored_and_the_grasp_flag_counts_in_the_distance():
     push = _plan("push", "paper")
     s = push.states[5].copy()
-    s[6:10] = [0.0, 0.0, 0.0, 1.0]  # a box turned upside down has the same potential
+    s[OBJ_QUAT] = [0.0, 0.0, 0.0, 1.0]  # a box turned upside down has the same potential
     sh = RewardShaper(push)
     assert sh.potential(s) == pytest.approx(sh.potential(push.states[5]), abs=0)
     pick = _plan("pick-place", "paper")
     i = len(pick) - 1
     s = pick.states[i].copy()
-    s[10] = 0.0  # a grasp mismatch adds 1 to d^2
+    s[GRASP] = 0.0  # a grasp mismatch adds 1 to d^2
     sh = RewardShaper(pick)
     k, d = _direct_k_d(pick, s)
     assert d == pytest.approx(

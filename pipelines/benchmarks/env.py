@@ -20,6 +20,7 @@ import sim
 from planning.handmade import straight_plan
 from shaping.rewards import Mode
 from shaping.wrapper import PlanShapingWrapper
+from sim.layout import EE
 
 NAME = "env"
 HELP = (
@@ -89,9 +90,9 @@ def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict
     # The raw baseline replays the env's own end-effector motion (noise included), with every
     # substep's kinematic target built beforehand: only set_kinematic_target + scene.step() remain.
     base.reset(seed=0)
-    targets, prev = [], base.start_state[:3].astype(np.float64)
+    targets, prev = [], base.start_state[EE].astype(np.float64)
     for a in actions:
-        obs = base.step(a)[0][:3].astype(np.float64)
+        obs = base.step(a)[0][EE].astype(np.float64)
         targets += [sapien.Pose(prev + f * (obs - prev)) for f in base._fractions]
         prev = obs
 
