@@ -139,9 +139,34 @@ class DDPGConfig:
         default=False,
         metadata={"help": "normalise observations by running mean and std (paper/authors: off)"},
     )
+    twin_critics: bool = field(
+        default=False,
+        metadata={
+            "help": "TD3's clipped double Q: two critics, TD targets from the smaller target value "
+            "(Fujimoto et al. 2018; paper/authors: one critic)"
+        },
+    )
+    target_noise: float = field(
+        default=0.0,
+        metadata={
+            "help": "TD3's target policy smoothing: std of Gaussian noise on the target actor's action, as a "
+            "fraction of the bound, clipped to +-2.5 std (TD3: 0.2; paper/authors: 0)"
+        },
+    )
+    policy_delay: int = field(
+        default=1,
+        metadata={
+            "help": "one actor step and target update per this many critic steps (TD3: 2; paper/authors: 1)"
+        },
+    )
     device: str = field(
         default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
     )
+
+    @property
+    def td3(self) -> bool:
+        """Whether any of TD3's three changes is on (they take the sequential autograd update)."""
+        return self.twin_critics or self.target_noise > 0 or self.policy_delay > 1
 
     def validate(self, section: str = "ddpg") -> None:
         """Raise a ConfigError naming the first field outside its range (one rule per numeric field)."""
@@ -164,6 +189,8 @@ class DDPGConfig:
                 "buffer_epochs": NON_NEGATIVE,
                 "learning_starts": at_least(0),
                 "n_step": at_least(1),
+                "target_noise": NON_NEGATIVE,
+                "policy_delay": at_least(1),
             },
         )
 
@@ -586,19 +613,45 @@ class DDPG:
         ).to(self.device)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
-        for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
+        # TD3's second critic and its target (twin_critics), built after the first so that a seed gives
+        # the single-critic agent's first critic either way.
+        self.critic2: Critic | None = None
+        self.critic2_target: Critic | None = None
+        if c.twin_critics:
+            self.critic2, self.critic2_target = (
+                Critic(
+                    obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+                ).to(self.device)
+                for _ in range(2)
+            )
+            self.critic2_target.load_state_dict(self.critic2.state_dict())
+        critics = [self.critic] if self.critic2 is None else [self.critic, self.critic2]
+        critic_targets = (
+            [self.critic_target] if self.critic2_target is None else [self.critic_target, self.critic2_target]
+        )
+        critic_params = [p for net in critics for p in net.parameters()]
+        for p in (*self.actor_target.parameters(), *(p for net in critic_targets for p in net.parameters())):
             p.requires_grad_(False)
-        self._online = [*self.actor.parameters(), *self.critic.parameters()]
-        self._target = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        self._online = [*self.actor.parameters(), *critic_params]
+        self._target = [
+            *self.actor_target.parameters(),
+            *(p for net in critic_targets for p in net.parameters()),
+        ]
         # Online parameters, their gradients and the target parameters each in one flat tensor (the
         # parameters are views of it): the soft target update is one lerp, Adam one kernel call.
         self._params, self._grads = _flatten_(self._online), _flat_grads_(self._online)
         self._target_params = _flatten_(self._target)
         fused = self.device.type in ("cpu", "cuda")
-        if c.actor_optimizer == "adadelta":
+        if c.actor_optimizer == "adadelta" or c.td3:
+            # Actor first, then the critics: TD3's update steps them separately.
+            actor_opt: torch.optim.Optimizer = (
+                torch.optim.Adadelta(self.actor.parameters(), lr=c.actor_lr)
+                if c.actor_optimizer == "adadelta"
+                else torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, fused=fused)
+            )
             self.optimizers: list[torch.optim.Optimizer] = [
-                torch.optim.Adadelta(self.actor.parameters(), lr=c.actor_lr),
-                torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, fused=fused),
+                actor_opt,
+                torch.optim.Adam(critic_params, lr=c.critic_lr, fused=fused),
             ]
         else:
             # One fused Adam over both nets (two learning rates): one optimiser call per gradient step.
@@ -624,7 +677,8 @@ class DDPG:
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
         # LayerNorm actor goes through autograd.
-        self._work = _UpdateBuffers(self) if c.actor_output == "tanh" else None
+        self._work = _UpdateBuffers(self) if c.actor_output == "tanh" and not c.td3 else None
+        self._actor_loss = torch.zeros((), device=self.device)  # the last actor step's (TD3 delays it)
 
     # -- acting -------------------------------------------------------------
     def _norm(self, obs: torch.Tensor) -> torch.Tensor:
@@ -706,6 +760,8 @@ class DDPG:
             return {}
         critic_losses, actor_losses = [], []
         step = self._gradient_step if self._work is not None else self._gradient_step_autograd
+        if c.td3:
+            step = self._gradient_step_td3
         if c.buffer_epochs > 0:
             passes_f = c.buffer_epochs
             passes = max(1, math.floor(passes_f))
@@ -810,6 +866,49 @@ class DDPG:
         self.gradient_steps += 1
         return critic_loss.detach(), actor_loss.detach()
 
+    def _gradient_step_td3(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """One TD3 step (Fujimoto et al. 2018), each part switched by its option: TD targets from the
+        smaller of two target critics (``twin_critics``) at a smoothed target action (``target_noise``),
+        then, every ``policy_delay`` steps, an actor step up the just-updated first critic and the
+        soft target update. Standard (sequential) order: the actor sees this step's critic."""
+        c = self.config
+        rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
+        obs, act, rew, next_obs, discount = self.buffer.split(rows)
+        obs, next_obs = self._norm(obs), self._norm(next_obs)
+        with torch.no_grad():
+            next_act = self.actor_target(next_obs)
+            if c.target_noise > 0:
+                std = c.target_noise * self.act_limit
+                # From the agent's generator, so that one seed gives the same updates.
+                noise = torch.as_tensor(
+                    self.rng.standard_normal(next_act.shape, dtype=np.float32), device=self.device
+                )
+                next_act = (next_act + (noise * std).clamp_(-2.5 * std, 2.5 * std)).clamp_(
+                    -self.act_limit, self.act_limit
+                )
+            q_next = self.critic_target(next_obs, next_act)
+            if self.critic2_target is not None:
+                q_next = torch.minimum(q_next, self.critic2_target(next_obs, next_act))
+            target = rew + discount * q_next
+        critic_loss = nn.functional.mse_loss(self.critic(obs, act), target)
+        if self.critic2 is not None:
+            critic_loss = critic_loss + nn.functional.mse_loss(self.critic2(obs, act), target)
+        actor_opt, critic_opt = self.optimizers
+        self._grads.zero_()
+        critic_loss.backward()
+        critic_opt.step()
+        self.gradient_steps += 1
+        if self.gradient_steps % c.policy_delay == 0:
+            frozen = [p.detach() for p in self.critic.net.flat_params()]
+            actor_loss = -self.critic(obs, self.actor(obs), frozen).mean()
+            self._grads.zero_()
+            actor_loss.backward()
+            actor_opt.step()
+            self._actor_loss = actor_loss.detach()
+            if soft_update:
+                self._soft_update()
+        return critic_loss.detach(), self._actor_loss
+
     @torch.no_grad()
     def _soft_update(self) -> None:
         self._target_params.lerp_(self._params, self.config.tau)
@@ -823,6 +922,11 @@ class DDPG:
             "critic": self.critic.state_dict(),
             "actor_target": self.actor_target.state_dict(),
             "critic_target": self.critic_target.state_dict(),
+            **(
+                {"critic2": self.critic2.state_dict(), "critic2_target": self.critic2_target.state_dict()}
+                if self.critic2 is not None and self.critic2_target is not None
+                else {}
+            ),
             "optimizers": [opt.state_dict() for opt in self.optimizers],
             "buffer": self.buffer.state(),
             "normalizer": self.normalizer.state() if self.normalizer is not None else None,
@@ -835,6 +939,9 @@ class DDPG:
         self.critic.load_state_dict(st["critic"])
         self.actor_target.load_state_dict(st["actor_target"])
         self.critic_target.load_state_dict(st["critic_target"])
+        if self.critic2 is not None and self.critic2_target is not None:
+            self.critic2.load_state_dict(st["critic2"])
+            self.critic2_target.load_state_dict(st["critic2_target"])
         for opt, opt_state in zip(self.optimizers, st["optimizers"], strict=True):
             opt.load_state_dict(opt_state)
         for flat_adam in self._flat_adams:

@@ -82,8 +82,11 @@ def _separate_tensors(obj):
     return obj
 
 
-@pytest.mark.parametrize("normalize, separate", [(False, False), (True, False), (False, True)])
-def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate):
+@pytest.mark.parametrize(
+    "normalize, separate, td3",
+    [(False, False, False), (True, False, False), (False, True, False), (False, False, True)],
+)
+def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate, td3):
     def run(agent, env, n):
         out = []
         for _ in range(n):
@@ -94,6 +97,8 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separa
         return np.array(out)
 
     kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize)
+    if td3:
+        kw.update(twin_critics=True, target_noise=0.2, policy_delay=2)
     a, env = _agent(1, **kw), PointReachEnv()
     env.reset(seed=3)
     run(a, env, 2)
@@ -163,3 +168,66 @@ def test_hand_written_update_matches_autograd(kw):
     assert fast.gradient_steps == ref.gradient_steps > 0
     for p, q in zip([*fast._online, *fast._target], [*ref._online, *ref._target], strict=True):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+
+
+TD3 = dict(twin_critics=True, target_noise=0.2, policy_delay=2)
+
+
+def test_td3_learns_point_reaching_to_consistent_success():
+    result = train_agent(
+        _agent(0, **TD3),
+        PointReachEnv(),
+        PointReachEnv(terminate_on_success=True),
+        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
+        EvalConfig(every=5, episodes=10, max_steps=60),
+        seed=0,
+    )
+    assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
+
+
+def _filled(agent: DDPG, rollouts: int = 2) -> DDPG:
+    env = PointReachEnv()
+    env.reset(seed=0)
+    for _ in range(rollouts):
+        agent.observe_rollout(collect_rollout(env, agent, 20))
+    return agent
+
+
+def test_policy_delay_steps_the_actor_and_targets_every_nth_critic_step():
+    a = _filled(_agent(2, learning_starts=8, batch_size=8, policy_delay=3))
+    actor = [p.clone() for p in a.actor.parameters()]
+    critic = [p.clone() for p in a.critic.parameters()]
+    targets = a._target_params.clone()
+    idx = np.arange(8)
+    for step in range(1, 7):
+        a._gradient_step_td3(idx, soft_update=True)
+        moved = not all(torch.equal(p, q) for p, q in zip(actor, a.actor.parameters(), strict=True))
+        assert moved == (step % 3 == 0), step  # the actor moves on steps 3 and 6 only
+        assert not all(torch.equal(p, q) for p, q in zip(critic, a.critic.parameters(), strict=True))
+        assert torch.equal(targets, a._target_params) != (step % 3 == 0)
+        actor = [p.clone() for p in a.actor.parameters()]
+        critic = [p.clone() for p in a.critic.parameters()]
+        targets = a._target_params.clone()
+
+
+def test_twin_critics_regress_both_critics_towards_the_smaller_target_value():
+    a = _filled(_agent(3, learning_starts=8, batch_size=8, twin_critics=True))
+    assert a.critic2 is not None and a.critic2_target is not None
+    idx = np.arange(len(a.buffer))
+    rows = torch.from_numpy(a.buffer.sample_rows(idx))
+    obs, act, rew, next_obs, discount = a.buffer.split(rows)
+    with torch.no_grad():
+        next_act = a.actor_target(next_obs)
+        q1, q2 = a.critic_target(next_obs, next_act), a.critic2_target(next_obs, next_act)
+        a.critic2_target.net.layers[-1].bias += q1.median() - q2.median()  # make the twins cross
+        q2 = a.critic2_target(next_obs, next_act)
+        assert (q1 < q2).any() and (q2 < q1).any()  # differently initialised twins
+
+        def loss(q_next):
+            target = rew + discount * q_next
+            return sum(((net(obs, act) - target) ** 2).mean() for net in (a.critic, a.critic2))
+
+        expected = loss(torch.minimum(q1, q2))
+    assert not torch.isclose(expected, loss(q1)) and not torch.isclose(expected, loss(q2))
+    critic_loss, _ = a._gradient_step_td3(idx, soft_update=False)
+    torch.testing.assert_close(critic_loss, expected)
