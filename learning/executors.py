@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from learning import rundir
+from learning.agent_task import run_agent_task
 from sim.errors import MissingDependencyError
 
 logger = logging.getLogger(__name__)
@@ -85,9 +86,7 @@ def _stop_requested() -> bool:
 
 
 def _local_task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
-    from learning.experiment import _task
-
-    return _task(run_dir, strategy, index, _stop_requested)
+    return run_agent_task(run_dir, strategy, index, _stop_requested)
 
 
 def run_local(
@@ -236,6 +235,4 @@ def run_ray(
 
 def _ray_task(run_dir: str, strategy: str, index: int) -> dict[str, Any]:
     _init_worker()
-    from learning.experiment import _task
-
-    return _task(run_dir, strategy, index)
+    return run_agent_task(run_dir, strategy, index)

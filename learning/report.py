@@ -318,7 +318,7 @@ def _xyz(v: Any) -> str:
 
 
 def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
-    from learning.experiment import ShapingConfig, parse_strategy
+    from learning.strategies import ShapingConfig, parse_strategy
     from shaping.rewards import DEFAULT_K
 
     shaping = ShapingConfig(**cfg.get("shaping", {}))
@@ -363,7 +363,7 @@ def _value(v: Any) -> str:
 
 
 def _agent_lines(cfg: dict[str, Any], results: dict[str, list[AgentResult]]) -> list[str]:
-    from learning.experiment import agent_seed
+    from learning.agent_task import agent_seed
 
     lines = [
         "## Agents",

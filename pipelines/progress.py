@@ -60,7 +60,7 @@ class ProgressClock:
 
 
 def progress_table(snapshot: dict[str, Any], status: str = "") -> Any:
-    """A rich table of :func:`learning.experiment.read_progress`'s snapshot, ``status`` as its caption."""
+    """A rich table of :func:`learning.progress.read_progress`'s snapshot, ``status`` as its caption."""
     from rich.table import Table
 
     t = Table(title="fvrs train", caption=status or None)

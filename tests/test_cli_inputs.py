@@ -151,7 +151,7 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
 
 
 def test_config_json_records_the_example_really_run(plans, tmp_path):
-    from learning.experiment import read_run_config
+    from learning.experiment_config import read_run_config
 
     run = tmp_path / "run"
     code = main(["train", "--plan", str(plans["push-hard"]), "--strategies", "fv", "--agents", "1",

@@ -15,7 +15,9 @@ import pytest
 from learning_helpers import short_push_plan, tiny_config
 
 from learning import rundir
-from learning.experiment import agent_seed, read_progress, run_experiment
+from learning.agent_task import agent_seed
+from learning.experiment import run_experiment
+from learning.progress import read_progress
 from sim.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]

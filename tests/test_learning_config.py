@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from learning.experiment import ExperimentConfig, parse_strategy
+from learning.experiment_config import ExperimentConfig
+from learning.strategies import parse_strategy
 from pipelines.config import add_dataclass_arguments, dataclass_from_args, from_dict, load_config, to_dict
 from sim.errors import ConfigError
 

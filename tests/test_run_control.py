@@ -217,7 +217,7 @@ def test_a_moved_run_directory_reruns_resumes_and_reports(plan_file, tmp_path, c
 
 
 def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
-    from learning.experiment import StrategyProgress
+    from learning.progress import StrategyProgress
     from pipelines.progress import ProgressClock, progress_line, progress_table
 
     clock = ProgressClock()

@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
     """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``."""
-    from learning.experiment import ExperimentConfig
+    from learning.experiment_config import ExperimentConfig
 
     p.add_argument(
         "--config",
@@ -57,12 +57,12 @@ def config_from_args(args: argparse.Namespace):
     """The ExperimentConfig the options describe: defaults < --preset < --config file < options.
 
     With ``--resume`` the run's own ``config.json`` takes the defaults' place, so the options
-    given are exactly what differs from it (:func:`learning.experiment.resumed_config` applies
+    given are exactly what differs from it (:func:`learning.run_setup.resumed_config` applies
     the safe changes and refuses the others).
     """
     from learning import rundir
     from learning.ddpg import DDPGConfig
-    from learning.experiment import ExperimentConfig, config_from_file, read_run_config
+    from learning.experiment_config import ExperimentConfig, config_from_file, read_run_config
 
     def layered(base: ExperimentConfig) -> ExperimentConfig:
         if args.preset:

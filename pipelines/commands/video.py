@@ -53,7 +53,7 @@ def pick_agent(run_dir: Path, spec: str) -> tuple[str, int]:
 
 def run(args: argparse.Namespace) -> int:
     from learning import rundir
-    from learning.experiment import load_policy
+    from learning.policy import load_policy
     from pipelines.video import render_rollout, write_video
     from planning import Plan
     from sim.builder import make_render_system

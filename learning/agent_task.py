@@ -1,0 +1,116 @@
+"""The per-agent task: train (or continue) one agent of one strategy, everything read from the run directory.
+
+The task's arguments are a few strings (the run directory, the strategy label, the
+agent's index), so it runs in any process or on any node that sees the directory;
+:mod:`learning.executors` runs it on a process pool or Ray.
+
+Seeds: agent i of every strategy gets the child i of ``SeedSequence(seed)``, so
+strategies are compared on common random numbers (the same initial weights and
+noise streams), and adding agents or strategies never changes existing agents.
+"""
+
+from __future__ import annotations
+
+import logging
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learning import rundir
+from learning.algorithms import build_algorithm
+from learning.experiment_config import read_run_config
+from learning.progress import needs_more_training
+from learning.strategies import parse_strategy
+from learning.training import TrainingInterrupted
+
+logger = logging.getLogger(__name__)
+
+ERROR_FILE = "error.txt"  # in the agent's directory: the traceback of the error that made it fail
+
+
+def agent_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """The seed sequence of agent ``index``: child ``index`` of ``SeedSequence(seed)``."""
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+def train_one_agent(
+    run_dir: str, strategy: str, index: int, should_stop: Callable[[], bool] | None = None
+) -> dict[str, Any]:
+    """Train (or continue) agent ``index`` of ``strategy`` in ``run_dir``; returns its ``done.json`` content.
+
+    It rebuilds the env from the plan's scene (``plan.npz``), wraps it with the
+    strategy's shaped reward and runs :func:`learning.training.train_agent` with the
+    run's ``config.json``. An agent that finished at a smaller rollout budget than the
+    run's (extended on resume) continues from its last checkpoint.
+    ``should_stop``: see :func:`learning.training.train_agent`.
+    """
+    import torch
+
+    import sim
+    from learning.training import train_agent
+    from planning.plan import Plan
+    from shaping import PlanShapingWrapper
+
+    run = Path(run_dir)
+    cfg = read_run_config(run)
+    adir = rundir.agent_dir(run, strategy, index)
+    done = adir / rundir.DONE
+    if done.exists():
+        if not needs_more_training(rundir.read_json(done), cfg):
+            return rundir.read_json(done)
+        done.unlink()  # the budget was extended: continue from the checkpoint written with done.json
+    if should_stop is not None and should_stop():
+        raise TrainingInterrupted(f"{adir}: not started (stopping)")
+    plan = Plan.load(run / rundir.PLAN)
+    strat = parse_strategy(strategy, cfg.shaping)
+    torch_seed, algo_seed, loop_seed = agent_seed(cfg.seed, index).spawn(3)
+    torch.manual_seed(int(torch_seed.generate_state(1)[0]))
+
+    algo_gamma = cfg.ddpg.gamma if cfg.algo == "ddpg" else cfg.ppo.gamma
+    base = sim.make_env(plan.scene, terminate_on_success=False, max_episode_steps=cfg.train.max_rollout_steps)
+    train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
+    test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=cfg.eval.max_steps)
+    algo = build_algorithm(
+        cfg, train_env, rng=np.random.default_rng(algo_seed), buffer_path=adir / rundir.REPLAY
+    )
+    result = train_agent(
+        algo,
+        train_env,
+        test_env,
+        cfg.train,
+        cfg.eval,
+        seed=int(loop_seed.generate_state(1)[0]),
+        agent_dir=adir,
+        should_stop=should_stop,
+    )
+    train_env.close()
+    test_env.close()
+    out = rundir.read_json(done)
+    logger.info(
+        "%s agent %d: %d rollouts, to success %s",
+        strategy,
+        index,
+        result.rollouts,
+        result.rollouts_to_success,
+    )
+    return out
+
+
+def run_agent_task(
+    run_dir: str, strategy: str, index: int, should_stop: Callable[[], bool] | None = None
+) -> dict[str, Any]:
+    """The executors' task: :func:`train_one_agent`, recording a Python error in the agent's :data:`ERROR_FILE`."""
+    try:
+        return train_one_agent(run_dir, strategy, index, should_stop)
+    except TrainingInterrupted:
+        raise
+    except Exception:
+        adir = rundir.agent_dir(run_dir, strategy, index)
+        try:
+            rundir.atomic_write(adir / ERROR_FILE, traceback.format_exc().encode())
+        except OSError as e:  # e.g. the disk that made the agent fail: report the agent's error, not this
+            logger.error("%s: could not record the error in %s (%s)", adir, ERROR_FILE, e)
+        raise

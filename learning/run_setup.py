@@ -1,0 +1,241 @@
+"""Run preparation: create a run directory or reopen one to resume, and check what a resume may change.
+
+:func:`prepare_run` resolves the plan (a file, or planning the task's example), writes
+the run directory's ``config.json`` and ``plan.npz`` and takes its lock; on resume it
+reads the stored config, applies the changes :func:`resumed_config` allows, and
+:func:`check_checkpoints` checks every agent to continue before any is trained.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import shutil
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learning import rundir
+from learning.experiment_config import ExperimentConfig, read_run_config
+from learning.validation import field_label
+from sim.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+
+def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[Path, ExperimentConfig]:
+    """Create (or, with ``resume``, reopen) the run directory; return it and the config to run.
+
+    The run directory's lock (:func:`learning.rundir.locked`) is entered on ``held``: the
+    caller holds it until ``held`` closes. ``config.json`` stores the plan and the run
+    directory relative to itself (``plan.npz``, ``.``), so a moved run still reads.
+    """
+    if config.resume:
+        if not config.out:
+            raise ConfigError("--resume needs --out RUN_DIR")
+        run = Path(config.out)
+        if not (run / rundir.CONFIG).is_file():
+            raise ConfigError(f"{run}: not a run directory to resume (no {rundir.CONFIG})")
+        stored = read_run_config(run)
+        resumed = resumed_config(stored, config, run)
+        with rundir.writing(run):
+            held.enter_context(rundir.locked(run))
+            if resumed.train.rollouts != stored.train.rollouts:
+                logger.info("%s: rollout budget extended to %d", run, resumed.train.rollouts)
+                rundir.atomic_write_json(run / rundir.CONFIG, _stored_dict(resumed))
+        return run, resumed
+
+    config.validate()  # again: fields may have been assigned since the config was built
+    if config.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError("--device cuda: torch sees no CUDA device on this machine")
+    if config.out:
+        rundir.check_new_run_dir(config.out)
+    plan = _resolve_plan(config)
+    run = Path(config.out) if config.out else Path("runs") / f"{plan.task}-{datetime.now():%Y%m%d-%H%M%S}"
+    if (run / rundir.CONFIG).exists():
+        raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
+    with rundir.writing(run):
+        run.mkdir(parents=True, exist_ok=True)
+        held.enter_context(rundir.locked(run))
+        if (run / rundir.CONFIG).exists():  # written while we waited for the directory
+            raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
+        if not (run / rundir.PLAN).exists() or not _same_plan(plan, run / rundir.PLAN):
+            plan.save(run / rundir.PLAN)
+        resolved = dataclasses.replace(
+            config,
+            plan=str(run / rundir.PLAN),
+            task=plan.task,
+            example=plan.scene.example.name,
+            out=str(run),
+        )
+        rundir.atomic_write_json(run / rundir.CONFIG, _stored_dict(resolved))
+    return run, resolved
+
+
+def _stored_dict(config: ExperimentConfig) -> dict[str, Any]:
+    """``config`` as ``config.json`` holds it: the plan and the run directory relative to the run."""
+    return config.to_dict() | {"plan": rundir.PLAN, "out": ".", "resume": False, "restart_broken": False}
+
+
+# What may differ from a run's config.json on --resume: where and how it runs, not what it trains.
+CHANGEABLE_ON_RESUME = (
+    "out",
+    "resume",
+    "restart_broken",
+    "executor",
+    "address",
+    "workers",
+    "max_retries",
+    "device",
+)
+
+
+def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: Path) -> ExperimentConfig:
+    """The config a resume of ``run`` runs: ``stored`` with ``requested``'s changes that are safe.
+
+    Safe are the execution settings (:data:`CHANGEABLE_ON_RESUME`) and a larger
+    ``train.rollouts``, which extends the run (agents that stopped at the old budget
+    continue from their checkpoints). Empty ``plan``, ``task`` and ``example`` mean "as
+    stored". Any other difference is a ConfigError naming the options, what the run has
+    and what was asked, so that nothing given is ignored silently.
+    """
+    have, want = _flat(stored.to_dict()), _flat(requested.to_dict())
+    refused = []
+    for key, value in want.items():
+        if key in CHANGEABLE_ON_RESUME or value == have.get(key):
+            continue
+        if key in ("plan", "task", "example") and value == "":
+            continue
+        if key == "plan" and _same_plan_file(value, run / rundir.PLAN):
+            continue
+        if key == "train.rollouts" and value > have[key]:
+            continue
+        refused.append(f"{_flag(key)} {_shown(value)} (the run has {_shown(have.get(key))})")
+    if refused:
+        raise ConfigError(
+            f"{run}: --resume continues the run as its {rundir.CONFIG} says; refused: {'; '.join(refused)}. "
+            "Only a larger --rollouts (to extend it), --workers, --executor, --address, --max-retries, "
+            "--device and --restart-broken can change; start a new run for the rest"
+        )
+    changes = {k: getattr(requested, k) for k in CHANGEABLE_ON_RESUME if k not in ("out", "resume")}
+    return dataclasses.replace(
+        stored,
+        **changes,
+        resume=True,
+        out=str(run),
+        train=dataclasses.replace(
+            stored.train, rollouts=max(stored.train.rollouts, requested.train.rollouts)
+        ),
+    )
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _flag(dotted: str) -> str:
+    """The command-line option of a dotted ExperimentConfig field, e.g. ``train.rollouts`` -> ``--rollouts``."""
+    section, _, name = dotted.rpartition(".")
+    cls: Any = ExperimentConfig
+    if section:
+        cls = type(getattr(ExperimentConfig(), section))
+    label = field_label(cls, section, name)
+    return label[label.index("(") + 1 : -1] if "(" in label else label
+
+
+def _shown(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return ",".join(map(str, v))
+    return "none" if v is None else str(v)
+
+
+def _same_plan(plan: Any, path: Path) -> bool:
+    from planning.plan import Plan, PlanError
+
+    try:
+        other = Plan.load(path)
+    except PlanError:
+        return False
+    return other.scene == plan.scene and np.array_equal(other.states, plan.states)
+
+
+def _same_plan_file(path: str, stored: Path) -> bool:
+    """Whether plan file ``path`` holds the run's plan (the same file, or the same states and scene)."""
+    from planning.plan import Plan, PlanError
+
+    if Path(path).resolve() == stored.resolve():
+        return True
+    try:
+        return _same_plan(Plan.load(path), stored)
+    except PlanError:
+        return False
+
+
+def _resolve_plan(config: ExperimentConfig) -> Any:
+    from planning.plan import Plan
+
+    if config.plan:
+        plan = Plan.load(config.plan)
+        if config.task and config.task != plan.task:
+            raise ConfigError(f"{config.plan}: the plan is for task {plan.task!r}, not {config.task!r}")
+        if config.example and config.example != plan.scene.example.name:
+            raise ConfigError(
+                f"{config.plan}: the plan is for example {plan.scene.example.name!r}, not {config.example!r} "
+                "(a plan fixes the start and goal: leave out --example, or plan that example)"
+            )
+        return plan
+    if not config.task:
+        raise ConfigError("give a plan file (--plan) or a task to plan for")
+    from sim.scene import make_scene
+
+    try:
+        from planning import plan_scene
+    except ImportError as e:
+        raise ConfigError(
+            f"no planner available ({e}); make a plan with `fvrs plan` and pass --plan"
+        ) from None
+    example = config.example or "paper"
+    logger.info("planning %s example %s", config.task, example)
+    return plan_scene(make_scene(config.task, example), seed=config.seed)
+
+
+def check_checkpoints(run: Path, cfg: ExperimentConfig, agents: list[tuple[str, int]]) -> None:
+    """Check the checkpoint and replay buffer of each of ``agents`` before any is resumed.
+
+    A broken agent (a refused or unreadable checkpoint, a buffer that does not match it)
+    is a :class:`~learning.checkpoint.CheckpointError` naming it; with
+    ``cfg.restart_broken`` its directory is removed instead, so that it starts from
+    scratch (the same seeds, so the same agent as in a fresh run) and the others continue.
+    """
+    from learning import checkpoint
+
+    slack = cfg.train.checkpoint_every * cfg.train.max_rollout_steps
+    broken: list[str] = []
+    for s, i in agents:
+        adir = rundir.agent_dir(run, s, i)
+        try:
+            checkpoint.check_agent(adir, slack, agent=f"agent {s} #{i}")
+        except checkpoint.CheckpointError as e:
+            if not cfg.restart_broken:
+                broken.append(str(e))
+                continue
+            logger.warning("%s; restarting it from scratch (--restart-broken)", e)
+            shutil.rmtree(adir)
+    if broken:
+        more = f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""
+        raise checkpoint.CheckpointError(
+            f"{broken[0]}{more}; rerun with --resume --restart-broken --out {run} to restart the broken "
+            "agent(s) from scratch, the others continue"
+        )

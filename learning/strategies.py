@@ -1,0 +1,120 @@
+"""Shaping strategies: the defaults every strategy shares and the ``fv``, ``pb[K=50]`` strings that pick one.
+
+A strategy string is a mode (``fv``, ``pb`` or ``none``, paper Sec. 4) optionally
+followed by ``[key=value;...]`` overriding :class:`ShapingConfig`'s parameters,
+e.g. ``pb[potential=dist;K=50]`` or ``fv[sigma=0.4]``; :func:`parse_strategy`
+turns one into a :class:`Strategy`, the keyword arguments of
+:class:`shaping.PlanShapingWrapper`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from learning.validation import Rule, check_fields
+from shaping.rewards import SIGMA_MAX, SIGMA_MIN
+from sim.errors import ConfigError
+
+MODES = ("fv", "pb", "none")
+_STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
+
+
+@dataclass
+class ShapingConfig:
+    """Default shaping parameters of every strategy (a strategy string can override them)."""
+
+    potential: Literal["gauss", "dist"] = field(
+        default="gauss",
+        metadata={"help": "potential Phi: the Gaussian plan potential or minus the object's distance"},
+    )
+    sigma: float = field(
+        default=0.2, metadata={"help": "width of the Gaussian potential (paper: 0.2; authors: 0.1)"}
+    )
+    K: float | None = field(
+        default=None,
+        metadata={"help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper)"},
+    )
+    gamma: float | None = field(
+        default=None,
+        metadata={"help": "PB-RS discount gamma~ (default: the algorithm's gamma; paper: 0.9 = gamma)"},
+    )
+    index_convention: Literal["paper", "authors"] = field(
+        default="paper", metadata={"help": "plan index weight (k+1)/L (paper) or k/L (authors' code)"}
+    )
+
+    def validate(self, section: str = "shaping") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        check_fields(self, section, SHAPING_RULES)
+
+
+# Also applied to each strategy's own parameters (parse_strategy).
+SHAPING_RULES = {
+    "sigma": Rule(low=SIGMA_MIN, high=SIGMA_MAX),
+    "K": Rule(optional=True),
+    "gamma": Rule(low=0.0, high=1.0, low_open=True, optional=True),
+}
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """One shaping strategy: a label (as given), the mode and the wrapper's parameters."""
+
+    label: str
+    mode: str
+    potential: str
+    sigma: float
+    K: float | None
+    gamma: float | None
+    index_convention: str
+
+    def wrapper_kwargs(self, default_gamma: float) -> dict[str, Any]:
+        """Keyword arguments of :class:`shaping.PlanShapingWrapper`; ``default_gamma`` when gamma is unset."""
+        return {
+            "mode": self.mode,
+            "potential": self.potential,
+            "sigma": self.sigma,
+            "K": self.K,
+            "gamma": self.gamma if self.gamma is not None else default_gamma,
+            "index_convention": self.index_convention,
+        }
+
+
+def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy:
+    """Parse ``fv``, ``pb[potential=dist;K=50]`` etc. into a :class:`Strategy`."""
+    defaults = defaults or ShapingConfig()
+    text = text.strip()
+    name, _, rest = text.partition("[")
+    name = name.strip()
+    if name not in MODES:
+        raise ConfigError(f"strategy {text!r}: expected fv, pb or none, optionally with [key=value;...]")
+    values: dict[str, Any] = dataclasses.asdict(defaults)
+    if rest:
+        if not rest.endswith("]"):
+            raise ConfigError(f"strategy {text!r}: parameters must end with ']'")
+        for item in filter(None, (p.strip() for p in rest[:-1].split(";"))):
+            key, eq, val = item.partition("=")
+            key = key.strip()
+            if not eq or key not in _STRATEGY_KEYS:
+                raise ConfigError(
+                    f"strategy {text!r}: unknown parameter {item!r} (known: {', '.join(_STRATEGY_KEYS)})"
+                )
+            if key in ("potential", "index_convention"):
+                values[key] = val.strip()
+            else:
+                try:
+                    values[key] = float(val)
+                except ValueError:
+                    raise ConfigError(f"strategy {text!r}: {key} must be a number, got {val!r}") from None
+    if values["potential"] not in ("gauss", "dist"):
+        raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
+    if values["index_convention"] not in ("paper", "authors"):
+        raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
+    strategy = Strategy(label=text, mode=name, **values)
+    for key, rule in SHAPING_RULES.items():
+        if not rule.accepts(getattr(strategy, key)):
+            raise ConfigError(
+                f"strategy {text!r}: {key}: expected {rule.describe()}, got {getattr(strategy, key)!r}"
+            )
+    return strategy
