@@ -1,0 +1,336 @@
+"""Stable-Baselines3 TD3 trained under the paper's protocol: the peers fvrs's agents are compared with.
+
+A peer is SB3's TD3 with SB3's own training loop, fitted to the protocol that
+:mod:`learning.training` runs for fvrs's agents (paper Sec. 5.2) by two pieces of SB3's and
+Gymnasium's API, not by a loop of its own:
+
+- :class:`RolloutLengthWrapper` truncates each training episode at a length drawn uniformly on
+  1..300 from its own seeded generator; every episode starts at the env's fixed start (the
+  envs never terminate in training), so SB3's episodes are the protocol's rollouts;
+- :class:`ProtocolCallback` counts SB3's finished episodes, tests the deterministic policy
+  every E rollouts with :func:`learning.evaluation.evaluate` (the test code of fvrs's own
+  agents: M episodes of up to 300 steps, noise on, ending at the goal) and stops training once
+  the agent is consistently successful (d_a < 0.1) or at the rollout budget.
+
+The methods (:data:`PEER_METHODS`): ``td3-her``, TD3 with SB3's ``HerReplayBuffer`` on the
+goal-conditioned env (``sim.goal_env``; sparse reward, goals relabelled by the "future"
+strategy, 4 per transition), and ``td3-fv`` (``td3-pb``, ``td3-none``), TD3 on the env seen
+through :class:`shaping.PlanShapingWrapper` with the plan's FV-RS (PB-RS, sparse) reward.
+
+Settings are SB3's defaults for TD3 (:func:`td3_settings` reads back what ran; networks
+400 x 300), except two: the exploration noise (SB3's default is none; as SB3's documentation
+and RL Zoo do for TD3, Gaussian noise of standard deviation 0.1 in SB3's [-1, 1] action scale),
+and, for HER, random actions for the first 300 steps instead of 100 (``HerReplayBuffer`` cannot
+sample before the first episode has ended). The replay buffer holds every transition of the
+budget (SB3's 10^6, or fewer when the budget has fewer), so it never drops one, as SB3's default.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import TD3, HerReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import NormalActionNoise
+
+from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate
+from learning.training import TrainConfig, TrainResult
+from shaping.rewards import Mode
+from sim.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+# method -> the shaping mode of its training env (None: HER on the goal-conditioned env, sparse reward)
+PEER_METHODS: dict[str, Mode | None] = {"td3-her": None, "td3-fv": "fv", "td3-pb": "pb", "td3-none": "none"}
+
+
+class RolloutLengthWrapper(gym.Wrapper):
+    """End each episode after a number of steps drawn uniformly on ``min_steps..max_steps`` (inclusive).
+
+    The length of each episode is drawn at ``reset`` from the wrapper's own generator, seeded
+    by ``seed`` once (``reset(seed=...)`` seeds the wrapped env only), so the same seed gives
+    the same lengths whatever the env does. The last step of an episode is *truncated*, not
+    terminated: a learner bootstraps through it, as fvrs's DDPG does at a rollout's end.
+    ``lengths`` lists the lengths drawn so far.
+    """
+
+    def __init__(
+        self, env: gym.Env, min_steps: int = 1, max_steps: int = 300, seed: int | None = None
+    ) -> None:
+        super().__init__(env)
+        if not 1 <= min_steps <= max_steps:
+            raise ValueError(
+                f"rollout lengths: need 1 <= min_steps <= max_steps, got {min_steps}..{max_steps}"
+            )
+        self.min_steps, self.max_steps = int(min_steps), int(max_steps)
+        self._rng = np.random.default_rng(seed)
+        self.lengths: list[int] = []
+        self._left = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._left = int(self._rng.integers(self.min_steps, self.max_steps + 1))
+        self.lengths.append(self._left)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._left -= 1
+        return obs, reward, terminated, truncated or self._left <= 0, info
+
+
+class ProtocolCallback(BaseCallback):
+    """The paper's protocol as an SB3 callback: count rollouts, test, stop.
+
+    It tests the untrained policy when training starts (``evaluation.at_start``), then after
+    every ``evaluation.every``-th finished training episode and after the last one of the
+    budget (``train.rollouts``), each with :func:`learning.evaluation.evaluate` on
+    ``test_env`` (seeded by the caller); it stops SB3's ``learn`` at the budget, or at the
+    first test with d_a < ``evaluation.success_distance`` when ``evaluation.halt_on_success``.
+    The model must train on one env.
+
+    After training: ``history`` (the :class:`EvalRecord` of every test), ``rollouts`` and
+    ``transitions`` (finished training episodes and their steps), ``rollouts_to_success`` and
+    ``transitions_to_success`` (None if never consistently successful).
+    """
+
+    def __init__(self, test_env: gym.Env, train: TrainConfig, evaluation: EvalConfig) -> None:
+        super().__init__()
+        self.test_env, self.train_config, self.eval_config = test_env, train, evaluation
+        self.history: list[EvalRecord] = []
+        self.rollouts = self.transitions = 0
+        self.rollouts_to_success: int | None = None
+        self.transitions_to_success: int | None = None
+        self._episode_steps = 0
+        self._halt = False
+
+    def _init_callback(self) -> None:
+        if self.training_env.num_envs != 1:
+            raise ValueError(f"the protocol trains on one env, got {self.training_env.num_envs}")
+
+    def _on_training_start(self) -> None:
+        if self.eval_config.at_start and not self.history:
+            # learn() cannot be stopped before its first step: _on_step stops it there.
+            self._halt = self._test() and self.eval_config.halt_on_success
+
+    def _on_step(self) -> bool:
+        if self._halt:
+            return False
+        self._episode_steps += 1
+        if not bool(self.locals["dones"][0]):
+            return True
+        self.rollouts += 1
+        self.transitions += self._episode_steps
+        self._episode_steps = 0
+        last = self.rollouts >= self.train_config.rollouts
+        # SB3 stores and trains on a step after its callback has seen it, so a test here comes one
+        # gradient step earlier than fvrs's agents' test after the same rollout.
+        if (self.rollouts % self.eval_config.every == 0 or last) and self._test():
+            if self.eval_config.halt_on_success:
+                return False
+        return not last
+
+    def policy(self, obs: Any) -> np.ndarray:
+        """The deterministic policy (obs -> action in the env's bounds) that is tested."""
+        return self.model.predict(obs, deterministic=True)[0]
+
+    def _test(self) -> bool:
+        ev = self.eval_config
+        d_a, rate, dists = evaluate(self.policy, self.test_env, ev.episodes, ev.max_steps)
+        self.history.append(EvalRecord(self.rollouts, self.transitions, d_a, rate, dists))
+        success = consistently_successful(d_a, ev.success_distance)
+        if success and self.rollouts_to_success is None:
+            self.rollouts_to_success, self.transitions_to_success = self.rollouts, self.transitions
+        logger.debug("rollout %d: d_a = %.3f", self.rollouts, d_a)
+        return success
+
+
+@dataclass
+class PeerSettings:
+    """What a peer changes from SB3's TD3 defaults (everything else is SB3's)."""
+
+    action_noise_sigma: float = field(
+        default=0.1,
+        metadata={
+            "help": "std of the Gaussian exploration noise in SB3's [-1, 1] action scale (SB3's default: "
+            "no noise; its docs and RL Zoo use 0.1 for TD3)"
+        },
+    )
+    her_n_sampled_goal: int = field(default=4, metadata={"help": "HER: relabelled goals per transition (k)"})
+    her_goal_selection_strategy: str = field(
+        default="future", metadata={"help": "HER: future, final or episode"}
+    )
+    sigma: float = field(
+        default=0.2, metadata={"help": "FV-RS / PB-RS sigma of the plan's potential (fvrs's)"}
+    )
+    td3_kwargs: dict[str, Any] = field(
+        default_factory=dict,
+        metadata={
+            "help": "further keyword arguments of SB3's TD3 (e.g. policy_kwargs); SB3's defaults otherwise"
+        },
+    )
+
+
+@dataclass
+class PeerOutcome:
+    """One trained peer: its protocol result, the SB3 settings that ran and its seeds."""
+
+    method: str
+    index: int
+    result: TrainResult
+    settings: dict[str, Any]
+    seeds: dict[str, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "index": self.index,
+            **self.result.to_dict(),
+            "settings": self.settings,
+            "seeds": self.seeds,
+        }
+
+
+def peer_seeds(seed: int, index: int) -> dict[str, int]:
+    """Agent ``index``'s seeds, from ``SeedSequence(seed, spawn_key=(index,))`` as fvrs's agents' are:
+    ``sb3`` (SB3's ``seed=``: torch, numpy, the action space and the training env's noise),
+    ``lengths`` (the rollout lengths) and ``test`` (the test env's noise)."""
+    children = np.random.SeedSequence(seed, spawn_key=(index,)).spawn(3)
+    return {
+        name: int(c.generate_state(1)[0])
+        for name, c in zip(("sb3", "lengths", "test"), children, strict=True)
+    }
+
+
+def check_method(method: str) -> Mode | None:
+    """The shaping mode of ``method`` (None for HER); a ConfigError naming the methods if unknown."""
+    if method not in PEER_METHODS:
+        raise ConfigError(f"unknown peer method {method!r}: expected one of {', '.join(PEER_METHODS)}")
+    return PEER_METHODS[method]
+
+
+def train_peer(
+    method: str,
+    plan: Any,
+    *,
+    index: int = 0,
+    seed: int = 0,
+    train: TrainConfig | None = None,
+    evaluation: EvalConfig | None = None,
+    settings: PeerSettings | None = None,
+) -> PeerOutcome:
+    """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
+
+    ``train`` gives the rollout budget and the range of rollout lengths, ``evaluation`` the
+    tests (both as for fvrs's agents); one ``seed`` drives everything (:func:`peer_seeds`).
+    The ``td3-fv``/``-pb``/``-none`` peers are shaped with ``plan``; ``td3-her`` uses only its
+    scene. Runs on the CPU.
+    """
+    import sim
+    from shaping import PlanShapingWrapper
+
+    mode = check_method(method)
+    train = train or TrainConfig()
+    evaluation = evaluation or EvalConfig()
+    train.validate()
+    evaluation.validate()
+    settings = settings or PeerSettings()
+    seeds = peer_seeds(seed, index)
+    her = mode is None
+
+    base = sim.make_env(
+        plan.scene,
+        terminate_on_success=False,
+        max_episode_steps=train.max_rollout_steps,
+        goal_conditioned=her,
+    )
+    # Never full within the budget, so it learns as SB3's default 10^6 would, without allocating (for HER:
+    # filling) 10^6 rows up front.
+    kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, train.rollouts * train.max_rollout_steps)}
+    if mode is None:
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+        kwargs["replay_buffer_kwargs"] = {
+            "n_sampled_goal": settings.her_n_sampled_goal,
+            "goal_selection_strategy": settings.her_goal_selection_strategy,
+        }
+        # SB3's HerReplayBuffer cannot sample before an episode has ended (a RuntimeError says so and
+        # recommends this): random actions until then, instead of SB3's default of 100 steps.
+        kwargs["learning_starts"] = train.max_rollout_steps
+    else:
+        gamma = float(settings.td3_kwargs.get("gamma", 0.99))  # SB3's default; PB-RS's gamma~ follows it
+        base = PlanShapingWrapper(base, plan, mode=mode, sigma=settings.sigma, gamma=gamma)
+    train_env = RolloutLengthWrapper(
+        base, train.min_rollout_steps, train.max_rollout_steps, seed=seeds["lengths"]
+    )
+    test_env = sim.make_env(
+        plan.scene, terminate_on_success=True, max_episode_steps=evaluation.max_steps, goal_conditioned=her
+    )
+    test_env.reset(seed=seeds["test"])
+    act_dim = int(np.prod(train_env.action_space.shape or ()))
+    if settings.action_noise_sigma > 0:
+        kwargs["action_noise"] = NormalActionNoise(
+            np.zeros(act_dim), np.full(act_dim, settings.action_noise_sigma)
+        )
+    kwargs.update(settings.td3_kwargs)
+    model = TD3(
+        "MultiInputPolicy" if her else "MlpPolicy",
+        train_env,
+        seed=seeds["sb3"],
+        device="cpu",
+        verbose=0,
+        **kwargs,
+    )
+    callback = ProtocolCallback(test_env, train, evaluation)
+    t0 = time.perf_counter()
+    # An upper bound: the callback stops learn() at the budget's last rollout, or at success.
+    model.learn(train.rollouts * train.max_rollout_steps + 1, callback=callback)
+    wall = time.perf_counter() - t0
+    result = TrainResult(
+        history=callback.history,
+        rollouts=callback.rollouts,
+        transitions=callback.transitions,
+        rollouts_to_success=callback.rollouts_to_success,
+        transitions_to_success=callback.transitions_to_success,
+        wall_s=wall,
+    )
+    out = PeerOutcome(method, index, result, td3_settings(model, settings, her), seeds)
+    train_env.close()
+    test_env.close()
+    return out
+
+
+def td3_settings(model: Any, settings: PeerSettings, her: bool) -> dict[str, Any]:
+    """The settings a TD3 model really ran with, read back from it (for the report)."""
+    import stable_baselines3
+
+    policy = model.policy
+    out: dict[str, Any] = {
+        "sb3_version": stable_baselines3.__version__,
+        "policy": type(policy).__name__,
+        "net_arch": list(policy.net_arch) if isinstance(policy.net_arch, list) else policy.net_arch,
+        "activation": policy.activation_fn.__name__,
+        "learning_rate": float(model.learning_rate) if not callable(model.learning_rate) else "schedule",
+        "buffer_size": int(model.buffer_size),
+        "learning_starts": int(model.learning_starts),
+        "batch_size": int(model.batch_size),
+        "tau": float(model.tau),
+        "gamma": float(model.gamma),
+        "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
+        "gradient_steps": int(model.gradient_steps),
+        "policy_delay": int(model.policy_delay),
+        "target_policy_noise": float(model.target_policy_noise),
+        "target_noise_clip": float(model.target_noise_clip),
+        "action_noise_sigma": settings.action_noise_sigma,
+        "replay_buffer": type(model.replay_buffer).__name__,
+    }
+    if her:
+        out["her_n_sampled_goal"] = settings.her_n_sampled_goal
+        out["her_goal_selection_strategy"] = settings.her_goal_selection_strategy
+    else:
+        out["sigma"] = settings.sigma
+    return out

@@ -1,0 +1,461 @@
+"""``fvrs bench peers``: fvrs's agents against Stable-Baselines3 TD3 (with HER, and on FV-RS), same protocol.
+
+For one task and example it plans (as ``fvrs run`` does: ``plan_scene`` with the seed), trains
+A agents of fvrs's own DDPG per strategy (``--strategies``, default ``fv``) and A agents of
+each SB3 peer (``--peers``: ``td3-her``, SB3's TD3 with ``HerReplayBuffer`` on the
+goal-conditioned env; ``td3-fv``, SB3's TD3 on the same plan's FV-RS reward through
+``PlanShapingWrapper``; also ``td3-pb`` and ``td3-none``), every agent with at most N rollouts
+of length uniform on 1..300, tested every E rollouts on M episodes by the same test code and
+halted once consistently successful (:mod:`learning.peers`). ``--fvrs-run DIR`` takes fvrs's
+agents from a finished run instead, with its plan and protocol.
+
+Writes into ``--out``: ``report.md`` (one table: rollouts to success quartiles, best d_a,
+transitions and wall time per method), ``top_quartile.png``, ``success_fraction.png``,
+``summary.json``, ``plan.npz``, each peer agent's result under ``peers/`` and fvrs's run
+directory under ``fvrs/``. Not resumable: an interrupted comparison is run again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.metadata
+import os
+import shlex
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+NAME = "peers"
+HELP = (
+    "fvrs's agents against Stable-Baselines3 TD3 + HER and TD3 on the FV-RS reward, same protocol and tests: "
+    "one table (rollouts to success, best d_a, transitions, wall time) and one figure"
+)
+
+PEER_LABELS = {
+    "td3-her": "SB3 TD3+HER",
+    "td3-fv": "SB3 TD3 fv",
+    "td3-pb": "SB3 TD3 pb",
+    "td3-none": "SB3 TD3 none",
+}
+# What a command line gives when --fvrs-run does not supply it.
+DEFAULTS = {
+    "task": "push",
+    "example": "paper",
+    "agents": 4,
+    "rollouts": 300,
+    "eval_every": 20,
+    "test_episodes": 30,
+    "seed": 0,
+    "strategies": "fv",
+}
+# Options that must agree with --fvrs-run's run (they define the task or the tests).
+PROTOCOL_OPTIONS = {
+    "task": "task",
+    "example": "example",
+    "eval_every": "eval.every",
+    "test_episodes": "eval.episodes",
+    "strategies": "strategies",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", nargs="?", choices=["push", "pick-place"], help="the task (default: push)")
+    p.add_argument("--example", help="named start/goal (default: paper)")
+    p.add_argument("--agents", type=int, help="agents per method (default: 4; paper: 40)")
+    p.add_argument("--rollouts", type=int, help="rollout budget per agent (default: 300)")
+    p.add_argument("--eval-every", type=int, help="E: test every this many rollouts (default: 20)")
+    p.add_argument(
+        "--test-episodes", type=int, help="M: test episodes per evaluation (default: 30, as the paper)"
+    )
+    p.add_argument(
+        "--seed", type=int, help="the one seed of planning, fvrs's agents and the peers (default: 0)"
+    )
+    p.add_argument(
+        "--peers",
+        default="td3-her,td3-fv",
+        help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (default: td3-her,td3-fv)",
+    )
+    p.add_argument(
+        "--strategies",
+        help="fvrs's strategies trained beside the peers with the same budget (default: fv; e.g. fv,pb,none)",
+    )
+    p.add_argument(
+        "--fvrs-run",
+        metavar="DIR",
+        help="take fvrs's agents, plan and protocol from this finished run (fvrs run/train) instead of training "
+        "them; --agents, --rollouts and --seed then default to the run's",
+    )
+    p.add_argument("--workers", type=int, default=0, help="agents trained in parallel (default 0: all cores)")
+    p.add_argument(
+        "--out", help="a new or empty output directory (default: runs/peers-<task>-<example>-<time>)"
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from sim.errors import ConfigError, MissingDependencyError
+
+    t0 = time.perf_counter()
+    peers = _peer_methods(args.peers)
+    _check_counts(args)
+    if args.workers < 0:
+        raise ConfigError(f"--workers: expected 0 (all cores) or more, got {args.workers}")
+    try:
+        import learning.peers  # noqa: F401 - SB3 is an optional dependency
+    except ImportError as e:
+        raise MissingDependencyError(
+            f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
+        ) from None
+    import torch
+
+    from learning import rundir
+    from learning.evaluation import EvalConfig
+    from learning.training import TrainConfig
+    from planning.plan import Plan
+
+    torch.set_num_threads(1)  # one agent per core, as fvrs's workers
+    fvrs_cfg = _read_fvrs_run(args.fvrs_run) if args.fvrs_run else None
+    opts = _resolve(args, fvrs_cfg)
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / f"peers-{opts['task']}-{opts['example']}-{datetime.now():%Y%m%d-%H%M%S}"
+    )
+    _check_out(out)
+    if fvrs_cfg is None:
+        train = TrainConfig(rollouts=opts["rollouts"])
+        evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
+        experiment = _experiment_config(
+            opts, out, train, evaluation, args.workers
+        )  # validated before planning
+        plan = _plan(opts, out)
+    else:
+        train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
+        evaluation = fvrs_cfg.eval
+        plan = Plan.load(Path(args.fvrs_run) / rundir.PLAN)
+        with rundir.writing(out):
+            rundir.atomic_write(out / rundir.PLAN, (Path(args.fvrs_run) / rundir.PLAN).read_bytes())
+
+    methods = {}
+    if fvrs_cfg is None:
+        print(
+            f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
+            f"{opts['rollouts']} rollouts",
+            flush=True,
+        )
+        methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
+    else:
+        methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
+    methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
+
+    from learning.peers_report import method_row, write_comparison
+    from learning.provenance import library_versions, machine
+    from learning.report import outcome_line
+
+    wall = time.perf_counter() - t0
+    about = {
+        "task": plan.task,
+        "example": plan.scene.example.name,
+        "scene": _scene_line(plan),
+        "command": _command(opts, peers, args.fvrs_run, out),
+        "wall_s": round(wall, 1),
+        "protocol": {
+            "every": evaluation.every,
+            "episodes": evaluation.episodes,
+            "max_steps": evaluation.max_steps,
+            "success_distance": evaluation.success_distance,
+            "min_rollout_steps": train.min_rollout_steps,
+            "max_rollout_steps": train.max_rollout_steps,
+            "seed": opts["seed"],
+        },
+        "machine": machine(),
+        "versions": {
+            **library_versions(),
+            "stable-baselines3": importlib.metadata.version("stable-baselines3"),
+        },
+    }
+    paths = write_comparison(out, methods, about)
+    rows = {name: method_row(m) for name, m in methods.items()}
+    print(f"{plan.task} {plan.scene.example.name}: {wall:.0f} s")
+    for name, row in rows.items():
+        print(outcome_line(name, row) + f", {row['median_transitions']:.0f} transitions per agent (median)")
+    print(f"report: {paths['report']}")
+    return {
+        "task": plan.task,
+        "example": plan.scene.example.name,
+        "agents": opts["agents"],
+        "rollouts": opts["rollouts"],
+        "wall_s": round(wall, 1),
+        "out": str(out),
+        "report": str(paths["report"]),
+        "figure": str(paths["top_quartile"]),
+        "methods": rows,
+    }
+
+
+def _peer_methods(text: str) -> list[str]:
+    from sim.errors import ConfigError
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    if not methods:
+        raise ConfigError(f"--peers: expected one or more of {', '.join(PEER_LABELS)}, got {text!r}")
+    for m in methods:
+        if m not in PEER_LABELS:
+            raise ConfigError(
+                f"--peers: unknown peer {m!r}: expected one or more of {', '.join(PEER_LABELS)}"
+            )
+    if len(set(methods)) != len(methods):
+        raise ConfigError(f"--peers: expected distinct peers, got {text!r}")
+    return methods
+
+
+def _check_counts(args: argparse.Namespace) -> None:
+    from sim.errors import ConfigError
+
+    for name in ("agents", "rollouts", "eval_every", "test_episodes"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise ConfigError(f"--{name.replace('_', '-')}: expected 1 or more, got {v}")
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError(f"--seed: expected 0 or more, got {args.seed}")
+
+
+def _read_fvrs_run(run_dir: str) -> Any:
+    from learning import rundir
+    from learning.experiment_config import read_run_config
+    from learning.results import load_results
+    from sim.errors import ConfigError
+
+    run = Path(run_dir)
+    if not (run / rundir.CONFIG).is_file():
+        raise ConfigError(f"--fvrs-run {run}: no fvrs run there (no {rundir.CONFIG})")
+    if not (run / rundir.PLAN).is_file():
+        raise ConfigError(f"--fvrs-run {run}: the run has no {rundir.PLAN}")
+    cfg = read_run_config(run)
+    running = [
+        f"{r.strategy} #{r.index}"
+        for lst in load_results(run, include_running=True).values()
+        for r in lst
+        if not r.finished
+    ]
+    finished = sum(len(lst) for lst in load_results(run).values())
+    if running or finished < cfg.agents * len(cfg.strategies):
+        raise ConfigError(
+            f"--fvrs-run {run}: {finished} of {cfg.agents * len(cfg.strategies)} agents have finished; finish the "
+            f"run first (fvrs train --resume --out {run})"
+        )
+    return cfg
+
+
+def _resolve(args: argparse.Namespace, fvrs_cfg: Any) -> dict[str, Any]:
+    """The options in force: given ones, else the run's (with --fvrs-run), else the defaults."""
+    from sim.errors import ConfigError
+
+    given = {k: getattr(args, k) for k in DEFAULTS}
+    if fvrs_cfg is None:
+        opts = {k: DEFAULTS[k] if v is None else v for k, v in given.items()}
+        opts["strategies"] = [s.strip() for s in str(opts["strategies"]).split(",") if s.strip()]
+        return opts
+    run_values = {
+        "task": fvrs_cfg.task,
+        "example": fvrs_cfg.example,
+        "agents": fvrs_cfg.agents,
+        "rollouts": fvrs_cfg.train.rollouts,
+        "eval_every": fvrs_cfg.eval.every,
+        "test_episodes": fvrs_cfg.eval.episodes,
+        "seed": fvrs_cfg.seed,
+        "strategies": list(fvrs_cfg.strategies),
+    }
+    for name, field_name in PROTOCOL_OPTIONS.items():
+        v = given[name]
+        if name == "strategies" and v is not None:
+            v = [s.strip() for s in v.split(",") if s.strip()]
+        if v is not None and v != run_values[name]:
+            label = "task" if name == "task" else "--" + name.replace("_", "-")
+            raise ConfigError(
+                f"{label} {_shown(v)} contradicts the {field_name} {_shown(run_values[name])} of --fvrs-run "
+                f"{args.fvrs_run}: the run fixes it; leave the option out"
+            )
+    return {k: run_values[k] if v is None or k in PROTOCOL_OPTIONS else v for k, v in given.items()}
+
+
+def _shown(v: Any) -> str:
+    return ",".join(v) if isinstance(v, list) else str(v)
+
+
+def _command(opts: dict[str, Any], peers: list[str], fvrs_run: str | None, out: Path) -> str:
+    """The command line that reruns this comparison."""
+    parts = ["fvrs", "bench", "peers", opts["task"], "--example", opts["example"]]
+    for name in ("agents", "rollouts", "eval_every", "test_episodes", "seed"):
+        parts += ["--" + name.replace("_", "-"), str(opts[name])]
+    parts += ["--peers", ",".join(peers)]
+    parts += ["--fvrs-run", fvrs_run] if fvrs_run else ["--strategies", ",".join(opts["strategies"])]
+    return shlex.join([*parts, "--out", str(out)])
+
+
+def _check_out(out: Path) -> None:
+    from sim.errors import ConfigError
+
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out {out}: exists and is not an empty directory; give a new or empty directory")
+
+
+def _experiment_config(opts: dict[str, Any], out: Path, train: Any, evaluation: Any, workers: int) -> Any:
+    from learning import rundir
+    from learning.experiment_config import ExperimentConfig
+
+    return ExperimentConfig(
+        plan=str(out / rundir.PLAN),
+        task=opts["task"],
+        example=opts["example"],
+        strategies=tuple(opts["strategies"]),
+        agents=opts["agents"],
+        seed=opts["seed"],
+        out=str(out / "fvrs"),
+        workers=workers,
+        train=train,
+        eval=evaluation,
+    )
+
+
+def _plan(opts: dict[str, Any], out: Path) -> Any:
+    from learning import rundir
+    from planning import plan_scene
+    from sim.scene import make_scene
+
+    scene = make_scene(opts["task"], opts["example"])  # an unknown example is a ConfigError
+    t0 = time.perf_counter()
+    plan = plan_scene(scene, seed=opts["seed"])
+    with rundir.writing(out):
+        plan.save(out / rundir.PLAN)
+    print(
+        f"planned {opts['task']} example {opts['example']}: L = {len(plan)} states in {time.perf_counter() - t0:.2f} s, "
+        f"final object distance {plan.final_distance:.4f}",
+        flush=True,
+    )
+    return plan
+
+
+def _train_fvrs(cfg: Any) -> Path:
+    from learning.experiment import run_experiment
+    from learning.report import write_report
+
+    run_dir = run_experiment(cfg)
+    write_report(run_dir, None, include_running=False)
+    return Path(run_dir)
+
+
+def _fvrs_methods(run_dir: Path, source: str) -> dict[str, Any]:
+    from learning.experiment_config import read_run_config
+    from learning.peers_report import MethodRecord
+    from learning.results import load_results
+
+    cfg = read_run_config(run_dir)
+    learner = getattr(cfg, cfg.algo)
+    settings = {
+        k: v for k, v in dataclasses.asdict(learner).items() if k != "device" and not isinstance(v, dict)
+    }
+    out = {}
+    for strategy, agents in load_results(run_dir).items():
+        out[f"fvrs {cfg.algo.upper()} {strategy}"] = MethodRecord(
+            agents, cfg.train.rollouts, {"strategy": strategy, **settings}, source
+        )
+    return out
+
+
+def _train_peers(
+    methods: list[str], out: Path, opts: dict[str, Any], train: Any, evaluation: Any, workers: int
+) -> dict[str, Any]:
+    import multiprocessing as mp
+
+    from learning import rundir
+    from learning.peers_report import MethodRecord
+    from learning.results import AgentResult
+
+    tasks = [
+        (
+            m,
+            i,
+            str(out / rundir.PLAN),
+            opts["seed"],
+            dataclasses.asdict(train),
+            dataclasses.asdict(evaluation),
+        )
+        for i in range(opts["agents"])
+        for m in methods
+    ]
+    workers = min(workers or os.cpu_count() or 1, len(tasks))
+    print(f"SB3 peers {','.join(methods)}: {opts['agents']} agent(s) each on {workers} worker(s)", flush=True)
+    done: dict[tuple[str, int], dict[str, Any]] = {}
+
+    def finished(d: dict[str, Any]) -> None:
+        rundir.atomic_write_json(out / "peers" / d["method"] / f"{d['index']:03d}.json", d)
+        done[(d["method"], d["index"])] = d
+        best = min((h["d_a"] for h in d["history"]), default=float("nan"))
+        print(
+            f"  {PEER_LABELS[d['method']]} #{d['index']}: {d['rollouts']} rollouts, {d['transitions']} transitions, "
+            f"to success {d['rollouts_to_success'] if d['rollouts_to_success'] is not None else '-'}, "
+            f"best d_a {best:.3f}, {d['wall_s']:.0f} s",
+            flush=True,
+        )
+
+    if workers == 1:
+        for t in tasks:
+            finished(_peer_task(t))
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:  # exit terminates it
+            for d in pool.imap_unordered(_peer_task, tasks):
+                finished(d)
+    records = {}
+    for m in methods:
+        agents = []
+        settings: dict[str, Any] = {}
+        for i in range(opts["agents"]):
+            d = done[(m, i)]
+            settings = d["settings"]
+            agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d))
+        records[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
+    return records
+
+
+def _init_worker() -> None:
+    import signal
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it terminates the pool
+    torch.set_num_threads(1)
+
+
+def _peer_task(task: tuple) -> dict[str, Any]:
+    from learning.evaluation import EvalConfig
+    from learning.peers import train_peer
+    from learning.training import TrainConfig
+    from planning.plan import Plan
+
+    method, index, plan_path, seed, train, evaluation = task
+    outcome = train_peer(
+        method,
+        Plan.load(plan_path),
+        index=index,
+        seed=seed,
+        train=TrainConfig(**train),
+        evaluation=EvalConfig(**evaluation),
+    )
+    return outcome.to_dict()
+
+
+def _scene_line(plan: Any) -> str:
+    sc, ex = plan.scene, plan.scene.example
+    obj = "box" if sc.task == "push" else "disk"
+
+    def xyz(v: Any) -> str:
+        return ", ".join(f"{x:g}" for x in v)
+
+    return (
+        f"Task **{sc.task}**, example **{ex.name}**: end effector from ({xyz(ex.ee_start)}), {obj} from "
+        f"({xyz(ex.object_start)}) to the goal ({xyz(ex.goal)}) within {sc.goal_tolerance:g}; noise "
+        f"{sc.noise_p:g} of the steps random. Plan: L = {len(plan)} states, final object distance "
+        f"{plan.final_distance:.4f}."
+    )

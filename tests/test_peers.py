@@ -1,0 +1,222 @@
+"""SB3 peers under the paper's protocol (learning.peers) and ``fvrs bench peers``: real SB3, real envs, tiny budgets."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import sim  # noqa: E402
+from learning.evaluation import EvalConfig  # noqa: E402
+from learning.peers import (  # noqa: E402
+    PeerSettings,
+    ProtocolCallback,
+    RolloutLengthWrapper,
+    peer_seeds,
+    train_peer,
+)
+from learning.training import TrainConfig  # noqa: E402
+from planning.handmade import straight_plan  # noqa: E402
+from sim.scene import make_scene  # noqa: E402
+from tests.cli_helpers import fvrs_in_process  # noqa: E402
+
+SMALL = PeerSettings(
+    td3_kwargs={"policy_kwargs": {"net_arch": [16, 16]}, "learning_starts": 20, "batch_size": 32}
+)
+SHORT = TrainConfig(rollouts=6, max_rollout_steps=20)  # rollouts of 1..20 steps
+
+
+def _eval(**kw) -> EvalConfig:
+    return EvalConfig(**{"every": 2, "episodes": 1, "max_steps": 10, **kw})
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return straight_plan(make_scene("push", "easy"))
+
+
+def test_rollout_lengths_are_uniform_on_1_to_300_and_reproducible_from_the_seed(plan):
+    def lengths(seed: int, n: int) -> list[int]:
+        env = RolloutLengthWrapper(sim.make_env(plan.scene), seed=seed)
+        for _ in range(n):
+            env.reset()
+        env.close()
+        return env.lengths
+
+    drawn = lengths(7, 400)
+    assert lengths(7, 400) == drawn
+    assert lengths(8, 400) != drawn
+    assert min(drawn) >= 1 and max(drawn) <= 300
+    assert min(drawn) < 15 and max(drawn) > 285  # the whole range, not a part of it
+    assert abs(np.mean(drawn) - 150.5) < 15
+
+
+def test_an_episode_ends_truncated_after_its_drawn_length(plan):
+    env = RolloutLengthWrapper(sim.make_env(plan.scene), seed=3)
+    for _ in range(3):
+        env.reset()
+        steps, truncated, terminated = 0, False, False
+        while not (truncated or terminated):
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            steps += 1
+        assert (steps, truncated, terminated) == (env.lengths[-1], True, False)
+    env.close()
+
+
+@pytest.mark.slow
+def test_the_callback_counts_rollouts_tests_every_e_and_stops_at_the_budget(plan):
+    from stable_baselines3 import TD3
+
+    train_env = RolloutLengthWrapper(sim.make_env(plan.scene), 1, 20, seed=1)
+    test_env = sim.make_env(plan.scene, terminate_on_success=True)
+    test_env.reset(seed=2)
+    model = TD3("MlpPolicy", train_env, seed=0, device="cpu", **SMALL.td3_kwargs)
+    never = _eval(success_distance=1e-9)
+    callback = ProtocolCallback(test_env, TrainConfig(rollouts=5, max_rollout_steps=20), never)
+    model.learn(10_000, callback=callback)
+    assert callback.rollouts == 5
+    assert callback.transitions == sum(train_env.lengths[:5]) == model.num_timesteps
+    assert [h.rollouts for h in callback.history] == [0, 2, 4, 5]  # at the start, every E, at the budget
+    assert [h.transitions for h in callback.history][-1] == callback.transitions
+    assert callback.rollouts_to_success is None
+
+
+@pytest.mark.parametrize("method", ["td3-her", "td3-fv"])
+def test_training_halts_once_consistently_successful(plan, method):
+    # d_a < 100 always holds: the first test after training starts is a success.
+    always = _eval(success_distance=100.0, at_start=False)
+    r = train_peer(method, plan, seed=0, train=SHORT, evaluation=always, settings=SMALL).result
+    assert (r.rollouts, r.rollouts_to_success, len(r.history)) == (2, 2, 1)
+    assert r.transitions_to_success == r.transitions > 0
+    at_start = train_peer(
+        method, plan, seed=0, train=SHORT, evaluation=_eval(success_distance=100.0), settings=SMALL
+    )
+    assert (at_start.result.rollouts, at_start.result.rollouts_to_success) == (0, 0)
+
+
+@pytest.mark.slow
+def test_one_seed_reproduces_a_peer_and_another_seed_differs(plan):
+    def run(seed: int):
+        r = train_peer("td3-fv", plan, seed=seed, train=SHORT, evaluation=_eval(), settings=SMALL).result
+        return r.transitions, [h.d_a for h in r.history]
+
+    first = run(0)
+    assert run(0) == first
+    assert run(1) != first
+
+
+def _seed_with_a_short_first_rollout(plan) -> int:
+    """A seed whose agent 0 first rolls out at most 100 steps: SB3 (learning_starts 100) then takes no
+    gradient step with its 400 x 300 networks, which keeps the end-to-end test to seconds."""
+    for seed in range(100):
+        env = RolloutLengthWrapper(sim.make_env(plan.scene), seed=peer_seeds(seed, 0)["lengths"])
+        env.reset()
+        env.close()
+        if env.lengths[0] <= 100:
+            return seed
+    raise AssertionError("no seed below 100 draws a first rollout of at most 100 steps")
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory, plan):
+    """`fvrs bench peers` end to end on the smallest budget (1 agent per method, 1 rollout): its output
+    directory and parsed JSON line."""
+    from pipelines.cli import main
+
+    out = tmp_path_factory.mktemp("peers") / "cmp"
+    seed = _seed_with_a_short_first_rollout(plan)
+    args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "1", "--eval-every", "1",
+            "--test-episodes", "1", "--workers", "1", "--seed", str(seed), "--out", str(out)]  # fmt: skip
+    with contextlib.redirect_stdout(io.StringIO()) as stdout:
+        assert main(args) == 0
+    return out, json.loads(stdout.getvalue().strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_bench_peers_runs_end_to_end_and_writes_the_table_figure_and_json(comparison):
+    out, line = comparison
+    assert line["benchmark"] == "peers" and (line["task"], line["example"]) == ("push", "easy")
+    methods = line["methods"]
+    assert set(methods) == {"fvrs DDPG fv", "SB3 TD3+HER", "SB3 TD3 fv"}
+    for row in methods.values():
+        assert (row["agents"], row["rollout_budget"]) == (1, 1)
+        assert row["median_transitions"] >= 1 and row["best_d_a"] > 0
+    report = (out / "report.md").read_text()
+    for name in methods:
+        assert f"| {name} | 1 | 1 |" in report  # one table row per method
+    assert (out / "top_quartile.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "success_fraction.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["methods"]["SB3 TD3+HER"]["settings"]["net_arch"] == [400, 300]  # SB3's default networks
+    assert summary["methods"]["SB3 TD3+HER"]["settings"]["replay_buffer"] == "HerReplayBuffer"
+    assert summary["methods"]["SB3 TD3 fv"]["settings"]["replay_buffer"] == "ReplayBuffer"
+    assert summary["protocol"]["max_rollout_steps"] == 300
+    assert (out / "fvrs" / "report.md").is_file()  # fvrs's own run, with its own report
+    assert json.loads((out / "peers" / "td3-her" / "000.json").read_text())["rollouts"] == 1
+    # Atomic writes leave no temporary files (sim.atomic_file names them ".<stem>.<random><suffix>").
+    assert not [p for p in out.rglob(".*") if p.suffix in (".json", ".png", ".md")]
+
+
+@pytest.mark.slow
+def test_fvrs_run_supplies_fvrs_agents_plan_and_protocol_and_contradicting_it_is_refused(
+    comparison, tmp_path, capsys
+):
+    out, first = comparison
+    again = tmp_path / "again"
+    code, stdout, err = fvrs_in_process(
+        capsys, "bench", "peers", "--fvrs-run", str(out / "fvrs"), "--peers", "td3-her", "--workers", "1",
+        "--out", str(again),
+    )  # fmt: skip
+    assert code == 0, err
+    line = json.loads(stdout.strip().splitlines()[-1])
+    assert set(line["methods"]) == {"fvrs DDPG fv", "SB3 TD3+HER"}
+    assert line["methods"]["fvrs DDPG fv"] == first["methods"]["fvrs DDPG fv"]
+    assert (line["agents"], line["rollouts"]) == (1, 1)  # the run's
+    assert (again / "plan.npz").read_bytes() == (out / "plan.npz").read_bytes()
+    code, _, err = fvrs_in_process(
+        capsys,
+        "bench",
+        "peers",
+        "--fvrs-run",
+        str(out / "fvrs"),
+        "--eval-every",
+        "5",
+        "--out",
+        str(tmp_path / "x"),
+    )
+    assert code == 2 and "--eval-every 5 contradicts the eval.every 1" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (["--agents", "0"], "--agents: expected 1 or more, got 0"),
+        (["--rollouts", "-3"], "--rollouts: expected 1 or more"),
+        (["--eval-every", "x"], "--eval-every: invalid int value"),
+        (["--peers", "td3-sac"], "--peers: unknown peer 'td3-sac'"),
+        (["--peers", "td3-her,td3-her"], "--peers: expected distinct peers"),
+        (["--strategies", "fvx"], "strategy 'fvx'"),
+        (["--example", "nope"], "unknown push example 'nope'"),
+        (["--workers", "-1"], "--workers"),
+        (["--fvrs-run", "/nonexistent/run"], "no fvrs run there"),
+        (["--agent=2"], "unrecognized arguments: --agent=2"),
+    ],
+)
+def test_bad_options_give_one_line_and_exit_2(tmp_path, capsys, options, message):
+    out = tmp_path / "out"
+    code, _, err = fvrs_in_process(capsys, "bench", "peers", *options, "--out", str(out))
+    assert code == 2
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()  # refused before anything was written
+
+
+def test_a_non_empty_out_is_refused(tmp_path, capsys):
+    (tmp_path / "other.txt").write_text("x")
+    code, _, err = fvrs_in_process(capsys, "bench", "peers", "--out", str(tmp_path))
+    assert code == 2 and "not an empty directory" in err and len(err.strip().splitlines()) == 1
