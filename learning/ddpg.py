@@ -739,9 +739,21 @@ class DDPG:
             self.config.gamma,
             self.config.n_step,
         )
-        self.buffer.add(rollout["obs"], rollout["actions"], returns, next_obs, discount)
+        self.store(rollout["obs"], rollout["actions"], returns, next_obs, discount)
+
+    def store(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        returns: np.ndarray,
+        next_obs: np.ndarray,
+        discount: np.ndarray,
+    ) -> None:
+        """Store transitions whose TD target parts are already computed (e.g. HER's relabelled ones):
+        the return before bootstrapping, the state to bootstrap from and its discount."""
+        self.buffer.add(obs, actions, returns, next_obs, discount)
         if self.normalizer is not None:
-            self.normalizer.update(rollout["obs"])
+            self.normalizer.update(obs)
             self._sync_normalizer()
             self._np_actor = None
 
