@@ -97,10 +97,6 @@ class ReplayBuffer:
             rows[:, c["discount"]],
         )
 
-    def observations(self) -> np.ndarray:
-        """All stored s (for the observation normaliser)."""
-        return np.asarray(self.data[: self.size, self._cols["obs"]])
-
     def flush(self) -> None:
         """Write memory-mapped rows to disk (before a checkpoint records the size)."""
         if isinstance(self.data, np.memmap):

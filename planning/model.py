@@ -125,8 +125,3 @@ class KinematicModel:
         q = self.configuration_at(ee, obj_pos, quat_wxyz)
         pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data, q)
         return pin.computeDistance(self.geometry, self.geometry_data, 0).min_distance
-
-    def ee_clearance(self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ) -> float:
-        """Smallest signed distance of the end effector to the object or the table."""
-        d = self.distances(self.configuration_at(ee, obj_pos, quat_wxyz))
-        return min(d.ee_object, d.ee_table)

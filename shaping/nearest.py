@@ -38,8 +38,6 @@ BLOCK_ROWS = 8192
 # Bytes of the (chunk, L) float64 score array of one argmin: 512 KiB stays in the L2 cache
 # (1 MiB per core here); at L = 128 a 2048-row chunk (2 MiB) made the product ~30 % slower.
 SCORE_BYTES = 512 * 1024
-# Kept for callers that name a fixed chunk; ``None`` picks one by L (chunk_rows_for).
-CHUNK_ROWS = 2048
 
 
 def chunk_rows_for(L: int) -> int:

@@ -149,11 +149,10 @@ class RewardShaper:
         self.compared_indices = np.asarray(plan.compared_indices, dtype=np.intp)
         self._nearest = NearestPlanPoint(plan.states[:, self.compared_indices], method=method)
         self._cols = column_selector(self.compared_indices)  # a slice where the columns are consecutive
-        # Rows of the object's centre among the compared coordinates (the goal test reuses the
-        # nearest-point block's float64 copy of them), or None.
-        obj = list(range(self.dim))[OBJ_POS]
+        # Rows of the object's centre among the compared coordinates (every task compares it, see
+        # sim.layout.COMPARED): the goal test reuses the nearest-point block's float64 copy of them.
         comp = self.compared_indices.tolist()
-        self._obj_rows = [comp.index(j) for j in obj] if all(j in comp for j in obj) else None
+        self._obj_rows = [comp.index(j) for j in list(range(self.dim))[OBJ_POS]]
         self._offset = 1.0 if index_convention == "paper" else 0.0
         self._inv_2sigma2 = 1.0 / (2.0 * self.sigma**2)
         # The factor 1/2 (k + c)/L of each plan index, computed as in the formula, gathered by k.
@@ -328,21 +327,17 @@ class RewardShaper:
             r *= self._index_weight[k]
             if not goal_is_one:
                 continue
-            if self._obj_rows is None:
-                goal = self._in_goal(x[lo:hi])
-            else:
-                if tmp.shape[0] != hi - lo:
-                    tmp = np.empty((2, hi - lo))
-                e, t = tmp[0], tmp[1]
-                i0, i1, i2 = self._obj_rows
-                np.subtract(xt[i0], g[0], out=e)
-                np.multiply(e, e, out=e)
-                np.subtract(xt[i1], g[1], out=t)
-                np.multiply(t, t, out=t)
-                e += t
-                np.subtract(xt[i2], g[2], out=t)
-                np.multiply(t, t, out=t)
-                e += t
-                goal = e < tol2
-            np.copyto(r, 1.0, where=goal)
+            if tmp.shape[1:] != (hi - lo,):
+                tmp = np.empty((2, hi - lo))
+            e, t = tmp[0], tmp[1]
+            i0, i1, i2 = self._obj_rows
+            np.subtract(xt[i0], g[0], out=e)
+            np.multiply(e, e, out=e)
+            np.subtract(xt[i1], g[1], out=t)
+            np.multiply(t, t, out=t)
+            e += t
+            np.subtract(xt[i2], g[2], out=t)
+            np.multiply(t, t, out=t)
+            e += t
+            np.copyto(r, 1.0, where=e < tol2)
         return out

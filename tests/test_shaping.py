@@ -220,3 +220,17 @@ def test_bad_options_and_shapes_raise_clear_errors():
 def test_unusable_shaping_parameters_are_config_errors_not_arithmetic_errors(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         RewardShaper(_plan("push", "paper"), mode="pb", **kwargs)
+
+
+@pytest.mark.parametrize("task,example", [("push", "paper"), ("pick-place", "paper")])
+def test_fv_reward_of_a_batch_whose_last_block_has_two_states_matches_state_by_state(task, example):
+    # The fused goal test reuses a work buffer across blocks; a last block of 2 states once
+    # reused the full block's buffer (its first dimension is also 2) and raised ValueError.
+    plan = _plan(task, example)
+    sh = RewardShaper(plan, mode="fv")
+    n = sh._nearest.block_rows + 2
+    s_next = _random_states(plan, n, seed=11)
+    r = sh.reward(None, None, s_next)
+    assert r.shape == (n,)
+    np.testing.assert_array_equal(r[-4:], [sh.reward(None, None, x) for x in s_next[-4:]])
+    np.testing.assert_array_equal(r[:-2], sh.reward(None, None, s_next[:-2]))
