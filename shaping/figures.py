@@ -1,14 +1,13 @@
 """Figures of the shaping functions: the toy example (paper Fig. 1 b, c) and slices of Phi_FV (paper Fig. 7).
 
 Headless: figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas (no
-pyplot, no display) and written atomically (a temporary file, then a rename).
+pyplot, no display) and written atomically (``sim.atomic_file``: a temporary file, then a rename).
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from pathlib import Path
 from typing import Literal
 
@@ -20,6 +19,8 @@ from matplotlib.patches import Circle, Rectangle
 from planning.plan import Plan
 from shaping.rewards import RewardShaper
 from shaping.toy import ACTIONS, SHAPINGS, ToyConfig, toy_tables
+from sim.atomic_file import atomic_open
+from sim.scene import BoxObject
 
 logger = logging.getLogger(__name__)
 
@@ -29,16 +30,9 @@ SHAPING_TITLES = {"none": "no shaping", "pb": "PB-RS", "fv": "FV-RS"}
 def save_png(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
     """Write ``fig`` to ``path`` as PNG atomically: a temporary file in the same folder, then a rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=dpi)
     logger.info("wrote %s", path)
     return path
 
@@ -71,7 +65,6 @@ def toy_figure(cfg: ToyConfig | None = None) -> Figure:
     rows = (("reward R(s, a)", "R(s, a)", rewards), ("Q(s, a), pi(s) = right", "Q(s, a)", q))
     for row, (label, bar, tables) in enumerate(rows):
         vmax = max(1e-9, max(float(np.abs(t).max()) for t in tables.values()))
-        image = None
         for col, name in enumerate(SHAPINGS):
             ax = axes[row, col]
             t = tables[name].T  # actions as rows, states as columns
@@ -151,11 +144,12 @@ def potential_slices_figure(
         fig.colorbar(im, ax=ax, shrink=0.85, label="Phi_FV")
         ax.plot(plan.states[:, 0], plan.states[:, 1], color="white", lw=1.0, label="planned end effector")
         ax.plot(plan.states[:, 3], plan.states[:, 4], color="orange", lw=1.0, ls="--", label="planned object")
-        ax.add_patch(Circle(scene.example.goal, scene.goal_tolerance, fill=False, color="lime", lw=1.5))
+        gx, gy = scene.example.goal
+        ax.add_patch(Circle((gx, gy), scene.goal_tolerance, fill=False, color="lime", lw=1.5))
         p = plan.states[i]
         if vary == "ee":
             o = scene.object
-            w, h = (o.size_x, o.size_y) if hasattr(o, "size_x") else (2 * o.radius, 2 * o.radius)
+            w, h = (o.size_x, o.size_y) if isinstance(o, BoxObject) else (2 * o.radius, 2 * o.radius)
             ax.add_patch(Rectangle((p[3] - w / 2, p[4] - h / 2), w, h, color="0.25", alpha=0.8))
             ax.set_title(f"object at p_{i}, end effector at z = {ee_z}", fontsize=9)
         else:

@@ -8,6 +8,18 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+# A temporary is named ``.<stem>.<random>.tmp<suffix>`` beside its target: hidden, marked as a
+# temporary, and ending in the target's suffix. TEMPORARY_GLOB matches them (and no file
+# fvrs writes: none is hidden).
+TEMPORARY_MARK = ".tmp"
+TEMPORARY_GLOB = f".*{TEMPORARY_MARK}*"
+
+
+def temporary_files(folder: str | os.PathLike, recursive: bool = False) -> list[Path]:
+    """The temporaries of atomic writes left in ``folder`` (none unless a writer was killed mid-write)."""
+    folder = Path(folder)
+    return sorted(folder.rglob(TEMPORARY_GLOB) if recursive else folder.glob(TEMPORARY_GLOB))
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -19,12 +31,15 @@ def _umask() -> int:
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``, on error removed.
 
-    The temporary name keeps ``path``'s suffix, so writers that pick a format by suffix work.
+    The temporary name keeps ``path``'s suffix, so writers that pick a format by suffix work, and
+    matches :data:`TEMPORARY_GLOB` (see :func:`temporary_files`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.stem}.", suffix=TEMPORARY_MARK + path.suffix, dir=path.parent
+        )
     except OSError as e:  # name the file being written, not a temporary name it never got
         raise type(e)(e.errno, e.strerror, str(path)) from None
     os.close(fd)

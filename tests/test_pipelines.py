@@ -12,6 +12,9 @@ import numpy as np
 import pytest
 
 from planning import Plan
+from sim.atomic_file import temporary_files
+
+pytestmark = pytest.mark.slow  # every test runs the CLI end to end (plan, train, report, video)
 
 TINY = ["--agents", "1", "--rollouts", "4", "--eval-every", "2", "--test-episodes", "2", "--test-steps", "40",
         "--train.max-rollout-steps", "40", "--workers", "1", "--no-progress"]  # fmt: skip
@@ -62,7 +65,7 @@ def test_end_to_end_run_writes_plan_agents_and_report(end_to_end_run):
         assert (agent / "done.json").exists() and (agent / "checkpoint.pt").exists()
     report = (out / "report.md").read_text()
     assert "| fv |" in report and "| none |" in report
-    assert not list(out.rglob(".*.tmp")) and not list(out.glob(".*"))
+    assert temporary_files(out, recursive=True) == [] and not list(out.glob(".*"))
 
 
 def test_rerun_from_the_stored_config_uses_the_same_plan(end_to_end_run, tmp_path):

@@ -7,13 +7,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from learning_helpers import short_push_plan, tiny_config
 
 from learning.experiment import run_experiment
+from sim.atomic_file import temporary_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_report_renders_figures_and_table_from_a_tiny_real_run(tmp_path):
     plan = short_push_plan().save(tmp_path / "plan.npz")
     run = run_experiment(
@@ -30,7 +33,7 @@ def test_report_renders_figures_and_table_from_a_tiny_real_run(tmp_path):
     for s in ("fv", "pb", "none"):
         assert f"| {s} | 1 |" in md
     assert "median" in md and "![success fraction](success_fraction.png)" in md
-    assert not list(run.glob(".*.tmp"))  # atomic writes leave no temporaries
+    assert temporary_files(run, recursive=True) == []  # atomic writes leave no temporaries
     summary = json.loads((run / "summary.json").read_text())
     for s, entry in summary["strategies"].items():
         agent = json.loads((run / "agents" / s / "000" / "done.json").read_text())

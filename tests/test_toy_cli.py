@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from planning.handmade import straight_plan
+from sim.atomic_file import temporary_files
 from sim.scene import make_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +45,7 @@ def test_fvrs_toy_prints_tables_and_writes_a_png(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "Q(s, a) of pi(s) = right" in out.stdout and "fv" in out.stdout
     assert png.read_bytes()[:8] == PNG_MAGIC
-    assert not list(tmp_path.glob(".*.tmp")), "the temporary file of the atomic write was left behind"
+    assert temporary_files(tmp_path) == [], "the temporary file of the atomic write was left behind"
 
 
 def test_fvrs_toy_rejects_a_bad_configuration_in_one_line():
@@ -52,6 +54,7 @@ def test_fvrs_toy_rejects_a_bad_configuration_in_one_line():
     assert out.stderr.strip().count("\n") == 0 and "start and finish" in out.stderr
 
 
+@pytest.mark.slow
 def test_fvrs_plot_shaping_writes_phi_slices(tmp_path):
     plan = tmp_path / "plan.npz"
     straight_plan(make_scene("push", "paper")).save(plan)
@@ -62,6 +65,7 @@ def test_fvrs_plot_shaping_writes_phi_slices(tmp_path):
         assert png.read_bytes()[:8] == PNG_MAGIC
 
 
+@pytest.mark.slow
 def test_fvrs_plot_shaping_reports_a_bad_plan_file_in_one_line(tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, something=np.zeros(3))
