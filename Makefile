@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint bench clean vulkan
+.PHONY: demo test test-fast lint bench clean vulkan
 
 $(BIN)/fvrs: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -17,8 +17,17 @@ demo: $(BIN)/fvrs
 
 test: $(BIN)/fvrs
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+
+# The same checks without the tests marked slow (end-to-end CLI runs, training, kill and resume, rendering):
+# for development; `make test` and CI run all.
+test-fast: $(BIN)/fvrs
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(BIN)/fvrs
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -39,17 +39,15 @@ def render_rollout(
     return frames, info
 
 
-def write_video(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
+def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
     """Write frames as an H.264 MP4 (or GIF by suffix) atomically: a temporary file, then a rename."""
     import imageio.v2 as imageio
 
     path = Path(path)
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".gif":
-            imageio.mimsave(tmp, frames, duration=1.0 / fps)
+            imageio.mimsave(tmp, list(frames), duration=1.0 / fps)
         else:
-            with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=8) as w:
-                for f in frames:
-                    w.append_data(f)
+            imageio.mimsave(tmp, list(frames), fps=fps, codec="libx264", macro_block_size=8)
     logger.info("wrote %d frames to %s", len(frames), path)
     return path

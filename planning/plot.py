@@ -51,12 +51,13 @@ def _top_view(ax: Any, plan: Plan) -> None:
     ax.add_patch(mpatches.Rectangle((-tx, -ty), 2 * tx, 2 * ty, fill=False, lw=1.5, ec="0.3", label="table"))
     o = sc.object
     start = sc.example.object_start
+    shape: mpatches.Patch
     if isinstance(o, BoxObject):
         shape = mpatches.Rectangle(
             (start[0] - o.half_size[0], start[1] - o.half_size[1]), o.size_x, o.size_y, fc=OBJECT, alpha=0.35
         )
     else:
-        shape = mpatches.Circle(start, o.radius, fc=OBJECT, alpha=0.35)
+        shape = mpatches.Circle((start[0], start[1]), o.radius, fc=OBJECT, alpha=0.35)
     ax.add_patch(shape)
     gx, gy = sc.example.goal
     ax.add_patch(

@@ -120,6 +120,7 @@ def test_negative_coordinates_need_no_equals_sign():
     assert "success: True" in r.stdout
 
 
+@pytest.mark.slow
 def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
     import json
 
@@ -132,6 +133,7 @@ def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
     assert (tmp_path / "r" / "report.md").exists()
 
 
+@pytest.mark.slow
 def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_path):
     import json
 
@@ -197,6 +199,7 @@ def test_abbreviated_options_are_refused_and_point_to_the_commands_help(capsys):
     assert code == 2 and "unrecognized arguments: --step 3 (see fvrs bench env --help)" in err
 
 
+@pytest.mark.slow
 def test_debug_and_verbose_work_after_the_command_too(tmp_path):
     r = _fvrs("scripted-push", "--example", "nope", "--debug")
     assert r.returncode != 0 and "Traceback" in r.stderr and "ConfigError" in r.stderr

@@ -150,6 +150,7 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
     assert cfg().ddpg == DDPGConfig() and cfg("--preset", "paper").ddpg == DDPGConfig()
 
 
+@pytest.mark.slow
 def test_config_json_records_the_example_really_run(plans, tmp_path):
     from learning.experiment_config import read_run_config
 

@@ -35,6 +35,7 @@ def _done(run: Path, strategies, agents) -> list[dict]:
     ]
 
 
+@pytest.mark.slow
 def test_run_directory_holds_config_plan_metrics_checkpoints_and_done_markers(plan_file, tmp_path):
     run = run_experiment(tiny_config(plan_file, tmp_path / "run"))
     cfg = json.loads((run / "config.json").read_text())
@@ -76,6 +77,7 @@ def _train_cmd(plan_file: Path, out: Path, *extra: str) -> list[str]:
     ]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_resume_after_kill_9_loses_no_finished_agent_and_matches_an_uninterrupted_run(plan_file, tmp_path):
     killed, ref = tmp_path / "killed", tmp_path / "ref"
     proc = subprocess.Popen(_train_cmd(plan_file, killed), cwd=ROOT, start_new_session=True)
@@ -110,6 +112,7 @@ def test_resume_after_kill_9_loses_no_finished_agent_and_matches_an_uninterrupte
         assert [x["rollouts"] for x in lines if x["type"] == "rollout"] == list(range(1, 15))
 
 
+@pytest.mark.slow
 def test_ray_executor_trains_every_agent_on_a_local_ray(plan_file, tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed")
     run = run_experiment(tiny_config(plan_file, tmp_path / "ray", executor="ray", workers=2))
@@ -121,6 +124,7 @@ def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run([*FVRS, *args], cwd=cwd, capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_train_on_a_file_that_is_not_a_plan_is_a_one_line_error(tmp_path):
     bad = tmp_path / "notes.npz"
     np.savez(bad, x=np.zeros(3))
@@ -137,6 +141,7 @@ def test_train_with_a_plan_for_another_task_is_a_one_line_error(plan_file, tmp_p
     assert "for task 'push', not 'pick-place'" in r.stderr
 
 
+@pytest.mark.slow
 def test_bad_strategy_and_resume_without_run_are_one_line_errors(plan_file, tmp_path):
     r = _cli("train", "--plan", str(plan_file), "--strategies", "fv,magic", "--out", str(tmp_path / "r"))
     assert r.returncode == 2 and "expected fv, pb or none" in r.stderr
@@ -157,6 +162,7 @@ def _pool_workers(pid: int) -> list[int]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the pool's worker through /proc")
 def test_a_killed_pool_worker_is_restarted_and_its_agent_continues(plan_file, tmp_path):
     out = tmp_path / "retry"

@@ -17,6 +17,7 @@ def _fvrs(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_plan_writes_the_file_and_reports_length_timings_and_final_distance(tmp_path):
     out, png = tmp_path / "plan.npz", tmp_path / "plan.png"
     r = _fvrs("plan", "push", "--example", "hard", "-o", str(out), "--seed", "2", "--plot", str(png))
@@ -30,6 +31,7 @@ def test_plan_writes_the_file_and_reports_length_timings_and_final_distance(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.npz", "plan.png"]  # no temporary files left
 
 
+@pytest.mark.slow
 def test_plan_from_coordinates_then_plan_check_replays_it(tmp_path):
     out = tmp_path / "pp.npz"
     r = _fvrs(
@@ -50,6 +52,7 @@ def test_plan_from_coordinates_then_plan_check_replays_it(tmp_path):
     assert "success True" in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "match"),
     [
@@ -81,6 +84,7 @@ def test_plan_check_rejects_a_corrupt_file_in_one_line(tmp_path):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "unreadable" in r.stderr
 
 
+@pytest.mark.slow
 def test_bench_plan_ends_with_a_json_line_per_example():
     r = _fvrs("bench", "plan", "--seeds", "1")
     assert r.returncode == 0, r.stderr

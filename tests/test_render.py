@@ -12,6 +12,8 @@ from sim.builder import make_render_system
 from sim.errors import MissingDependencyError
 from sim.scene import make_scene
 
+pytestmark = pytest.mark.slow  # SAPIEN renders rollouts
+
 
 @functools.cache
 def _vulkan_missing() -> str | None:

@@ -107,6 +107,7 @@ def _contiguous(adir: Path) -> list[int]:
     return [x["rollouts"] for x in lines if x["type"] == "rollout"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_every_worker_within_seconds_and_resume_continues(plan_file, tmp_path):
     out = tmp_path / "run"
     first, queued = rundir.agent_dir(out, "fv", 0), rundir.agent_dir(out, "fv", 1)
@@ -137,6 +138,7 @@ def test_ctrl_c_stops_every_worker_within_seconds_and_resume_continues(plan_file
     assert _contiguous(first) == list(range(1, _rollouts(first) + 1)) and _rollouts(first) > stopped
 
 
+@pytest.mark.slow
 def test_workers_die_with_the_main_process_after_kill_9(plan_file, tmp_path):
     out = tmp_path / "run"
     first = rundir.agent_dir(out, "fv", 0)
@@ -159,6 +161,7 @@ def _tiny(capsys, plan_file: Path, out: Path, *extra: str) -> tuple[int, str, st
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_resume_extends_a_run_with_a_larger_budget_and_refuses_other_changes(plan_file, tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = _tiny(capsys, plan_file, out, "--progress-every", "0.2")
@@ -197,6 +200,7 @@ def test_resume_extends_a_run_with_a_larger_budget_and_refuses_other_changes(pla
     assert "4/4 rollouts" in stdout and "/1500" not in stdout and "/3000" not in stdout
 
 
+@pytest.mark.slow
 def test_a_moved_run_directory_reruns_resumes_and_reports(plan_file, tmp_path, capsys):
     out = tmp_path / "run"
     assert _tiny(capsys, plan_file, out, "--no-progress")[0] == 0
@@ -237,6 +241,7 @@ def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
     assert table.caption == "elapsed 0:01:00" and [c.header for c in table.columns][3] == "rollouts"
 
 
+@pytest.mark.slow
 def test_on_a_terminal_the_live_table_shows_elapsed_time_and_the_budget(plan_file, tmp_path):
     import pty
 

@@ -71,6 +71,7 @@ class _CreatesFile:
         return (open, (str(self.path), "w"))
 
 
+@pytest.mark.slow
 def test_a_crafted_checkpoint_is_refused_and_runs_no_code(finished_run, tmp_path):
     run = _copy(finished_run, tmp_path / "run")
     adir = rundir.agent_dir(run, "fv", 0)
@@ -108,6 +109,7 @@ def test_checkpoints_hold_only_tensors_and_plain_values(finished_run, tmp_path):
     assert back["rows"].dtype == np.float32 and isinstance(back["pending"][0]["obs"], np.ndarray)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["truncated", "zeroed", "missing"])
 def test_a_damaged_replay_buffer_is_named_and_only_that_agent_restarts(finished_run, tmp_path, damage):
     run = _copy(finished_run, tmp_path / "run")
@@ -176,6 +178,7 @@ def test_the_run_lock_names_the_process_holding_it(tmp_path):
         pass
 
 
+@pytest.mark.slow
 def test_a_second_resume_of_a_running_run_is_refused_with_the_holders_pid(plan_file, tmp_path):
     out = tmp_path / "run"
     cmd = [

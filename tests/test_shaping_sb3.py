@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.monitor import Monitor
@@ -14,6 +15,7 @@ from shaping import PlanShapingWrapper, RewardShaper
 from sim.scene import make_scene
 
 
+@pytest.mark.slow
 def test_sb3_td3_trains_on_push_with_fv_shaping():
     torch.set_num_threads(1)
     plan = straight_plan(make_scene("push", "easy"))

@@ -21,6 +21,7 @@ from planning.handmade import straight_plan
 from shaping.rewards import Mode
 from shaping.wrapper import PlanShapingWrapper
 from sim.layout import EE
+from sim.tabletop_env import TabletopEnv
 
 NAME = "env"
 HELP = (
@@ -66,6 +67,8 @@ def measure(env_id: str, steps: int, repeats: int, shaping: Mode = "fv") -> dict
     rng = np.random.default_rng(0)
     actions = rng.uniform(-0.1, 0.1, size=(steps, 3)).astype(np.float32)
     base = env.unwrapped
+    if not isinstance(base, TabletopEnv):
+        raise TypeError(f"{env_id} is not a fvrs tabletop env (got {type(base).__name__})")
     # The wrapped env is a second instance of the same env, so both replay the same episode.
     plan = straight_plan(base.desc)
     wrapped = PlanShapingWrapper(gym.make(env_id, max_episode_steps=10**9), plan, mode=shaping)

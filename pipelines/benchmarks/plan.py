@@ -25,8 +25,8 @@ def run(args: argparse.Namespace) -> dict:
             scene = make_scene(task, name)
             planner = Planner(scene)
             planner.plan(seed=0)  # warm-up: imports, first ipopt load
-            times = {k: [] for k in _STAGES}
-            lengths = []
+            times: dict[str, list[float]] = {k: [] for k in _STAGES}
+            lengths: list[int] = []
             for seed in range(args.seeds):
                 plan = planner.plan(seed=seed)
                 lengths.append(len(plan))
