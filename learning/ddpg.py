@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch
@@ -226,7 +226,8 @@ class MLP(nn.Module):
         self.layernorm = layernorm
 
     def flat_params(self) -> list[torch.Tensor]:
-        return [p for layer in self.layers for p in (layer.weight, layer.bias)]
+        linears = [cast(nn.Linear, layer) for layer in self.layers]
+        return [p for layer in linears for p in (layer.weight, layer.bias)]
 
     def forward(self, x: torch.Tensor, params: list[torch.Tensor] | None = None) -> torch.Tensor:
         ps = params if params is not None else self.flat_params()

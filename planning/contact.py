@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -30,7 +31,12 @@ from sim.scene import BoxObject, DiskObject, Scene
 
 logger = logging.getLogger(__name__)
 
-_IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200}
+_IPOPT: dict[str, Any] = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.max_iter": 200,
+}
 _SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
 
 
@@ -106,6 +112,7 @@ class ContactOptimizer:
         tol = self.settings.aligned_tol
         if np.all(np.abs(delta) <= tol):
             return []
+        candidates: list[tuple[int, ...]]
         if abs(delta[1]) <= tol:
             candidates = [(0,)]
         elif abs(delta[0]) <= tol:
@@ -143,12 +150,12 @@ class ContactOptimizer:
         opti = ca.Opti()
         length = opti.variable(k)
         gap = opti.variable(k)
-        box = [ca.DM(b0)]
+        box: list[Any] = [ca.DM(b0)]  # DM, then MX expressions
         for i in range(k):
             box.append(box[-1] + length[i] * unit[i])
         opti.subject_to(box[-1] == ca.DM(goal))
-        cost = 0
-        here = ca.DM(ee0)
+        cost: Any = 0
+        here: Any = ca.DM(ee0)
         for i, a in enumerate(axes):
             sign = ca.tanh(length[i] / _SIGN_SCALE)
             pre = box[i] - sign * (reach[a] + gap[i]) * unit[i]

@@ -151,7 +151,7 @@ class Control:
     ``substeps`` physics steps of ``step_s / substeps`` seconds make one control
     step; the commanded displacement is spread evenly over them. 10 substeps hold
     the box displacement of a push within 0.5 % of the converged value with no
-    visible penetration (``fvrs bench env`` and ``tests/test_push_env.py``).
+    visible penetration (``fvrs bench env`` and ``tests/test_envs.py::test_default_substeps_are_converged``).
     """
 
     step_s: float = 0.5
