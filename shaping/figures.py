@@ -20,6 +20,7 @@ from planning.plan import Plan
 from shaping.rewards import RewardShaper
 from shaping.toy import ACTIONS, SHAPINGS, ToyConfig, toy_tables
 from sim.atomic_file import atomic_open
+from sim.layout import EE, EE_XY, OBJ_XY
 from sim.scene import BoxObject
 
 logger = logging.getLogger(__name__)
@@ -109,18 +110,18 @@ def potential_slices(
     effector is fixed at its planned position p_i and the object's x-y moves over
     the grid at p_i's object height. Returns (xs, ys, [Phi grid (ny, nx) per index]).
     """
-    t = plan.scene.table
-    xs = np.linspace(-t.size_x / 2, t.size_x / 2, resolution)
-    ys = np.linspace(-t.size_y / 2, t.size_y / 2, resolution)
+    half_x, half_y = plan.scene.table.half_size[:2]
+    xs = np.linspace(-half_x, half_x, resolution)
+    ys = np.linspace(-half_y, half_y, resolution)
     gx, gy = np.meshgrid(xs, ys)
     shaper = RewardShaper(plan, mode="fv", sigma=sigma)
     grids = []
     for i in indices:
         states = np.repeat(plan.states[i][None, :], gx.size, axis=0)
         if vary == "ee":
-            states[:, 0], states[:, 1], states[:, 2] = gx.ravel(), gy.ravel(), ee_z
+            states[:, EE] = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, ee_z)])
         else:
-            states[:, 3], states[:, 4] = gx.ravel(), gy.ravel()
+            states[:, OBJ_XY] = np.column_stack([gx.ravel(), gy.ravel()])
         grids.append(shaper.potential(states).reshape(gx.shape))
     return xs, ys, grids
 
@@ -142,18 +143,19 @@ def potential_slices_figure(
     for ax, i, grid in zip(axes, indices, grids):
         im = ax.imshow(grid, origin="lower", extent=extent, cmap="viridis")
         fig.colorbar(im, ax=ax, shrink=0.85, label="Phi_FV")
-        ax.plot(plan.states[:, 0], plan.states[:, 1], color="white", lw=1.0, label="planned end effector")
-        ax.plot(plan.states[:, 3], plan.states[:, 4], color="orange", lw=1.0, ls="--", label="planned object")
+        ee_path, obj_path = plan.states[:, EE_XY], plan.states[:, OBJ_XY]
+        ax.plot(*ee_path.T, color="white", lw=1.0, label="planned end effector")
+        ax.plot(*obj_path.T, color="orange", lw=1.0, ls="--", label="planned object")
         gx, gy = scene.example.goal
         ax.add_patch(Circle((gx, gy), scene.goal_tolerance, fill=False, color="lime", lw=1.5))
-        p = plan.states[i]
+        (ex, ey), (ox, oy) = plan.states[i][EE_XY], plan.states[i][OBJ_XY]
         if vary == "ee":
             o = scene.object
             w, h = (o.size_x, o.size_y) if isinstance(o, BoxObject) else (2 * o.radius, 2 * o.radius)
-            ax.add_patch(Rectangle((p[3] - w / 2, p[4] - h / 2), w, h, color="0.25", alpha=0.8))
+            ax.add_patch(Rectangle((ox - w / 2, oy - h / 2), w, h, color="0.25", alpha=0.8))
             ax.set_title(f"object at p_{i}, end effector at z = {ee_z}", fontsize=9)
         else:
-            ax.add_patch(Circle((p[0], p[1]), scene.ee.radius, color="0.25"))
+            ax.add_patch(Circle((ex, ey), scene.ee.radius, color="0.25"))
             ax.set_title(f"end effector at p_{i}, object x-y varying", fontsize=9)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
