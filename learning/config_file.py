@@ -1,9 +1,9 @@
 """Typed config dataclasses <-> dictionaries and config files (TOML, YAML, JSON).
 
 A run's ``config.json`` is an ``ExperimentConfig`` written with :func:`to_dict` and
-read back with :func:`from_dict`; ``pipelines.config`` builds the same dataclasses
-from command-line options on top of these functions. Every error names the file
-and the dotted field.
+read back with :func:`from_dict`; ``pipelines.config`` turns the same dataclasses
+into command-line options, converted with :func:`convert` and named by
+:func:`option_name`. Every error names the file and the dotted field.
 
 Supported field types: ``bool``, ``int``, ``float``, ``str``, ``Literal[...]``,
 ``X | None``, ``tuple[T, ...]`` / ``list[T]`` of scalars (comma-separated in strings)
@@ -16,6 +16,7 @@ import dataclasses
 import json
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
@@ -37,6 +38,19 @@ def strip_optional(tp: Any) -> tuple[Any, bool]:
         if len(args) == 1 and len(get_args(tp)) == 2:
             return args[0], True
     return tp, False
+
+
+def option_name(cls: type, section: str, name: str) -> str | None:
+    """The command-line option of field ``name`` of dataclass ``cls`` (at ``section`` of the config).
+
+    Its ``metadata["flag"]`` if it has one (``--rollouts`` for ``train.rollouts``), else
+    the dotted field name (``--ddpg.actor-lr``); None for a field with ``metadata["cli"] = False``.
+    """
+    meta: Mapping[str, Any] = next((f.metadata for f in dataclasses.fields(cls) if f.name == name), {})
+    if meta.get("cli") is False:
+        return None
+    dotted = f"{section}.{name}" if section else name
+    return str(meta.get("flag") or "--" + dotted.replace("_", "-"))
 
 
 def is_dataclass_type(tp: Any) -> bool:
@@ -100,7 +114,9 @@ def convert(tp: Any, value: Any, where: str) -> Any:
 
 def split_list(text: str) -> list[str]:
     """Split 'a,b[x=1;y=2],c' on the commas outside brackets; blanks are dropped."""
-    out, depth, cur = [], 0, []
+    out: list[str] = []
+    cur: list[str] = []
+    depth = 0
     for ch in text:
         if ch == "," and depth == 0:
             out.append("".join(cur).strip())
@@ -127,7 +143,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config", base: T
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table of {cls.__name__} fields, got {type(data).__name__}")
     hints = field_types(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    names = {f.name for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     unknown = sorted(set(data) - names)
     if unknown:
         raise ConfigError(
@@ -175,11 +191,3 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a table of fields, got {type(data).__name__}")
     return data
-
-
-def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
-    """Read a config file into ``cls``; with ``section``, use that top-level table if present."""
-    data = read_config_file(path)
-    if section is not None and isinstance(data.get(section), dict):
-        data = data[section]
-    return from_dict(cls, data, where=str(path))

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
+from learning.config_file import option_name
 from learning.experiment_config import ExperimentConfig, read_run_config
-from learning.validation import field_label
 from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -151,8 +151,7 @@ def _flag(dotted: str) -> str:
     cls: Any = ExperimentConfig
     if section:
         cls = type(getattr(ExperimentConfig(), section))
-    label = field_label(cls, section, name)
-    return label[label.index("(") + 1 : -1] if "(" in label else label
+    return option_name(cls, section, name) or dotted
 
 
 def _shown(v: Any) -> str:

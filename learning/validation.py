@@ -13,10 +13,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, get_args, get_origin
 
+from learning.config_file import option_name
 from sim.errors import ConfigError
 
 
@@ -89,11 +89,8 @@ def at_least(n: int) -> Rule:
 def field_label(cls: type, section: str, name: str) -> str:
     """``section.name (--option)``: the field as a config file and as the command line name it."""
     dotted = f"{section}.{name}" if section else name
-    meta: Mapping[str, Any] = {f.name: f.metadata for f in dataclasses.fields(cls)}.get(name, {})
-    if meta.get("cli") is False:
-        return dotted
-    flag = meta.get("flag") or "--" + dotted.replace("_", "-")
-    return f"{dotted} ({flag})"
+    option = option_name(cls, section, name)
+    return f"{dotted} ({option})" if option else dotted
 
 
 def check_fields(config: Any, section: str, rules: dict[str, Rule]) -> None:

@@ -16,25 +16,27 @@ import pkgutil
 import sys
 
 import pipelines.commands
+from pipelines.config import help_with_default
+from pipelines.options import VECTOR_OPTIONS
 from sim.errors import FvrsError
 
 
 class _DefaultsOnceFormatter(argparse.HelpFormatter):
-    """Show each option's default once: appended unless its help already says it (or there is none)."""
+    """Show each option's default once: appended unless its help already says it (or there is none).
+
+    Flags (``store_true``) and the dataclass options (whose help has their default already,
+    :func:`pipelines.config.help_with_default`) show none here.
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        default = action.default
         if (
-            "default" in text
-            or default is None
-            or default is argparse.SUPPRESS
-            or isinstance(default, bool)
-            or (isinstance(default, str) and default.startswith("__fvrs"))  # unset dataclass options
+            action.default is argparse.SUPPRESS
+            or isinstance(action.default, bool)
             or not action.option_strings
         ):
             return text
-        return f"{text} (default: {default})"
+        return help_with_default(text, action.default)
 
 
 class FvrsArgumentParser(argparse.ArgumentParser):
@@ -108,10 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Options whose values are comma-separated numbers that may start with a minus sign.
-VECTOR_OPTIONS = ("--ee-start", "--object-start", "--goal")
-
-
 def _join_negative_vectors(argv: list[str]) -> list[str]:
     """Turn ``--goal -0.9,0.8`` into ``--goal=-0.9,0.8``: argparse would take ``-0.9,0.8`` for an option."""
     out: list[str] = []
@@ -155,20 +153,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as e:
         print(f"fvrs {args.command}: interrupted" + (f": {e}" if str(e) else ""), file=sys.stderr)
         return 130
-
-
-def parse_vec(text: str, n: int, name: str) -> tuple[float, ...]:
-    """Parse 'X,Y[,Z]' into n floats or raise a ConfigError naming the option."""
-    from sim.errors import ConfigError
-
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
-    if len(vals) != n:
-        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}")
-    return vals
 
 
 if __name__ == "__main__":

@@ -11,6 +11,9 @@ from pathlib import Path
 from sim.errors import ConfigError
 from sim.scene import EXAMPLES, Scene, make_scene
 
+# Options whose values are comma-separated numbers that may start with a minus sign.
+VECTOR_OPTIONS = ("--ee-start", "--object-start", "--goal")
+
 
 def add_scene_arguments(
     parser: argparse.ArgumentParser, task_positional: bool = True, tasks: tuple[str, ...] = tuple(EXAMPLES)
@@ -42,17 +45,21 @@ def add_scene_arguments(
 
 def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene:
     """The validated scene that the parsed scene options describe."""
-    from pipelines.cli import parse_vec
-
-    coords = {
-        "ee_start": parse_vec(args.ee_start, 3, "--ee-start") if args.ee_start else None,
-        "object_start": parse_vec(args.object_start, 2, "--object-start") if args.object_start else None,
-        "goal": parse_vec(args.goal, 2, "--goal") if args.goal else None,
-    }
+    ee_start = parse_vec(args.ee_start, 3, "--ee-start") if args.ee_start else None
+    object_start = parse_vec(args.object_start, 2, "--object-start") if args.object_start else None
+    goal = parse_vec(args.goal, 2, "--goal") if args.goal else None
     example = args.example
-    if example is None and not all(v is not None for v in coords.values()):
+    if example is None and None in (ee_start, object_start, goal):
         example = "paper"
-    scene = make_scene(task or args.task, example, noise_p=args.noise, substeps=args.substeps, **coords)
+    scene = make_scene(
+        task or args.task,
+        example,
+        ee_start=ee_start,  # type: ignore[arg-type]  # parse_vec checked the length
+        object_start=object_start,  # type: ignore[arg-type]
+        goal=goal,  # type: ignore[arg-type]
+        noise_p=args.noise,
+        substeps=args.substeps,
+    )
     (ox, oy), (gx, gy) = scene.example.object_start, scene.example.goal
     if math.hypot(gx - ox, gy - oy) < scene.goal_tolerance:
         raise ConfigError(
@@ -60,6 +67,18 @@ def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene:
             f"{math.hypot(gx - ox, gy - oy):.3f} < tolerance {scene.goal_tolerance:g}): nothing to plan or learn"
         )
     return scene
+
+
+def parse_vec(text: str, n: int, name: str) -> tuple[float, ...]:
+    """Parse 'X,Y[,Z]' into n floats or raise a ConfigError naming the option."""
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n:
+        raise ConfigError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    return vals
 
 
 def output_file(path: str, option: str) -> Path:

@@ -7,9 +7,10 @@ import json
 
 import pytest
 
-from learning.experiment_config import ExperimentConfig
+from learning.config_file import to_dict
+from learning.experiment_config import ExperimentConfig, config_from_file
 from learning.strategies import parse_strategy
-from pipelines.config import add_dataclass_arguments, dataclass_from_args, from_dict, load_config, to_dict
+from pipelines.config import add_dataclass_arguments, dataclass_from_args
 from sim.errors import ConfigError
 
 
@@ -43,21 +44,21 @@ def test_options_override_only_what_is_given():
 def test_config_round_trips_through_json_and_toml(tmp_path):
     cfg = parse(["--agents", "3", "--no-train.tensorboard", "--shaping.K", "30"])
     (tmp_path / "c.json").write_text(json.dumps(to_dict(cfg)))
-    assert load_config(ExperimentConfig, tmp_path / "c.json") == cfg
+    assert config_from_file(tmp_path / "c.json") == cfg
     (tmp_path / "c.toml").write_text('agents = 5\nstrategies = ["fv"]\n[ddpg]\nepsilon = 0.8\n')
-    c = load_config(ExperimentConfig, tmp_path / "c.toml")
+    c = config_from_file(tmp_path / "c.toml")
     assert (c.agents, c.strategies, c.ddpg.epsilon) == (5, ("fv",), 0.8)
     (tmp_path / "c.yaml").write_text("eval:\n  episodes: 4\n")
-    assert load_config(ExperimentConfig, tmp_path / "c.yaml").eval.episodes == 4
+    assert config_from_file(tmp_path / "c.yaml").eval.episodes == 4
 
 
 def test_bad_fields_name_the_file_and_field(tmp_path):
     with pytest.raises(ConfigError, match="unknown field.*agnets"):
-        from_dict(ExperimentConfig, {"agnets": 3}, "x.toml")
+        ExperimentConfig.from_dict({"agnets": 3}, "x.toml")
     with pytest.raises(ConfigError, match="ddpg: epsilon.*expected a number"):
-        from_dict(ExperimentConfig, {"ddpg": {"epsilon": "lots"}}, "x.toml")
+        ExperimentConfig.from_dict({"ddpg": {"epsilon": "lots"}}, "x.toml")
     with pytest.raises(ConfigError, match="algo.*ddpg, ppo"):
-        from_dict(ExperimentConfig, {"algo": "sac"}, "x.toml")
+        ExperimentConfig.from_dict({"algo": "sac"}, "x.toml")
 
 
 def test_strategy_strings_parse_with_their_parameters():
