@@ -9,7 +9,7 @@ $(BIN)/fvrs: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	# torch 2.13.0 first, on its own: the CPU build; a bare `torch` would pull a multi-GB CUDA build.
 	$(BIN)/pip install --quiet "torch==2.13.0"
-	$(BIN)/pip install --quiet -e ".[test,ray]"
+	$(BIN)/pip install --quiet -e ".[test,ray,panda]"
 	touch $(BIN)/fvrs
 
 demo: $(BIN)/fvrs

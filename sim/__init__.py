@@ -1,7 +1,9 @@
 """fvrs.sim: the scene description and the noisy SAPIEN 3 push and pick-and-place Gymnasium environments.
 
 Importing this package registers ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``, and their
-goal-conditioned views ``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` (``sim.goal_env``).
+goal-conditioned views ``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` (``sim.goal_env``),
+and the Franka Panda versions ``fvrs/PandaPush-v0`` and ``fvrs/PandaPickPlace-v0``
+(``sim.panda_env``; making them needs the ``panda`` extra, example-robot-data).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import warnings
 import gymnasium as gym
 
 from sim.layout import COMPARED, LAYOUTS, PICK_PLACE_LAYOUT, PUSH_LAYOUT, compared_indices, layout
+from sim.panda_scene import PandaScene, make_panda_scene
 from sim.scene import EXAMPLES, Example, Scene, make_scene
 
 # SAPIEN warns at import when no system Vulkan loader exists; physics needs none.
@@ -18,6 +21,7 @@ warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 
 ENV_IDS = {"push": "fvrs/Push-v0", "pick-place": "fvrs/PickPlace-v0"}
 GOAL_ENV_IDS = {"push": "fvrs/PushGoal-v0", "pick-place": "fvrs/PickPlaceGoal-v0"}
+PANDA_ENV_IDS = {"panda-push": "fvrs/PandaPush-v0", "panda-pick-place": "fvrs/PandaPickPlace-v0"}
 MAX_EPISODE_STEPS = 300
 
 if "fvrs/Push-v0" not in gym.registry:
@@ -38,10 +42,19 @@ if "fvrs/PushGoal-v0" not in gym.registry:
         kwargs={"task": "pick-place"},
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+if "fvrs/PandaPush-v0" not in gym.registry:
+    gym.register(
+        "fvrs/PandaPush-v0", entry_point="sim.panda_push:PandaPushEnv", max_episode_steps=MAX_EPISODE_STEPS
+    )
+    gym.register(
+        "fvrs/PandaPickPlace-v0",
+        entry_point="sim.panda_pick_place:PandaPickPlaceEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
 
 
 def make_env(
-    scene: Scene,
+    scene: Scene | PandaScene,
     *,
     terminate_on_success: bool = False,
     max_episode_steps: int = MAX_EPISODE_STEPS,
@@ -50,9 +63,10 @@ def make_env(
 ):
     """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's).
 
-    ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``sim.goal_env``).
+    ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``sim.goal_env``;
+    sphere tasks only). A :class:`~sim.panda_scene.PandaScene` makes its Panda env (``PANDA_ENV_IDS``).
     """
-    ids = GOAL_ENV_IDS if goal_conditioned else ENV_IDS
+    ids = GOAL_ENV_IDS if goal_conditioned else {**ENV_IDS, **PANDA_ENV_IDS}
     return gym.make(
         ids[scene.task],
         scene=scene,
@@ -69,12 +83,15 @@ __all__ = [
     "EXAMPLES",
     "LAYOUTS",
     "MAX_EPISODE_STEPS",
+    "PANDA_ENV_IDS",
     "PICK_PLACE_LAYOUT",
     "PUSH_LAYOUT",
     "Example",
+    "PandaScene",
     "Scene",
     "compared_indices",
     "layout",
     "make_env",
+    "make_panda_scene",
     "make_scene",
 ]

@@ -17,6 +17,7 @@ import numpy as np
 import sapien
 
 import sim
+from pipelines.benchmarks.panda_env import run_panda
 from planning.handmade import straight_plan
 from shaping.rewards import Mode
 from shaping.wrapper import PlanShapingWrapper
@@ -149,9 +150,13 @@ def run(args: argparse.Namespace) -> dict:
         f"goal (wrapped >= {WRAPPED_GOAL_RATIO} x bare, both timed in turn in this process): "
         f"{'met' if wrapped_met else 'NOT met'}"
     )
+    # The Panda envs (``fvrs bench panda-env``) step about 10x slower: at most 1000 steps, 3 repeats.
+    panda = run_panda(min(args.steps, 1000), min(args.repeats, 3))
     return {
         "envs": results,
         "goal_ratio": GOAL_RATIO,
         "wrapped_goal_ratio": WRAPPED_GOAL_RATIO,
         "wrapped_goal_met": wrapped_met,
+        "panda_envs": panda,
+        "panda_goal_met": bool(panda) and all(r["ratio"] >= GOAL_RATIO for r in panda.values()),
     }

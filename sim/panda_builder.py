@@ -1,0 +1,145 @@
+"""Builds the physics-only SAPIEN 3 scene of a Panda task (``PhysxCpuSystem``) from a :class:`PandaScene`.
+
+The arm is the example-robot-data URDF loaded as a fixed-base articulation: its collision
+meshes (convex hulls of the STL files) and the fingers' boxes; the visual meshes are dropped
+without a renderer (SAPIEN's loader would otherwise build render components, which need a
+Vulkan device). The arm's links never collide with each other: SAPIEN's loader filters only the
+SRDF's "Default" pairs, and the hand's and link 7's convex hulls, "Adjacent" in the SRDF but with
+the massless link 8 between them in the URDF, overlap by 2.3 cm in every posture (a contact that
+made each physics step 6x slower and pushed the hand). The links collide with the table and the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+from sim.builder import make_render_system
+from sim.panda_robot import ARM_JOINTS, EE_FRAME, FINGER_JOINTS, package_dir, srdf_path, urdf_path
+from sim.panda_scene import PandaScene
+from sim.scene import BoxObject
+
+# SAPIEN's cylinder axis is x; this turns it upright (the disk's identity orientation is lying flat).
+_CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
+# A bit of collision group word 2 that only the arm's shapes carry: PhysX (SAPIEN's filter) skips pairs
+# whose word-2 bits overlap while their word 3 is equal, so the arm's links skip each other alone.
+_ARM_SELF_COLLISION_BIT = 1 << 30
+
+
+@dataclass
+class PandaPhysicsScene:
+    """The SAPIEN objects of one Panda task scene."""
+
+    scene: sapien.Scene
+    table: sapien.Entity
+    robot: sapien.physx.PhysxArticulation
+    arm_joints: list[sapien.physx.PhysxArticulationJoint]  # in ARM_JOINTS order
+    finger_joints: list[sapien.physx.PhysxArticulationJoint]
+    ee_link: sapien.physx.PhysxArticulationLinkComponent  # the EE_FRAME link
+    obj: sapien.Entity
+    obj_body: sapien.physx.PhysxRigidDynamicComponent
+
+
+def _material(friction: float) -> sapien.physx.PhysxMaterial:
+    return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
+
+
+def build_panda_physics_scene(desc: PandaScene, renderer: bool = False) -> PandaPhysicsScene:
+    """Create the table (static), the object (dynamic) and the arm (articulation with joint drives).
+
+    The object rests at the example's start; the arm's joints are left at zero with drives
+    set and gravity off for its links (the env puts it at its start). Nothing is stepped.
+    """
+    systems: list = [sapien.physx.PhysxCpuSystem()]
+    if renderer:
+        systems.append(make_render_system())
+    scene = sapien.Scene(systems)
+    scene.set_timestep(desc.control.dt_s)
+
+    t = desc.table
+    b = scene.create_actor_builder()
+    # The table is a box also under the disk: the disk here is carried kinematically, rarely pushed.
+    b.add_box_collision(half_size=list(t.half_size), material=_material(t.friction))
+    if renderer:
+        b.add_box_visual(half_size=list(t.half_size), material=[0.8, 0.8, 0.8, 1.0])
+    b.set_physx_body_type("static")
+    table = b.build(name="table")
+    table.set_pose(sapien.Pose([0.0, 0.0, -t.thickness / 2]))
+
+    o = desc.object
+    b = scene.create_actor_builder()
+    if isinstance(o, BoxObject):
+        half = list(o.half_size)
+        b.add_box_collision(
+            half_size=half,
+            material=_material(o.friction),
+            density=o.mass_kg / (o.size_x * o.size_y * o.size_z),
+        )
+        if renderer:
+            b.add_box_visual(half_size=half, material=[0.3, 0.3, 0.3, 1.0])
+    else:
+        b.add_cylinder_collision(
+            pose=_CYLINDER_UPRIGHT,
+            radius=o.radius,
+            half_length=o.height / 2,
+            material=_material(o.friction),
+            density=o.mass_kg / (np.pi * o.radius**2 * o.height),
+        )
+        if renderer:
+            b.add_cylinder_visual(
+                pose=_CYLINDER_UPRIGHT,
+                radius=o.radius,
+                half_length=o.height / 2,
+                material=[0.3, 0.3, 0.3, 1.0],
+            )
+    obj = b.build(name=o.kind)
+    obj.set_pose(sapien.Pose(list(desc.object_start_position)))
+
+    arm = desc.arm
+    loader = scene.create_urdf_loader()
+    loader.fix_root_link = True
+    loader.set_material(arm.friction, arm.friction, 0.0)
+    builders, _, _ = loader.parse(str(urdf_path()), str(srdf_path()), package_dir=str(package_dir()))
+    if not renderer:
+        for link_builder in builders[0].link_builders:
+            link_builder.visual_records = []
+    robot = builders[0].build()
+    robot.name = "panda"
+    robot.set_root_pose(sapien.Pose(list(arm.base_xyz)))
+    for link in robot.links:
+        link.disable_gravity = True
+        for shape in link.collision_shapes:
+            g = shape.get_collision_groups()
+            shape.set_collision_groups([g[0], g[1], g[2] | _ARM_SELF_COLLISION_BIT, g[3]])
+    by_name = {j.name: j for j in robot.active_joints}
+    arm_joints = [by_name[n] for n in ARM_JOINTS]
+    finger_joints = [by_name[n] for n in FINGER_JOINTS]
+    for j in arm_joints:
+        j.set_drive_property(arm.stiffness, arm.damping, arm.force_limit, "force")
+    for j in finger_joints:
+        j.set_drive_property(arm.finger_stiffness, arm.finger_damping, arm.finger_force_limit, "force")
+    ee_link = robot.find_link_by_name(EE_FRAME)
+
+    if renderer:
+        b = scene.create_actor_builder()
+        b.add_cylinder_visual(
+            pose=_CYLINDER_UPRIGHT,
+            radius=desc.goal_tolerance,
+            half_length=0.001,
+            material=[0.1, 0.8, 0.2, 1.0],
+        )
+        marker = b.build_kinematic(name="goal")
+        marker.set_pose(sapien.Pose([*desc.example.goal, 0.001]))
+
+    return PandaPhysicsScene(
+        scene=scene,
+        table=table,
+        robot=robot,
+        arm_joints=arm_joints,
+        finger_joints=finger_joints,
+        ee_link=ee_link,
+        obj=obj,
+        obj_body=obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent),
+    )

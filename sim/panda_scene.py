@@ -1,0 +1,405 @@
+"""The Panda tasks' scene description: the sphere tasks' scenes at the arm's scale, with the arm.
+
+World frame as for the sphere (``sim.scene``): the table top is the plane z = 0, the table
+centred on the origin. The Panda stands just off the table's -x edge, its base on the table
+top's plane (``PandaArm.base_xyz``), so the whole table top lies in front of it. Lengths are
+the sphere scene's at 1/4 scale: a 0.1 x 0.1 x 0.05 box (the sphere's 0.4 x 0.4 x 0.2), a
+0.025 goal tolerance (0.1), a 0.025 m bound on each axis of the step (0.1). The disk is the
+exception: the fingers open 8 cm, so it is 5 cm across, not 10 (see :class:`PandaGrasp`).
+
+The SAPIEN scene (``sim.panda_builder``), the env's IK (``sim.panda_robot``) and the planner's
+collision model (``planning.panda_model``) are all built from a :class:`PandaScene`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from sim.errors import ConfigError
+from sim.panda_layout import PANDA_TASKS, SPHERE_TASK, check_panda_task
+from sim.panda_robot import FINGER_OPEN, MOUNT_CLEARANCE, PAD_HALF_SIZE
+from sim.scene import BoxObject, Control, DiskObject, Example, Table, Workspace
+
+
+def _number(name: str, value: Any, ok, expected: str) -> None:
+    if not (
+        isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and ok(value)
+    ):
+        raise ConfigError(f"{name}: expected {expected}, got {value!r}")
+
+
+def _positive(name: str, value: Any) -> None:
+    _number(name, value, lambda v: v > 0, "a positive finite number")
+
+
+@dataclass(frozen=True)
+class PandaArm:
+    """The Franka Panda: where its base stands, its joint drives and its IK controller.
+
+    Drives: every joint is a PhysX PD drive (force mode) towards a target that the controller
+    moves each physics substep, with the target's velocity as feed-forward; gravity is off for
+    the arm's links (the drives would otherwise sag under it; a real Panda compensates gravity
+    too). ManiSkill3's Panda gains (1000 N m/rad, 100 N m s/rad) left the end effector a median
+    6 mm (at most 16 mm) behind its target under random steps; 10x the stiffness and 5x the
+    damping (time constant damping / stiffness = 0.05 s, half a control step) a median 0.9 mm
+    (at most 4 mm); the force limit is ManiSkill's. IK: ``ik_iterations`` damped least-squares
+    steps per control step (``sim.panda_robot.ArmKinematics``) with damping ``ik_damping``
+    (one step left a median 1.1 mm to the target, two 0.08 mm), joint targets kept
+    ``joint_margin`` inside the joint limits. The commanded end-effector target may lead the
+    measured end effector by at most ``max_lag`` (m) at the start of a step: an arm blocked by
+    an obstacle then presses with a bounded force instead of one that grows every step.
+    """
+
+    base_xyz: tuple[float, ...] = (-0.5, 0.0, 0.0)
+    stiffness: float = 10000.0  # N m / rad
+    damping: float = 500.0  # N m s / rad
+    force_limit: float = 100.0  # N m
+    finger_stiffness: float = 1000.0  # N / m
+    finger_damping: float = 100.0  # N s / m
+    finger_force_limit: float = 100.0  # N
+    friction: float = 0.1  # of every link, the fingertips' as the sphere end effector's
+    ik_damping: float = 0.05  # lambda of the damped least squares (m and rad weighted alike)
+    ik_iterations: int = 2  # damped least-squares steps per control step
+    joint_margin: float = 0.01  # rad
+    max_lag: float = 0.01  # m
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        b = self.base_xyz
+        if not (isinstance(b, tuple | list) and len(b) == 3 and all(isinstance(v, int | float) for v in b)):
+            raise ConfigError(f"arm.base_xyz: expected 3 numbers (m), got {b!r}")
+        for name in ("stiffness", "damping", "force_limit", "finger_stiffness", "finger_damping"):
+            _positive(f"arm.{name}", getattr(self, name))
+        _positive("arm.finger_force_limit", self.finger_force_limit)
+        _number("arm.friction", self.friction, lambda v: v >= 0, "a finite number >= 0")
+        _positive("arm.ik_damping", self.ik_damping)
+        n = self.ik_iterations
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"arm.ik_iterations: expected an integer >= 1, got {n!r}")
+        _number("arm.joint_margin", self.joint_margin, lambda v: 0 <= v < 0.1, "a margin in [0, 0.1) rad")
+        _positive("arm.max_lag", self.max_lag)
+
+
+@dataclass(frozen=True)
+class PandaGrasp:
+    """Where the open fingers surround the disk, so that closing them grasps it.
+
+    The disk's axis lies within ``radius_xy`` of the end effector (horizontally; the open
+    pads' inner faces stand 4 cm either side of it, so with a 2.5 cm radius up to 1.5 cm
+    off-axis the fingers come down beside the disk, not on it), and the end effector lies
+    between ``min_dz`` and ``max_dz`` above the disk's centre (the pads beside the disk's side).
+
+    The grasp is the paper's sticky one, made visible: inside the region the fingers close on
+    the disk (``squeeze`` m past its radius, so they press) and the disk attaches to the hand,
+    kinematically, at the offset it had. Not a friction grasp: under the 10 % random steps a
+    friction grasp slips or drops the disk depending on solver details, the action has no
+    gripper command (it stays the 3-D displacement of the sphere task), and the grasp flag
+    then means exactly what it means for the sphere (held from the grasp until reset), which
+    the plan and the shaping compare.
+    """
+
+    radius_xy: float = 0.015
+    min_dz: float = -0.02
+    max_dz: float = 0.02
+    squeeze: float = 0.002
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first field that is no usable value."""
+        _positive("grasp.radius_xy", self.radius_xy)
+        _number("grasp.min_dz", self.min_dz, lambda v: True, "a finite number of metres")
+        _number(
+            "grasp.max_dz", self.max_dz, lambda v: v > self.min_dz, f"a number above min_dz {self.min_dz}"
+        )
+        _number("grasp.squeeze", self.squeeze, lambda v: v >= 0, "a finite number >= 0")
+
+    def contains(self, dx: float, dy: float, dz: float) -> bool:
+        """Whether an end effector at (dx, dy, dz) from the disk's centre (world frame) is in the region."""
+        return bool(dx * dx + dy * dy < self.radius_xy**2 and self.min_dz < dz < self.max_dz)
+
+
+PANDA_PUSH_EXAMPLES: dict[str, Example] = {
+    "paper": Example(
+        "paper",
+        (-0.12, 0.1, 0.06),
+        (-0.12, -0.1),
+        (0.16, 0.12),
+        "paper Fig. 2 at the arm's scale (two pushes)",
+    ),
+    "easy": Example(
+        "easy", (-0.2, 0.0, 0.03), (-0.1, 0.0), (0.175, 0.0), "paper Fig. 5a-c: one straight push"
+    ),
+    "hard": Example(
+        "hard",
+        (0.22, 0.12, 0.06),
+        (0.12, -0.12),
+        (-0.18, 0.13),
+        "paper Fig. 5d-f: move around the box, then two pushes",
+    ),
+}
+PANDA_PICK_PLACE_EXAMPLES: dict[str, Example] = {
+    "paper": Example(
+        "paper", (-0.15, -0.05, 0.1), (0.05, -0.18), (0.1, 0.18), "paper Fig. 6e/f at the arm's scale"
+    ),
+    "second": Example(
+        "second", (0.15, 0.2, 0.1), (-0.1, 0.15), (0.12, -0.2), "paper Fig. 6a-c at the arm's scale"
+    ),
+}
+PANDA_EXAMPLES: dict[str, dict[str, Example]] = {
+    "panda-push": PANDA_PUSH_EXAMPLES,
+    "panda-pick-place": PANDA_PICK_PLACE_EXAMPLES,
+}
+
+# The defaults of the parts at the arm's scale (see the module docstring).
+PANDA_TABLE = Table(size_x=0.8, size_y=0.8, thickness=0.05, friction=1.0)
+PANDA_BOX = BoxObject(size_x=0.1, size_y=0.1, size_z=0.05)
+PANDA_DISK = DiskObject(radius=0.025, height=0.04)
+# 0.1 s control steps of 10 substeps (0.01 s, the step ManiSkill's Panda uses), at most 0.025 m an axis.
+PANDA_CONTROL = Control(step_s=0.1, substeps=10, max_step=0.025)
+# Where the end effector may go: the part of the table the arm reaches with its hand pointing down
+# (0.3 to 0.75 m in front of the base), from 15 mm (the pads 6 mm above the table) to 0.3 m high.
+PANDA_WORKSPACE = Workspace(x=(-0.2, 0.25), y=(-0.3, 0.3), z=(0.015, 0.3))
+
+
+@dataclass(frozen=True)
+class PandaScene:
+    """Everything that defines one Panda task instance: geometry, physics, the arm, limits, noise, start/goal."""
+
+    task: str
+    example: Example
+    table: Table = PANDA_TABLE
+    object: BoxObject | DiskObject = PANDA_BOX
+    arm: PandaArm = field(default_factory=PandaArm)
+    control: Control = PANDA_CONTROL
+    workspace: Workspace = PANDA_WORKSPACE
+    grasp: PandaGrasp | None = None
+    noise_p: float = 0.1  # probability that a step's displacement is replaced by a random one
+    goal_tolerance: float = 0.025  # success: 3-D object-goal distance below this
+
+    @property
+    def sphere_task(self) -> str:
+        """The sphere task this one mirrors (its object, success rule and leading state coordinates)."""
+        return SPHERE_TASK[self.task]
+
+    @property
+    def goal_position(self) -> tuple[float, float, float]:
+        """3-D goal of the object's centre: the goal xy, resting on the table."""
+        x, y = self.example.goal
+        return (x, y, self.object.rest_z)
+
+    @property
+    def object_start_position(self) -> tuple[float, float, float]:
+        """3-D start of the object's centre, resting on the table."""
+        x, y = self.example.object_start
+        return (x, y, self.object.rest_z)
+
+    @property
+    def fingers_open_at_start(self) -> bool:
+        """Pick-and-place starts with the fingers open; push keeps them closed (the pads push)."""
+        return self.task == "panda-pick-place"
+
+    @property
+    def start_finger_position(self) -> float:
+        """Finger joint position (m) at the start: open for pick-and-place, closed for push."""
+        return FINGER_OPEN if self.fingers_open_at_start else 0.0
+
+    @property
+    def push_height(self) -> float:
+        """End-effector height for pushing: the pads against the object's side, the fingers' mounts
+        (``MOUNT_CLEARANCE`` above the end effector) clear of its top by 5 mm, and the pads above the table."""
+        return max(self.object.top_z + self.object.rest_z - MOUNT_CLEARANCE + 0.005, self.workspace.z[0])
+
+    def push_reach_along(self, ux: float, uy: float) -> float:
+        """Horizontal distance from the object's centre to the end effector when the closed pads touch its
+        side along the unit direction (ux, uy) (object frame, the hand unrotated): the distance to the
+        footprint's edge plus the pad block's extent along the direction."""
+        hx, hy, _ = PAD_HALF_SIZE
+        return self.object.edge_distance(ux, uy) + abs(ux) * hx + abs(uy) * hy
+
+    @property
+    def push_reach(self) -> tuple[float, float]:
+        """The end effector's distance from the object's centre when the pads touch the middle of an x face
+        and of a y face (0.0588 and 0.0652 m for the default box)."""
+        return (self.push_reach_along(1.0, 0.0), self.push_reach_along(0.0, 1.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary; :meth:`from_dict` inverts it."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PandaScene:
+        """Rebuild a scene from :meth:`to_dict`'s output, validating it."""
+        try:
+            obj_d = dict(d["object"])
+            obj_cls = {"box": BoxObject, "disk": DiskObject}[obj_d.get("kind", "box")]
+            ex = dict(d["example"])
+            for k in ("ee_start", "object_start", "goal"):
+                ex[k] = tuple(ex[k])
+            arm = dict(d["arm"])
+            arm["base_xyz"] = tuple(arm["base_xyz"])
+            scene = cls(
+                task=d["task"],
+                example=Example(**ex),
+                table=Table(**d["table"]),
+                object=obj_cls(**obj_d),
+                arm=PandaArm(**arm),
+                control=Control(**d["control"]),
+                workspace=Workspace(**{k: tuple(v) for k, v in d["workspace"].items()}),
+                grasp=PandaGrasp(**d["grasp"]) if d.get("grasp") else None,
+                noise_p=float(d["noise_p"]),
+                goal_tolerance=float(d["goal_tolerance"]),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"malformed Panda scene description: {type(e).__name__}: {e}") from None
+        scene.validate()
+        return scene
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first unusable value: a field out of its range, or a start or goal
+        off the table, outside the workspace (the part of the table the arm reaches) or overlapping the object."""
+        check_panda_task(self.task)
+        parts: list[Any] = [self.example, self.table, self.object, self.arm, self.control, self.workspace]
+        for part in [*parts, self.grasp] if self.grasp is not None else parts:
+            part.validate()
+        expected = BoxObject if self.task == "panda-push" else DiskObject
+        if not isinstance(self.object, expected):
+            raise ConfigError(
+                f"object: the {self.task} task needs a {expected.__name__}, got {type(self.object).__name__}"
+            )
+        if self.task == "panda-pick-place":
+            if self.grasp is None:
+                raise ConfigError("grasp: the panda-pick-place task needs a grasp region, got none")
+            assert isinstance(self.object, DiskObject)
+            if self.object.radius + self.grasp.radius_xy > FINGER_OPEN:
+                raise ConfigError(
+                    f"object.radius {self.object.radius} + grasp.radius_xy {self.grasp.radius_xy}: the open "
+                    f"fingers stand {FINGER_OPEN} m either side of the hand's axis, so the disk would not fit between"
+                )
+        _number("noise_p", self.noise_p, lambda v: 0 <= v <= 1, "a probability in [0, 1]")
+        _positive("goal_tolerance", self.goal_tolerance)
+        ws, ex = self.workspace, self.example
+        widest_step = min(ws.x[1] - ws.x[0], ws.y[1] - ws.y[0], ws.z[1] - ws.z[0])
+        if self.control.max_step > widest_step:
+            raise ConfigError(
+                f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
+                f"control step, got {self.control.max_step!r}"
+            )
+        for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
+            if not lo <= v <= hi:
+                raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+        (tx, ty, _), r = self.table.half_size, self.object.footprint_radius
+        for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
+            if abs(x) + r > tx or abs(y) + r > ty:
+                raise ConfigError(
+                    f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
+                    f"{r:.3f} inside the {self.table.size_x} x {self.table.size_y} table"
+                )
+            if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]):
+                raise ConfigError(
+                    f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y}, the part of the table "
+                    "the arm reaches"
+                )
+        d = gripper_object_distance(self, ex.ee_start, ex.object_start)
+        if d <= 0.0:
+            raise ConfigError(
+                f"end-effector start {ex.ee_start} puts the fingertips into the object at {ex.object_start} "
+                f"(distance {d:.3f})"
+            )
+
+
+def gripper_object_distance(scene: PandaScene, ee: tuple[float, ...], obj_xy: tuple[float, ...]) -> float:
+    """Distance between the fingertip pads' bounding box around the end effector at ``ee`` (the pads open
+    or closed as at the start) and the bounding box of the upright object resting at ``obj_xy``; 0 or less
+    where they overlap. A conservative check for starts; the planner's model has the exact geometry."""
+    hx, hy, hz = PAD_HALF_SIZE
+    if scene.fingers_open_at_start:
+        hy += FINGER_OPEN
+    o = scene.object
+    ox, oy, oz = o.half_size if isinstance(o, BoxObject) else (o.radius, o.radius, o.height / 2)
+    gaps = (
+        abs(ee[0] - obj_xy[0]) - hx - ox,
+        abs(ee[1] - obj_xy[1]) - hy - oy,
+        abs(ee[2] - o.rest_z) - hz - oz,
+    )
+    return math.sqrt(sum(max(g, 0.0) ** 2 for g in gaps)) if max(gaps) > 0 else max(gaps)
+
+
+def make_panda_scene(
+    task: str,
+    example: str | None = "paper",
+    *,
+    ee_start: tuple[float, float, float] | None = None,
+    object_start: tuple[float, float] | None = None,
+    goal: tuple[float, float] | None = None,
+    noise_p: float | None = None,
+    substeps: int | None = None,
+    step_s: float | None = None,
+) -> PandaScene:
+    """Build and validate a Panda scene for ``task`` from a named example and/or explicit coordinates.
+
+    As ``sim.scene.make_scene``: explicit coordinates override the example's; with
+    ``example=None`` all three (``ee_start``, ``object_start``, ``goal``) must be given.
+    """
+    check_panda_task(task)
+    if example is not None:
+        if example not in PANDA_EXAMPLES[task]:
+            raise ConfigError(
+                f"unknown {task} example {example!r}: expected one of {', '.join(PANDA_EXAMPLES[task])}"
+            )
+        ex = PANDA_EXAMPLES[task][example]
+    else:
+        missing = [
+            n
+            for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal))
+            if v is None
+        ]
+        if missing:
+            raise ConfigError(f"without an example, give {', '.join(missing)}")
+        ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    if ee_start is not None or object_start is not None or goal is not None:
+        ex = Example(
+            "custom",
+            _vec(ee_start, 3, "ee_start") if ee_start is not None else ex.ee_start,
+            _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
+            _vec(goal, 2, "goal") if goal is not None else ex.goal,
+        )
+    control = PANDA_CONTROL
+    if substeps is not None or step_s is not None:
+        control = replace(
+            control,
+            substeps=int(substeps) if substeps is not None else control.substeps,
+            step_s=float(step_s) if step_s is not None else control.step_s,
+        )
+    pick = task == "panda-pick-place"
+    scene = PandaScene(
+        task=task,
+        example=ex,
+        object=PANDA_DISK if pick else PANDA_BOX,
+        control=control,
+        grasp=PandaGrasp() if pick else None,
+        noise_p=0.1 if noise_p is None else float(noise_p),
+    )
+    scene.validate()
+    return scene
+
+
+def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be {n} numbers, got {v!r}") from None
+    if len(out) != n or not all(math.isfinite(x) for x in out):
+        raise ConfigError(f"{name} must be {n} finite numbers, got {v!r}")
+    return out
+
+
+__all__ = [
+    "PANDA_EXAMPLES",
+    "PANDA_TASKS",
+    "PandaArm",
+    "PandaGrasp",
+    "PandaScene",
+    "gripper_object_distance",
+    "make_panda_scene",
+]
