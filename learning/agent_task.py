@@ -42,8 +42,8 @@ def train_one_agent(
     """Train (or continue) agent ``index`` of ``strategy`` in ``run_dir``; returns its ``done.json`` content.
 
     It rebuilds the env from the plan's scene (``plan.npz``), wraps it with the
-    strategy's shaped reward and runs :func:`learning.training.train_agent` with the
-    run's ``config.json``. An agent that finished at a smaller rollout budget than the
+    strategy's shaped reward (``her``: the goal-conditioned view, :mod:`learning.her`) and
+    runs :func:`learning.training.train_agent` with the run's ``config.json``. An agent that finished at a smaller rollout budget than the
     run's (extended on resume) continues from its last checkpoint.
     ``should_stop``: see :func:`learning.training.train_agent`.
     """
@@ -70,11 +70,19 @@ def train_one_agent(
     torch.manual_seed(int(torch_seed.generate_state(1)[0]))
 
     algo_gamma = cfg.ddpg.gamma if cfg.algo == "ddpg" else cfg.ppo.gamma
-    base = sim.make_env(plan.scene, terminate_on_success=False, max_episode_steps=cfg.train.max_rollout_steps)
-    train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
-    test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=cfg.eval.max_steps)
+    train_steps, test_steps = cfg.train.max_rollout_steps, cfg.eval.max_steps
+    train_env: Any
+    if strat.shaped:
+        base = sim.make_env(plan.scene, terminate_on_success=False, max_episode_steps=train_steps)
+        train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
+        test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=test_steps)
+    else:  # her: the sparse reward, the task's fixed goal appended to the observation
+        from learning.her import make_goal_env
+
+        train_env = make_goal_env(plan.scene, terminate_on_success=False, max_episode_steps=train_steps)
+        test_env = make_goal_env(plan.scene, terminate_on_success=True, max_episode_steps=test_steps)
     algo = build_algorithm(
-        cfg, train_env, rng=np.random.default_rng(algo_seed), buffer_path=adir / rundir.REPLAY
+        cfg, train_env, rng=np.random.default_rng(algo_seed), buffer_path=adir / rundir.REPLAY, strategy=strat
     )
     result = train_agent(
         algo,

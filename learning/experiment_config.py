@@ -46,8 +46,8 @@ class ExperimentConfig:
     strategies: tuple[str, ...] = field(
         default=("fv", "pb", "none"),
         metadata={
-            "help": "shaping strategies, each fv, pb or none, optionally with parameters, e.g. "
-            "'fv,pb[potential=dist;K=50],fv[sigma=0.4]'",
+            "help": "strategies, each fv, pb or none (shaping), or her (sparse reward with Hindsight Experience "
+            "Replay), optionally with parameters, e.g. 'fv,pb[potential=dist;K=50],fv[sigma=0.4],her[k=8]'",
             "flag": "--strategies",
         },
     )
@@ -153,7 +153,10 @@ class ExperimentConfig:
                 f"{label}: expected a list of strategies such as fv,pb,none, got {self.strategies!r}"
             )
         for s in self.strategies:
-            parse_strategy(s, self.shaping)
+            if parse_strategy(s, self.shaping).mode == "her" and self.algo != "ddpg":
+                raise ConfigError(
+                    f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
+                )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
 

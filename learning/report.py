@@ -332,8 +332,13 @@ def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
     ]
     for label in cfg["strategies"]:
         st = parse_strategy(label, shaping)
-        reward = {"fv": "FV-RS", "pb": "PB-RS", "none": "sparse (no shaping)"}[st.mode]
-        shaped = st.mode != "none"
+        reward = {
+            "fv": "FV-RS",
+            "pb": "PB-RS",
+            "none": "sparse (no shaping)",
+            "her": f"sparse, HER relabelling (future, k = {st.her_k}; goal appended to the input)",
+        }[st.mode]
+        shaped = st.mode in ("fv", "pb")
         K = st.K if st.K is not None else DEFAULT_K.get(str(task), float("nan"))
         gamma = st.gamma if st.gamma is not None else algo_gamma
         weight = "(k+1)/L" if st.index_convention == "paper" else "k/L"
@@ -342,6 +347,13 @@ def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
             f"{f'{K:g}' if st.mode == 'pb' else '-'} | {f'{gamma:g}' if st.mode == 'pb' else '-'} | "
             f"{weight if shaped else '-'} |"
         )
+    if any(parse_strategy(label, shaping).mode == "her" for label in cfg["strategies"]):
+        lines += [
+            "",
+            "her: the same DDPG on [state | goal] with the task's fixed goal; each transition is also stored "
+            "k times with a goal the object reached later in its rollout, its sparse reward recomputed. "
+            "buffer_size and learning_starts count real transitions (the buffer holds 1 + k rows per one).",
+        ]
     return [*lines, ""]
 
 

@@ -1,10 +1,12 @@
-"""Shaping strategies: the defaults every strategy shares and the ``fv``, ``pb[K=50]`` strings that pick one.
+"""Strategies: the shaping defaults and the ``fv``, ``pb[K=50]``, ``her`` strings that pick a strategy.
 
-A strategy string is a mode (``fv``, ``pb`` or ``none``, paper Sec. 4) optionally
-followed by ``[key=value;...]`` overriding :class:`ShapingConfig`'s parameters,
-e.g. ``pb[potential=dist;K=50]`` or ``fv[sigma=0.4]``; :func:`parse_strategy`
-turns one into a :class:`Strategy`, the keyword arguments of
-:class:`shaping.PlanShapingWrapper`.
+A strategy string is a mode (``fv``, ``pb`` or ``none``, paper Sec. 4, or ``her``)
+optionally followed by ``[key=value;...]`` overriding its parameters: for the three
+shaping modes :class:`ShapingConfig`'s, e.g. ``pb[potential=dist;K=50]`` or
+``fv[sigma=0.4]``; for ``her`` (the sparse reward with Hindsight Experience Replay,
+:mod:`learning.her`, not in the paper) the number of relabelled goals per transition,
+``her[k=8]``. :func:`parse_strategy` turns one into a :class:`Strategy`, for the
+shaping modes the keyword arguments of :class:`shaping.PlanShapingWrapper`.
 """
 
 from __future__ import annotations
@@ -17,8 +19,11 @@ from learning.validation import Rule, check_fields
 from shaping.rewards import SIGMA_MAX, SIGMA_MIN
 from sim.errors import ConfigError
 
-MODES = ("fv", "pb", "none")
+MODES = ("fv", "pb", "none", "her")
 _STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
+_HER_KEYS = ("k",)
+HER_K = 4  # HER's relabelled goals per transition (Andrychowicz et al. 2017: k = 4 worked best for "future")
+HER_K_MAX = 64  # the replay buffer holds (1 + k) rows per transition: bound its size
 
 
 @dataclass
@@ -59,7 +64,7 @@ SHAPING_RULES = {
 
 @dataclass(frozen=True)
 class Strategy:
-    """One shaping strategy: a label (as given), the mode and the wrapper's parameters."""
+    """One strategy: a label (as given), the mode, the wrapper's parameters and HER's k."""
 
     label: str
     mode: str
@@ -68,6 +73,12 @@ class Strategy:
     K: float | None
     gamma: float | None
     index_convention: str
+    her_k: int = 0  # mode her: goals achieved later in the rollout each transition is also stored with
+
+    @property
+    def shaped(self) -> bool:
+        """Whether the agent trains through the plan's shaping wrapper (fv, pb, none); her does not."""
+        return self.mode != "her"
 
     def wrapper_kwargs(self, default_gamma: float) -> dict[str, Any]:
         """Keyword arguments of :class:`shaping.PlanShapingWrapper`; ``default_gamma`` when gamma is unset."""
@@ -82,25 +93,33 @@ class Strategy:
 
 
 def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy:
-    """Parse ``fv``, ``pb[potential=dist;K=50]`` etc. into a :class:`Strategy`."""
+    """Parse ``fv``, ``pb[potential=dist;K=50]``, ``her[k=8]`` etc. into a :class:`Strategy`."""
     defaults = defaults or ShapingConfig()
     text = text.strip()
     name, _, rest = text.partition("[")
     name = name.strip()
     if name not in MODES:
-        raise ConfigError(f"strategy {text!r}: expected fv, pb or none, optionally with [key=value;...]")
+        raise ConfigError(
+            f"strategy {text!r}: expected fv, pb or none (shaping) or her (HER), optionally with "
+            "[key=value;...]"
+        )
     values: dict[str, Any] = dataclasses.asdict(defaults)
+    keys = _HER_KEYS if name == "her" else _STRATEGY_KEYS
+    if name == "her":
+        values["her_k"] = HER_K
     if rest:
         if not rest.endswith("]"):
             raise ConfigError(f"strategy {text!r}: parameters must end with ']'")
         for item in filter(None, (p.strip() for p in rest[:-1].split(";"))):
             key, eq, val = item.partition("=")
             key = key.strip()
-            if not eq or key not in _STRATEGY_KEYS:
+            if not eq or key not in keys:
                 raise ConfigError(
-                    f"strategy {text!r}: unknown parameter {item!r} (known: {', '.join(_STRATEGY_KEYS)})"
+                    f"strategy {text!r}: unknown parameter {item!r} (known for {name}: {', '.join(keys)})"
                 )
-            if key in ("potential", "index_convention"):
+            if key == "k":
+                values["her_k"] = _her_k(text, val.strip())
+            elif key in ("potential", "index_convention"):
                 values[key] = val.strip()
             else:
                 try:
@@ -118,3 +137,16 @@ def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy
                 f"strategy {text!r}: {key}: expected {rule.describe()}, got {getattr(strategy, key)!r}"
             )
     return strategy
+
+
+def _her_k(text: str, val: str) -> int:
+    try:
+        k = int(val)
+    except ValueError:
+        k = -1
+    if not 0 <= k <= HER_K_MAX:
+        raise ConfigError(
+            f"strategy {text!r}: k (relabelled goals per transition) must be a whole number from 0 to "
+            f"{HER_K_MAX}, got {val!r}"
+        )
+    return k

@@ -171,8 +171,10 @@ def train_agent(
         ckpt_path = adir / rundir.CHECKPOINT
         metrics_path = adir / rundir.METRICS
         if ckpt_path.exists():
-            # Rows the rollouts after the last checkpoint may have written before a kill.
-            slack = train.checkpoint_every * train.max_rollout_steps
+            # Rows the rollouts after the last checkpoint may have written before a kill (HER stores
+            # 1 + k rows per transition).
+            rows = getattr(algo, "rows_per_transition", 1)
+            slack = train.checkpoint_every * train.max_rollout_steps * rows
             ck = checkpoint_file.check_agent(adir, slack, map_location=getattr(algo, "device", "cpu"))
             assert ck is not None
             algo.load_state_dict(ck["algo"])

@@ -51,6 +51,8 @@ class GoalConditionedWrapper(gym.Wrapper):
     scene's goal.
     """
 
+    achieved_goal_columns = OBJ_POS  # where the achieved goal lies in ``"observation"``
+
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -62,7 +64,8 @@ class GoalConditionedWrapper(gym.Wrapper):
         self.goal_tolerance = float(scene.goal_tolerance)
         self._terminate_on_success = bool(getattr(base, "terminate_on_success", False))
         obs_space = env.observation_space
-        low, high = obs_space.low[OBJ_POS].astype(np.float64), obs_space.high[OBJ_POS].astype(np.float64)
+        cols = self.achieved_goal_columns
+        low, high = obs_space.low[cols].astype(np.float64), obs_space.high[cols].astype(np.float64)
         self._goal_space = gym.spaces.Box(low, high, dtype=np.float64)
         self.observation_space = gym.spaces.Dict(
             {
@@ -132,7 +135,7 @@ class GoalConditionedWrapper(gym.Wrapper):
     def _observation(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return {
             "observation": obs,
-            "achieved_goal": obs[OBJ_POS].astype(np.float64),
+            "achieved_goal": obs[self.achieved_goal_columns].astype(np.float64),
             "desired_goal": self._desired.copy(),
         }
 

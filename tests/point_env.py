@@ -50,3 +50,33 @@ class PointReachEnv(gym.Env):
         reward = 1.0 if info["is_success"] else 0.5 * np.exp(-(info["distance"] ** 2) / (2 * self.sigma**2))
         terminated = self.terminate_on_success and info["is_success"]
         return self.p.astype(np.float32), float(reward), terminated, self.t >= self.max_steps, info
+
+
+class PointReachGoalEnv(PointReachEnv):
+    """The goal-conditioned view of point reaching (the Gymnasium-Robotics convention, as
+    ``sim.goal_env``): Dict observation, the sparse reward (1 within 0.1 of the goal, else 0) and
+    its batched ``compute_reward``; the achieved goal is the point, ``observation[0:3]``."""
+
+    achieved_goal_columns = slice(0, 3)
+
+    def __init__(self, **kw) -> None:
+        super().__init__(**kw)
+        box = self.observation_space
+        self.observation_space = gym.spaces.Dict(
+            {"observation": box, "achieved_goal": box, "desired_goal": box}
+        )
+
+    def _dict(self, p):
+        return {"observation": p, "achieved_goal": p.copy(), "desired_goal": self.goal.astype(np.float32)}
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None):
+        d = np.linalg.norm(np.asarray(achieved_goal, float) - np.asarray(desired_goal, float), axis=-1)
+        return (d < 0.1).astype(np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        p, info = super().reset(seed=seed, options=options)
+        return self._dict(p), info
+
+    def step(self, action):
+        p, _, terminated, truncated, info = super().step(action)
+        return self._dict(p), float(info["sparse_reward"]), terminated, truncated, info

@@ -14,9 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
         help="train agents per shaping strategy on a saved plan (learn-from-saved-plans job)",
-        description="Train A agents per shaping strategy (fv, pb, none) on the env rebuilt from a plan's scene, "
-        "testing each every E rollouts with the paper's protocol; writes config, metrics, checkpoints and "
-        "TensorBoard logs to a run directory that --resume continues after any kill or Ctrl-C. "
+        description="Train A agents per strategy (shaping: fv, pb, none; or her: HER on the sparse reward) on "
+        "the env rebuilt from a plan's scene, testing each every E rollouts with the paper's protocol; writes "
+        "config, metrics, checkpoints and TensorBoard logs to a run directory that --resume continues after "
+        "any kill or Ctrl-C. "
         "Defaults are the paper's values (40 agents x 1500 rollouts per strategy: hours on a workstation; "
         "--agents 2 --rollouts 30 finishes in a few minutes). Every option is also a field of a --config file "
         "(TOML/YAML/JSON); precedence: defaults < --preset < --config file < options.",
