@@ -23,9 +23,10 @@ from sim.scene import BoxObject
 
 # SAPIEN's cylinder axis is x; this turns it upright (the disk's identity orientation is lying flat).
 _CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
-# A bit of collision group word 2 that only the arm's shapes carry: PhysX (SAPIEN's filter) skips pairs
-# whose word-2 bits overlap while their word 3 is equal, so the arm's links skip each other alone.
-_ARM_SELF_COLLISION_BIT = 1 << 30
+# A bit of collision group word 2 that the arm's shapes carry: PhysX (SAPIEN's filter) skips pairs
+# whose word-2 bits overlap while their word 3 is equal, so the arm's links skip each other, and an
+# object given the bit too (a held disk, set_arm_collisions) skips the arm.
+ARM_COLLISION_BIT = 1 << 30
 
 
 @dataclass
@@ -44,6 +45,14 @@ class PandaPhysicsScene:
 
 def _material(friction: float) -> sapien.physx.PhysxMaterial:
     return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
+
+
+def set_arm_collisions(body: sapien.physx.PhysxRigidDynamicComponent, enabled: bool) -> None:
+    """Let ``body`` collide with the arm's links (``enabled``) or pass through them (a held object)."""
+    for shape in body.collision_shapes:
+        g = shape.get_collision_groups()
+        bit = 0 if enabled else ARM_COLLISION_BIT
+        shape.set_collision_groups([g[0], g[1], (g[2] & ~ARM_COLLISION_BIT) | bit, g[3]])
 
 
 def build_panda_physics_scene(desc: PandaScene, renderer: bool = False) -> PandaPhysicsScene:
@@ -112,7 +121,7 @@ def build_panda_physics_scene(desc: PandaScene, renderer: bool = False) -> Panda
         link.disable_gravity = True
         for shape in link.collision_shapes:
             g = shape.get_collision_groups()
-            shape.set_collision_groups([g[0], g[1], g[2] | _ARM_SELF_COLLISION_BIT, g[3]])
+            shape.set_collision_groups([g[0], g[1], g[2] | ARM_COLLISION_BIT, g[3]])
     by_name = {j.name: j for j in robot.active_joints}
     arm_joints = [by_name[n] for n in ARM_JOINTS]
     finger_joints = [by_name[n] for n in FINGER_JOINTS]

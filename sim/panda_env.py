@@ -55,8 +55,8 @@ class PandaTabletopEnv(gym.Env):
     [-max_step, max_step]^3 (clipped), exactly as for the sphere; with probability
     ``noise_p`` it is replaced by a uniformly random one drawn from ``self.np_random``.
     The displacement moves a commanded end-effector target (stopping at the workspace's
-    bounds, and leading the measured end effector by at most ``arm.max_lag`` at the start
-    of the step); one damped least-squares IK step (pinocchio) turns the target, with the
+    bounds and at ``arm.max_reach`` from the base's axis, and leading the measured end
+    effector by at most ``arm.max_lag`` at the start of the step); one damped least-squares IK step (pinocchio) turns the target, with the
     hand held pointing down, into joint targets within the joint limits; the joints' PD
     drives follow the targets, moved linearly over the physics substeps, with the matching
     velocity as feed-forward. The end effector is the point between the fingertip pads.
@@ -115,6 +115,8 @@ class PandaTabletopEnv(gym.Env):
         self._fractions = [(k + 1) / c.substeps for k in range(c.substeps)]
         self._ws_low, self._ws_high = scene.workspace.low, scene.workspace.high
         self._max_lag = float(arm.max_lag)
+        self._base_xy = (float(arm.base_xyz[0]), float(arm.base_xyz[1]))
+        self._max_reach = float(arm.max_reach)
         self._goal = scene.goal_position
         self._half_table = scene.table.half_size[:2]
         self._joints = joints_slice(self.task)
@@ -209,7 +211,13 @@ class PandaTabletopEnv(gym.Env):
             tx, ty, tz = mx + k * (tx - mx), my + k * (ty - my), mz + k * (tz - mz)
         (lx, ly, lz), (hx, hy, hz) = self._ws_low, self._ws_high
         lz = max(lz, self._ee_low_z())
-        self._target = (min(max(tx + ax, lx), hx), min(max(ty + ay, ly), hy), min(max(tz + az, lz), hz))
+        tx, ty, tz = min(max(tx + ax, lx), hx), min(max(ty + ay, ly), hy), min(max(tz + az, lz), hz)
+        # ... and within the arm's reach of its base's axis (the workspace's far corners are beyond it).
+        (bx, by), reach = self._base_xy, self._max_reach
+        r = math.hypot(tx - bx, ty - by)
+        if r > reach:
+            tx, ty = bx + (tx - bx) * reach / r, by + (ty - by) * reach / r
+        self._target = (tx, ty, tz)
 
         q0 = self._q_cmd
         q1 = self.kinematics.ik_step(q0, np.array(self._target), self._step_s)

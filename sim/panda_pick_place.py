@@ -6,6 +6,7 @@ import math
 
 import sapien
 
+from sim.panda_builder import set_arm_collisions
 from sim.panda_env import PandaTabletopEnv
 from sim.panda_robot import FINGER_OPEN
 from sim.scene import DiskObject
@@ -22,8 +23,9 @@ class PandaPickPlaceEnv(PandaTabletopEnv):
     Grasp (the paper's sticky grasp, made visible; ``sim.panda_scene.PandaGrasp`` says why not
     a friction grasp): before every physics substep, if the end effector is within
     ``grasp.radius_xy`` of the disk's axis and ``grasp.min_dz < ee_z - disk_z < grasp.max_dz``
-    (the open fingers beside the disk), the fingers close on the disk and it attaches: it
-    becomes kinematic and follows the end effector at the offset it had at the grasp, upright.
+    (the open fingers beside the disk), the fingers close to the disk's surface and it attaches:
+    it becomes kinematic, follows the end effector at the offset it had at the grasp, upright,
+    and no longer collides with the arm (it is part of the hand).
     There is no release; the flag stays 1 until reset. While the disk is held, the end
     effector's target cannot go lower than the height that puts the disk on the table.
 
@@ -34,6 +36,7 @@ class PandaPickPlaceEnv(PandaTabletopEnv):
     task = "panda-pick-place"
 
     def _reset_task_state(self) -> None:
+        set_arm_collisions(self.physics.obj_body, True)
         self._grasped = False
         self._offset = (0.0, 0.0, 0.0)
         self._held_pose = sapien.Pose()
@@ -67,18 +70,21 @@ class PandaPickPlaceEnv(PandaTabletopEnv):
         body.set_linear_velocity([0.0, 0.0, 0.0])
         body.set_angular_velocity([0.0, 0.0, 0.0])
         body.set_kinematic(True)
+        # Held, the disk is part of the hand: it no longer collides with the fingers, which would
+        # otherwise push the hand that the kinematic disk follows (and fling the arm).
+        set_arm_collisions(body, False)
         # Upright from now on, as the sphere task's disk.
         self.physics.obj.set_pose(sapien.Pose(disk))
         body.set_kinematic_target(sapien.Pose(disk))
         # Each finger closes to the disk's surface on its side (the left finger moves along world -y,
-        # the right along +y, with the hand held as sim.panda_robot.EE_ROTATION), less the squeeze.
-        g, disk_shape = self.desc.grasp, self.desc.object
-        assert g is not None and isinstance(disk_shape, DiskObject)
+        # the right along +y, with the hand held as sim.panda_robot.EE_ROTATION).
+        disk_shape = self.desc.object
+        assert isinstance(disk_shape, DiskObject)
         r = disk_shape.radius
         half_chord = math.sqrt(max(r * r - dx * dx, 0.0))
         left, right = self.physics.finger_joints
-        left.set_drive_target(min(max(half_chord + dy - g.squeeze, 0.0), FINGER_OPEN))
-        right.set_drive_target(min(max(half_chord - dy - g.squeeze, 0.0), FINGER_OPEN))
+        left.set_drive_target(min(max(half_chord + dy, 0.0), FINGER_OPEN))
+        right.set_drive_target(min(max(half_chord - dy, 0.0), FINGER_OPEN))
 
     def _extra_obs(self) -> list[float]:
         return [1.0 if self._grasped else 0.0]

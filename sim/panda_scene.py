@@ -64,6 +64,10 @@ class PandaArm:
     ik_iterations: int = 2  # damped least-squares steps per control step
     joint_margin: float = 0.01  # rad
     max_lag: float = 0.01  # m
+    # How far from the base's vertical axis (m, horizontally) the end-effector target may go. With the
+    # hand pointing down the arm stretches out straight (a singular posture) at 0.78-0.80 m; there the
+    # IK's steps and the drives' tracking degrade, the arm swings and flings a held disk at 1.5 m/s.
+    max_reach: float = 0.74
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
@@ -80,6 +84,7 @@ class PandaArm:
             raise ConfigError(f"arm.ik_iterations: expected an integer >= 1, got {n!r}")
         _number("arm.joint_margin", self.joint_margin, lambda v: 0 <= v < 0.1, "a margin in [0, 0.1) rad")
         _positive("arm.max_lag", self.max_lag)
+        _number("arm.max_reach", self.max_reach, lambda v: 0.3 <= v <= 0.8, "a distance in [0.3, 0.8] m")
 
 
 @dataclass(frozen=True)
@@ -91,9 +96,8 @@ class PandaGrasp:
     off-axis the fingers come down beside the disk, not on it), and the end effector lies
     between ``min_dz`` and ``max_dz`` above the disk's centre (the pads beside the disk's side).
 
-    The grasp is the paper's sticky one, made visible: inside the region the fingers close on
-    the disk (``squeeze`` m past its radius, so they press) and the disk attaches to the hand,
-    kinematically, at the offset it had. Not a friction grasp: under the 10 % random steps a
+    The grasp is the paper's sticky one, made visible: inside the region the fingers close to
+    the disk's surface and the disk attaches to the hand, kinematically, at the offset it had. Not a friction grasp: under the 10 % random steps a
     friction grasp slips or drops the disk depending on solver details, the action has no
     gripper command (it stays the 3-D displacement of the sphere task), and the grasp flag
     then means exactly what it means for the sphere (held from the grasp until reset), which
@@ -103,7 +107,6 @@ class PandaGrasp:
     radius_xy: float = 0.015
     min_dz: float = -0.02
     max_dz: float = 0.02
-    squeeze: float = 0.002
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
@@ -112,7 +115,6 @@ class PandaGrasp:
         _number(
             "grasp.max_dz", self.max_dz, lambda v: v > self.min_dz, f"a number above min_dz {self.min_dz}"
         )
-        _number("grasp.squeeze", self.squeeze, lambda v: v >= 0, "a finite number >= 0")
 
     def contains(self, dx: float, dy: float, dz: float) -> bool:
         """Whether an end effector at (dx, dy, dz) from the disk's centre (world frame) is in the region."""
@@ -132,7 +134,7 @@ PANDA_PUSH_EXAMPLES: dict[str, Example] = {
     ),
     "hard": Example(
         "hard",
-        (0.22, 0.12, 0.06),
+        (0.2, 0.12, 0.06),
         (0.12, -0.12),
         (-0.18, 0.13),
         "paper Fig. 5d-f: move around the box, then two pushes",
@@ -157,8 +159,8 @@ PANDA_BOX = BoxObject(size_x=0.1, size_y=0.1, size_z=0.05)
 PANDA_DISK = DiskObject(radius=0.025, height=0.04)
 # 0.1 s control steps of 10 substeps (0.01 s, the step ManiSkill's Panda uses), at most 0.025 m an axis.
 PANDA_CONTROL = Control(step_s=0.1, substeps=10, max_step=0.025)
-# Where the end effector may go: the part of the table the arm reaches with its hand pointing down
-# (0.3 to 0.75 m in front of the base), from 15 mm (the pads 6 mm above the table) to 0.3 m high.
+# Where the end effector may go: the part of the table in front of the arm (0.3 to 0.75 m ahead of the
+# base; PandaArm.max_reach cuts the far corners), from 15 mm (the pads 6 mm above the table) to 0.3 m high.
 PANDA_WORKSPACE = Workspace(x=(-0.2, 0.25), y=(-0.3, 0.3), z=(0.015, 0.3))
 
 
@@ -222,6 +224,11 @@ class PandaScene:
         """The end effector's distance from the object's centre when the pads touch the middle of an x face
         and of a y face (0.0588 and 0.0652 m for the default box)."""
         return (self.push_reach_along(1.0, 0.0), self.push_reach_along(0.0, 1.0))
+
+    def reach_of(self, x: float, y: float) -> float:
+        """Horizontal distance (m) of the world point (x, y) from the arm base's vertical axis."""
+        bx, by, _ = self.arm.base_xyz
+        return math.hypot(x - bx, y - by)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary; :meth:`from_dict` inverts it."""
@@ -288,6 +295,12 @@ class PandaScene:
         for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
             if not lo <= v <= hi:
                 raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+        reach = self.arm.max_reach
+        if self.reach_of(ex.ee_start[0], ex.ee_start[1]) > reach:
+            raise ConfigError(
+                f"end-effector start {ex.ee_start} lies {self.reach_of(ex.ee_start[0], ex.ee_start[1]):.3f} m from "
+                f"the arm's base axis, beyond its reach arm.max_reach = {reach}"
+            )
         (tx, ty, _), r = self.table.half_size, self.object.footprint_radius
         for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
             if abs(x) + r > tx or abs(y) + r > ty:
@@ -295,10 +308,10 @@ class PandaScene:
                     f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
                     f"{r:.3f} inside the {self.table.size_x} x {self.table.size_y} table"
                 )
-            if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]):
+            if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]) or self.reach_of(x, y) > reach:
                 raise ConfigError(
-                    f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y}, the part of the table "
-                    "the arm reaches"
+                    f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y} within arm.max_reach = "
+                    f"{reach} m of the arm's base, the part of the table the arm reaches"
                 )
         d = gripper_object_distance(self, ex.ee_start, ex.object_start)
         if d <= 0.0:

@@ -223,6 +223,26 @@ def test_grasp_flag_rises_when_the_fingers_close_on_the_disk_and_the_disk_is_car
     assert obs[OBJ_POS][2] == pytest.approx(u.desc.object.rest_z, abs=1e-3)
 
 
+def test_the_arm_tracks_its_target_and_flings_no_disk_in_a_noisy_random_walk_to_the_disk():
+    # Within arm.max_reach (0.74 m); at 0.8 m the stretched-out arm fell 7.4 cm behind its target
+    # with nothing in its way and flung the held disk at 0.79 m/s.
+    env = gym.make("fvrs/PandaPickPlace-v0", noise_p=0.1)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    hand_speed = np.sqrt(3) * MAX_STEP / u.desc.control.step_s  # 0.43 m/s
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        d = obs[OBJ_POS] - obs[EE] + rng.normal(0, 0.05, 3)
+        obs, *_ = env.step(
+            np.clip(0.5 * d + rng.uniform(-0.01, 0.01, 3), -MAX_STEP, MAX_STEP).astype(np.float32)
+        )
+        assert u.desc.reach_of(*u._target[:2]) <= u.desc.arm.max_reach + 1e-9
+        # (3.3 cm at most: where the open fingers come down on the disk's rim and stop)
+        assert np.linalg.norm(u.ee_position - np.asarray(u._target)) < 0.05
+        assert np.linalg.norm(u.physics.obj_body.linear_velocity) < 1.5 * hand_speed
+    assert u.grasped
+
+
 def test_no_grasp_when_the_fingers_come_down_beside_the_grasp_region():
     env = gym.make("fvrs/PandaPickPlace-v0", noise_p=0.0)
     obs, _ = env.reset(seed=0)
@@ -272,7 +292,8 @@ def test_bad_actions_raise_without_stepping(env_id, bad):
         ({"goal": (0.3, 0.0)}, "outside the workspace"),
         ({"ee_start": (-0.12, -0.1, 0.03)}, "into the object"),
         ({"ee_start": (0.0, 0.0, 0.5)}, "outside the workspace"),
-        ({"ee_start": (0.25, 0.3, 0.015)}, "out of the arm's reach"),
+        ({"ee_start": (0.25, 0.3, 0.015)}, "beyond its reach arm.max_reach"),
+        ({"goal": (0.24, 0.29)}, "within arm.max_reach"),
         ({"noise_p": 1.5}, "noise"),
         ({"example": "nope"}, "expected one of paper, easy, hard"),
     ],
