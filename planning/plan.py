@@ -199,6 +199,14 @@ class Plan:
         if path.suffix.lower() in _STATE_ARRAY_SUFFIXES:
             raise PlanError(_bare_states_message(path))
         try:
+            with open(path, "rb") as f:
+                magic = f.read(6)
+            # np.load takes anything that is neither .npz (a zip) nor .npy for a pickle, and says so.
+            if magic[:4] != b"PK\x03\x04" and magic != b"\x93NUMPY":
+                raise PlanError(
+                    f"{path}: not a plan file (expected an .npz archive as `fvrs plan` writes; "
+                    f"it starts with {magic!r})"
+                )
             loaded = np.load(path, allow_pickle=False)
             if isinstance(loaded, np.ndarray):  # a .npy file under another name
                 raise PlanError(_bare_states_message(path))

@@ -65,6 +65,15 @@ def test_archive_without_plan_arrays_is_reported(tmp_path):
         Plan.load(p)
 
 
+@pytest.mark.parametrize("content", [b'{"states": [1, 2]}', b"", b"\x80\x04pickle"])
+def test_a_file_that_is_no_npz_archive_is_named_as_such(tmp_path, content):
+    p = tmp_path / "plan.json"
+    p.write_bytes(content)
+    with pytest.raises(PlanError, match="not a plan file.*npz archive") as e:
+        Plan.load(p)
+    assert "pickle" not in str(e.value)  # not numpy's advice to load it unsafely
+
+
 def test_pickled_states_are_refused(tmp_path, plans):
     p = tmp_path / "pickle.npz"
     np.savez(
