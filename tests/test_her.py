@@ -243,6 +243,14 @@ def test_fvrs_train_her_writes_results_report_summary_and_a_loadable_policy(tmp_
     policy = load_policy(run, "her", 0)  # as fvrs video loads it: the task's 10-D state in, an action out
     assert policy(np.zeros(10, np.float32)).shape == (3,)
 
+    # A larger budget continues from the checkpoint: its (1 + k)-row replay buffer is accepted.
+    r = _fvrs("train", "--resume", "--out", str(run), "--rollouts", "6", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    done = rundir.read_json(rundir.agent_dir(run, "her", 0) / rundir.DONE)
+    ck = torch.load(rundir.agent_dir(run, "her", 0) / rundir.CHECKPOINT, weights_only=False)
+    assert done["rollouts"] == 6 or done["rollouts_to_success"] is not None  # (halted at success)
+    assert ck["replay"]["size"] == (1 + K) * done["transitions"]
+
 
 @pytest.mark.parametrize(
     "strategy,text",
