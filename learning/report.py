@@ -19,6 +19,7 @@ line styles and a small vertical offset, so that none hides another.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import logging
 from pathlib import Path
@@ -28,6 +29,7 @@ import numpy as np
 
 from learning import rundir
 from learning.config_file import read_config_file
+from learning.experiment_config import ExperimentConfig
 from learning.provenance import read_sessions, wall_time_s
 from learning.results import (
     AgentResult,
@@ -71,12 +73,13 @@ def write_report(
     """
     run = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run
-    cfg = read_config_file(run / rundir.CONFIG)  # a ConfigError names a missing or malformed file
+    # As written by the run (paths as stored); a ConfigError names a missing, malformed or unknown field.
+    cfg = ExperimentConfig.from_dict(read_config_file(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
     results = load_results(run, include_running=include_running)
     everyone = [r for lst in results.values() for r in lst]
     grid = rollout_grid(everyone)
     paths: dict[str, Path] = {}
-    threshold = cfg["eval"]["success_distance"]
+    threshold = cfg.eval.success_distance
     _save(success_figure(results, grid, threshold), out / SUCCESS_PNG)
     paths["success_fraction"] = out / SUCCESS_PNG
     _save(top_quartile_figure(results, grid, threshold), out / TOP_QUARTILE_PNG)
@@ -93,10 +96,10 @@ def write_report(
     strategies = {s: {**tables[s], **strategy_curves(lst, grid)} for s, lst in results.items()}
     summary = {
         "run_dir": str(run),
-        "task": cfg.get("task"),
-        "example": cfg.get("example"),
-        "algo": cfg.get("algo"),
-        "rollout_budget": cfg["train"]["rollouts"],
+        "task": cfg.task,
+        "example": cfg.example,
+        "algo": cfg.algo,
+        "rollout_budget": cfg.train.rollouts,
         "strategies": strategies,
     }
     sessions = read_sessions(run)
@@ -228,7 +231,7 @@ def _fmt(v: float | None) -> str:
 
 
 def _markdown(
-    cfg: dict[str, Any],
+    cfg: ExperimentConfig,
     plan: Any,
     results: dict[str, list[AgentResult]],
     tables: dict[str, dict],
@@ -236,19 +239,18 @@ def _markdown(
     sessions: list[dict[str, Any]],
     has_plan_png: bool,
 ) -> str:
-    ev, tr = cfg["eval"], cfg["train"]
-    algo = cfg.get("algo", "ddpg")
-    lines = [f"# fvrs report: {cfg.get('task')} with {algo.upper()}", ""]
+    ev, tr = cfg.eval, cfg.train
+    algo = cfg.algo
+    lines = [f"# fvrs report: {cfg.task} with {algo.upper()}", ""]
     lines += _scene_lines(cfg, plan, has_plan_png)
     lines += [
         "## Protocol",
         "",
-        f"{cfg['agents']} agents per strategy, at most {tr['rollouts']} training rollouts each (lengths uniform "
-        f"on {tr['min_rollout_steps']}..{tr['max_rollout_steps']} steps), experiment seed {cfg['seed']}. Every "
-        f"{ev['every']} rollouts each agent is tested on {ev['episodes']} episodes of up to {ev['max_steps']} "
+        f"{cfg.agents} agents per strategy, at most {tr.rollouts} training rollouts each (lengths uniform "
+        f"on {tr.min_rollout_steps}..{tr.max_rollout_steps} steps), experiment seed {cfg.seed}. Every "
+        f"{ev.every} rollouts each agent is tested on {ev.episodes} episodes of up to {ev.max_steps} "
         f"steps; it is consistently successful once the mean final object-goal distance "
-        f"d_a < {ev['success_distance']}"
-        + (" (its training halts then)." if ev.get("halt_on_success", True) else "."),
+        f"d_a < {ev.success_distance}" + (" (its training halts then)." if ev.halt_on_success else "."),
         "",
     ]
     lines += _shaping_lines(cfg, plan)
@@ -285,12 +287,12 @@ def _markdown(
     return "\n".join(lines)
 
 
-def _scene_lines(cfg: dict[str, Any], plan: Any, has_plan_png: bool) -> list[str]:
+def _scene_lines(cfg: ExperimentConfig, plan: Any, has_plan_png: bool) -> list[str]:
     lines = ["## Task and plan", ""]
     if plan is None:
         return [
             *lines,
-            f"Task {cfg.get('task')}, example {cfg.get('example')}; plan `{cfg.get('plan')}`.",
+            f"Task {cfg.task}, example {cfg.example}; plan `{cfg.plan}`.",
             "",
         ]
     sc, ex = plan.scene, plan.scene.example
@@ -302,7 +304,7 @@ def _scene_lines(cfg: dict[str, Any], plan: Any, has_plan_png: bool) -> list[str
         f"{sc.noise_p:g} of the steps random; {sc.control.substeps} physics substeps per "
         f"{sc.control.step_s:g} s control step.",
         "",
-        f"Plan `{cfg.get('plan')}`: L = {len(plan)} states, final object distance to the goal "
+        f"Plan `{cfg.plan}`: L = {len(plan)} states, final object distance to the goal "
         f"{plan.final_distance:.4f}, source {plan.source or '-'}"
         + (f", seed {plan.seed}" if plan.seed is not None else "")
         + ".",
@@ -317,20 +319,20 @@ def _xyz(v: Any) -> str:
     return ", ".join(f"{x:g}" for x in v)
 
 
-def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
-    from learning.strategies import ShapingConfig, parse_strategy
+def _shaping_lines(cfg: ExperimentConfig, plan: Any) -> list[str]:
+    from learning.strategies import parse_strategy
     from shaping.rewards import DEFAULT_K
 
-    shaping = ShapingConfig(**cfg.get("shaping", {}))
-    algo_gamma = cfg.get(cfg.get("algo", "ddpg"), {}).get("gamma", 0.9)
-    task = plan.task if plan is not None else cfg.get("task")
+    shaping = cfg.shaping
+    algo_gamma = getattr(cfg, cfg.algo).gamma
+    task = plan.task if plan is not None else cfg.task
     lines = [
         "## Shaping",
         "",
         "| strategy | reward | potential | sigma | K (PB-RS) | gamma~ (PB-RS) | plan index weight |",
         "|---|---|---|---:|---:|---:|---|",
     ]
-    for label in cfg["strategies"]:
+    for label in cfg.strategies:
         st = parse_strategy(label, shaping)
         reward = {
             "fv": "FV-RS",
@@ -347,7 +349,7 @@ def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
             f"{f'{K:g}' if st.mode == 'pb' else '-'} | {f'{gamma:g}' if st.mode == 'pb' else '-'} | "
             f"{weight if shaped else '-'} |"
         )
-    if any(parse_strategy(label, shaping).mode == "her" for label in cfg["strategies"]):
+    if any(parse_strategy(label, shaping).mode == "her" for label in cfg.strategies):
         lines += [
             "",
             "her: the same DDPG on [state | goal] with the task's fixed goal; each transition is also stored "
@@ -357,13 +359,13 @@ def _shaping_lines(cfg: dict[str, Any], plan: Any) -> list[str]:
     return [*lines, ""]
 
 
-def _learner_lines(cfg: dict[str, Any], algo: str) -> list[str]:
-    settings = {k: v for k, v in cfg.get(algo, {}).items() if k != "device"}
+def _learner_lines(cfg: ExperimentConfig, algo: str) -> list[str]:
+    settings = {k: v for k, v in dataclasses.asdict(getattr(cfg, algo)).items() if k != "device"}
     shown = ", ".join(f"{k} {_value(v)}" for k, v in sorted(settings.items()))
     return [
         "## Learner",
         "",
-        f"{algo.upper()} on {cfg.get('device', 'cpu')}: {shown}.",
+        f"{algo.upper()} on {cfg.device}: {shown}.",
         "",
     ]
 
@@ -374,13 +376,13 @@ def _value(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _agent_lines(cfg: dict[str, Any], results: dict[str, list[AgentResult]]) -> list[str]:
+def _agent_lines(cfg: ExperimentConfig, results: dict[str, list[AgentResult]]) -> list[str]:
     from learning.agent_task import agent_seed
 
     lines = [
         "## Agents",
         "",
-        f"Agent i of every strategy is seeded with `numpy.random.SeedSequence({cfg['seed']}, spawn_key=(i,))` "
+        f"Agent i of every strategy is seeded with `numpy.random.SeedSequence({cfg.seed}, spawn_key=(i,))` "
         "(shared across strategies: paired seeds); the torch seed column is the one its networks were "
         "initialised with.",
         "",
@@ -389,7 +391,7 @@ def _agent_lines(cfg: dict[str, Any], results: dict[str, list[AgentResult]]) -> 
     ]
     for s, lst in results.items():
         for r in lst:
-            torch_seed = int(agent_seed(int(cfg["seed"]), r.index).spawn(3)[0].generate_state(1)[0])
+            torch_seed = int(agent_seed(cfg.seed, r.index).spawn(3)[0].generate_state(1)[0])
             lines.append(
                 f"| {s} | {r.index} | {torch_seed} | {r.rollouts}{'' if r.finished else ' (running)'} | "
                 f"{_fmt(r.rollouts_to_success)} | {_d(r.best_d_a)} | {_d(r.final_d_a)} | {r.wall_s:.0f} |"

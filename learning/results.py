@@ -17,6 +17,7 @@ import numpy as np
 from learning import rundir
 from learning.config_file import read_config_file
 from learning.evaluation import EvalRecord
+from learning.experiment_config import ExperimentConfig
 
 
 @dataclass
@@ -158,18 +159,20 @@ def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str
     agents still running (or killed), from their metrics so far.
     """
     run_dir = Path(run_dir)
-    cfg = read_config_file(run_dir / rundir.CONFIG)  # a ConfigError names a missing or malformed file
+    path = run_dir / rundir.CONFIG
+    # A ConfigError names a missing or malformed file, or a field of the wrong type.
+    cfg = ExperimentConfig.from_dict(read_config_file(path), where=str(path))
     out: dict[str, list[AgentResult]] = {}
-    for strategy in cfg["strategies"]:
+    for strategy in cfg.strategies:
         lst = []
-        for i in range(int(cfg["agents"])):
+        for i in range(cfg.agents):
             adir = rundir.agent_dir(run_dir, strategy, i)
             if (adir / rundir.DONE).exists():
                 lst.append(AgentResult.from_dict(strategy, i, rundir.read_json(adir / rundir.DONE)))
             elif include_running and (adir / rundir.METRICS).exists():
                 lines = rundir.read_jsonl(adir / rundir.METRICS)
                 evals = [x for x in lines if x.get("type") == "eval"]
-                limit = float(cfg.get("eval", {}).get("success_distance", 0.1))
+                limit = cfg.eval.success_distance
                 first = next((e for e in evals if e["d_a"] < limit), None)
                 d = {
                     "history": evals,
