@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from sim.errors import ConfigError
+from sim.panda_scene import PANDA_EXAMPLES, PandaScene, make_panda_scene
 from sim.scene import EXAMPLES, Scene, make_scene
 
 # Options whose values are comma-separated numbers that may start with a minus sign.
@@ -20,11 +21,13 @@ def add_scene_arguments(
 ) -> None:
     """Add TASK, --example, --ee-start, --object-start, --goal, --noise and --substeps to ``parser``.
 
-    ``tasks`` are the tasks the command takes; ``--example``'s help lists each one's names.
+    ``tasks`` are the tasks the command takes (the Panda tasks too, ``PANDA_EXAMPLES``' keys);
+    ``--example``'s help lists each one's names.
     """
     if task_positional:
         parser.add_argument("task", choices=list(tasks), help="the manipulation task")
-    names = "; ".join(f"{task}: {', '.join(EXAMPLES[task])}" for task in tasks)
+    examples = {**EXAMPLES, **PANDA_EXAMPLES}
+    names = "; ".join(f"{task}: {', '.join(examples[task])}" for task in tasks)
     parser.add_argument(
         "--example",
         default=None,
@@ -43,16 +46,18 @@ def add_scene_arguments(
     )
 
 
-def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene:
-    """The validated scene that the parsed scene options describe."""
+def scene_from_args(args: argparse.Namespace, task: str | None = None) -> Scene | PandaScene:
+    """The validated scene that the parsed scene options describe (a Panda task's is a PandaScene)."""
     ee_start = parse_vec(args.ee_start, 3, "--ee-start") if args.ee_start else None
     object_start = parse_vec(args.object_start, 2, "--object-start") if args.object_start else None
     goal = parse_vec(args.goal, 2, "--goal") if args.goal else None
     example = args.example
     if example is None and None in (ee_start, object_start, goal):
         example = "paper"
-    scene = make_scene(
-        task or args.task,
+    task = task or args.task
+    make = make_panda_scene if task in PANDA_EXAMPLES else make_scene
+    scene = make(
+        task,
         example,
         ee_start=ee_start,  # type: ignore[arg-type]  # parse_vec checked the length
         object_start=object_start,  # type: ignore[arg-type]

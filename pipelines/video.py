@@ -11,6 +11,7 @@ import numpy as np
 
 import sim
 from sim.atomic_file import atomic_path
+from sim.panda_scene import PandaScene
 from sim.scene import Scene
 
 logger = logging.getLogger(__name__)
@@ -19,7 +20,12 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 
 def render_rollout(
-    scene: Scene, policy: Policy, *, seed: int = 0, max_steps: int = 300, stop_on_success: bool = True
+    scene: Scene | PandaScene,
+    policy: Policy,
+    *,
+    seed: int = 0,
+    max_steps: int = 300,
+    stop_on_success: bool = True,
 ) -> tuple[list[np.ndarray], dict]:
     """Frames (H x W x 3 uint8) of one test episode of ``policy`` in ``scene``, and the last step's info.
 

@@ -2,7 +2,9 @@
 
 Stages compose: :class:`KinematicModel` -> :class:`MotionPlanner` ->
 :class:`ContactOptimizer` -> :class:`Retimer` -> :class:`Plan`, with
-:class:`Planner` / :func:`plan_scene` running them all. The heavy stages import
+:class:`Planner` / :func:`plan_scene` running them all; the Panda tasks' planner
+(:class:`PandaPlanner`, ``planning.panda_*``) composes the same stages in the arm's
+joint space, and :func:`plan_scene` takes their scenes too. The heavy stages import
 their libraries lazily, so ``from planning import Plan`` stays cheap.
 """
 
@@ -17,6 +19,7 @@ if TYPE_CHECKING:
     from planning.contact import ContactOptimizer
     from planning.model import KinematicModel
     from planning.motion import MotionPlanner
+    from planning.panda_planner import PandaPlanner, plan_panda_scene
     from planning.planner import Planner, PlannerSettings, plan_scene
     from planning.replay import replay_open_loop
     from planning.retime import Retimer
@@ -26,12 +29,14 @@ __all__ = [
     "ContactOptimizer",
     "KinematicModel",
     "MotionPlanner",
+    "PandaPlanner",
     "Plan",
     "PlanError",
     "Planner",
     "PlannerSettings",
     "PlanningError",
     "Retimer",
+    "plan_panda_scene",
     "plan_scene",
     "replay_open_loop",
 ]
@@ -40,6 +45,8 @@ _LAZY = {
     "ContactOptimizer": "planning.contact",
     "KinematicModel": "planning.model",
     "MotionPlanner": "planning.motion",
+    "PandaPlanner": "planning.panda_planner",
+    "plan_panda_scene": "planning.panda_planner",
     "Planner": "planning.planner",
     "PlannerSettings": "planning.planner",
     "plan_scene": "planning.planner",

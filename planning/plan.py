@@ -11,6 +11,17 @@ A plan file is one ``.npz`` archive, readable with numpy alone (no pickle):
   plan's phases (``kind`` is ``free`` or ``contact``; ``start``/``end`` are the first
   and last state index, neighbouring phases sharing their boundary state).
 
+A plan of a Panda task (``panda-push``, ``panda-pick-place``: states in ``sim.panda_layout``'s
+layouts, the scene a ``sim.panda_scene.PandaScene``) may also carry its joint trajectory: the
+positions are the states' joint columns ``q1``..``q7`` at times k * ``control_step_s``, and
+
+- ``joint_velocities``: float64 array, L x 7, the joints' velocities (rad/s) at those times;
+- ``joint_trajectory`` (metadata): ``joints`` (the 7 URDF joint names), ``position_limits_rad``
+  (7 ``[lower, upper]`` pairs), ``velocity_limits_rad_s`` and ``acceleration_limits_rad_s2``
+  (7 numbers each): the limits the trajectory keeps.
+
+Both or neither; sphere plans have neither, so their files are as before.
+
 ``np.load(path)["states"]`` and ``json.loads(str(np.load(path)["metadata"]))``
 read it anywhere.
 """
@@ -28,13 +39,19 @@ import numpy as np
 
 from sim.atomic_file import atomic_open
 from sim.errors import FvrsError
-from sim.layout import COMPARED, EE, GRASP, LAYOUTS, OBJ_POS, check_task
+from sim.layout import COMPARED, EE, GRASP, LAYOUTS, OBJ_POS, TASKS
+from sim.panda_layout import JOINTS, PANDA_COMPARED, PANDA_LAYOUTS, PANDA_TASKS
+from sim.panda_robot import ARM_JOINTS
+from sim.panda_scene import PandaScene
 from sim.scene import Scene
 
 SCHEMA_VERSION = 1
 STEP_TOLERANCE = 1e-9  # slack on the per-axis step limit, for floating-point round-off
 START_TOLERANCE = 1e-2  # how far p_0's positions may lie from the scene's start (settling, rounding)
 _REQUIRED = ("schema_version", "task", "layout", "compared", "scene", "control_step_s")
+_ALL_LAYOUTS: dict[str, tuple[str, ...]] = {**LAYOUTS, **PANDA_LAYOUTS}
+_ALL_COMPARED: dict[str, tuple[str, ...]] = {**COMPARED, **PANDA_COMPARED}
+N_JOINTS = 7
 
 
 class PlanError(FvrsError, ValueError):
@@ -50,16 +67,21 @@ class Plan:
     """
 
     states: np.ndarray
-    scene: Scene
+    scene: Scene | PandaScene
     planner: dict[str, Any] = field(default_factory=dict)
     seed: int | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)
     source: str = "fvrs"
     phases: list[dict[str, Any]] = field(default_factory=list)
+    # Panda plans: the joints' velocities (L x 7, rad/s) and the limits they keep (module docstring).
+    joint_velocities: np.ndarray | None = None
+    joint_trajectory: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.states = np.asarray(self.states, dtype=np.float64)
+        if self.joint_velocities is not None:
+            self.joint_velocities = np.asarray(self.joint_velocities, dtype=np.float64)
 
     @property
     def task(self) -> str:
@@ -67,11 +89,16 @@ class Plan:
 
     @property
     def layout(self) -> tuple[str, ...]:
-        return LAYOUTS[self.scene.task]
+        return _ALL_LAYOUTS[self.scene.task]
 
     @property
     def compared(self) -> tuple[str, ...]:
-        return COMPARED[self.scene.task]
+        return _ALL_COMPARED[self.scene.task]
+
+    @property
+    def joints(self) -> np.ndarray | None:
+        """The arm's joint positions (L x 7, rad) of a Panda plan; None for the sphere's."""
+        return self.states[:, JOINTS[self.task]] if self.task in PANDA_TASKS else None
 
     @property
     def compared_indices(self) -> np.ndarray:
@@ -106,7 +133,7 @@ class Plan:
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise PlanError(f"{where}: non-finite state value at step {i}, coordinate {names[j]} ({s[i, j]})")
-        if self.task == "pick-place":
+        if "grasp" in names:
             flag = s[:, GRASP]
             if not np.all((flag == 0.0) | (flag == 1.0)):
                 i = int(np.argmax((flag != 0.0) & (flag != 1.0)))
@@ -117,6 +144,7 @@ class Plan:
                     f"{where}: grasp flag drops from 1 to 0 at step {i}->{i + 1}; a grasp is never released"
                 )
         self._validate_phases(where)
+        self._validate_joint_trajectory(where)
         if len(s) > 1:
             steps = np.abs(np.diff(s[:, EE], axis=0))
             limit = self.scene.control.max_step + STEP_TOLERANCE
@@ -163,6 +191,62 @@ class Plan:
                 )
             expected_start = b
 
+    def _validate_joint_trajectory(self, where: str) -> None:
+        v, meta = self.joint_velocities, self.joint_trajectory
+        if self.task not in PANDA_TASKS:
+            if v is not None or meta is not None:
+                raise PlanError(
+                    f"{where}: a {self.task} plan has no arm joints, but it carries a joint trajectory"
+                )
+            return
+        if (v is None) != (meta is None):
+            given, missing = (
+                ("joint_velocities", "joint_trajectory")
+                if meta is None
+                else ("joint_trajectory", "joint_velocities")
+            )
+            raise PlanError(f"{where}: {given} is given without {missing}; a joint trajectory needs both")
+        if v is None or meta is None:
+            return
+        n = len(self.states)
+        if v.shape != (n, N_JOINTS):
+            raise PlanError(
+                f"{where}: joint_velocities must be an L x 7 array (L = {n}), got shape {v.shape}"
+            )
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise PlanError(
+                f"{where}: joint_velocities: non-finite value at step {i}, joint {j + 1} ({v[i, j]})"
+            )
+        limits = _joint_limits(meta, where)
+        q = self.states[:, JOINTS[self.task]]
+        lower, upper = limits["position_limits_rad"][:, 0], limits["position_limits_rad"][:, 1]
+        outside = (q < lower - JOINT_TOLERANCE) | (q > upper + JOINT_TOLERANCE)
+        if outside.any():
+            i, j = np.argwhere(outside)[0]
+            raise PlanError(
+                f"{where}: joint q{j + 1} at step {i} is {q[i, j]:.4f} rad, outside its limits "
+                f"[{lower[j]:.4f}, {upper[j]:.4f}] (joint_trajectory.position_limits_rad)"
+            )
+        vmax = limits["velocity_limits_rad_s"]
+        fast = np.abs(v) > vmax + JOINT_TOLERANCE
+        if fast.any():
+            i, j = np.argwhere(fast)[0]
+            raise PlanError(
+                f"{where}: joint_velocities: joint {j + 1} at step {i} moves at {v[i, j]:.4f} rad/s, beyond its "
+                f"limit {vmax[j]:.4f} (joint_trajectory.velocity_limits_rad_s)"
+            )
+        if n > 1:
+            mean = np.abs(np.diff(q, axis=0)) / self.control_step_s
+            fast = mean > vmax + JOINT_TOLERANCE
+            if fast.any():
+                i, j = np.argwhere(fast)[0]
+                raise PlanError(
+                    f"{where}: joint q{j + 1} moves {mean[i, j] * self.control_step_s:.4f} rad in step {i}->{i + 1}, "
+                    f"faster than its limit {vmax[j]:.4f} rad/s (joint_trajectory.velocity_limits_rad_s)"
+                )
+
     # -- files -------------------------------------------------------------
     def metadata(self) -> dict[str, Any]:
         """The JSON metadata stored beside ``states``."""
@@ -179,6 +263,7 @@ class Plan:
             "versions": self.versions,
             "source": self.source,
             "phases": self.phases,
+            **({"joint_trajectory": self.joint_trajectory} if self.joint_trajectory is not None else {}),
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -187,7 +272,12 @@ class Plan:
         self.validate(str(path))
         meta = json.dumps(self.metadata(), sort_keys=True)
         with atomic_open(path, "wb") as f:
-            np.savez(f, states=self.states, metadata=np.array(meta))
+            if self.joint_velocities is None:
+                np.savez(f, states=self.states, metadata=np.array(meta))
+            else:
+                np.savez(
+                    f, states=self.states, metadata=np.array(meta), joint_velocities=self.joint_velocities
+                )
         return path
 
     @classmethod
@@ -218,6 +308,7 @@ class Plan:
                     )
                 states = np.array(z["states"])
                 meta_text = str(z["metadata"])
+                velocities = np.array(z["joint_velocities"]) if "joint_velocities" in keys else None
         except PlanError:
             raise
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
@@ -226,11 +317,18 @@ class Plan:
             meta = json.loads(meta_text)
         except json.JSONDecodeError as e:
             raise PlanError(f"{path}: metadata is not valid JSON ({e})") from None
-        return cls.from_arrays(states, meta, where=str(path))
+        return cls.from_arrays(states, meta, where=str(path), joint_velocities=velocities)
 
     @classmethod
-    def from_arrays(cls, states: np.ndarray, meta: dict[str, Any], where: str = "plan") -> Plan:
-        """Build and validate a plan from its ``states`` array and metadata dictionary."""
+    def from_arrays(
+        cls,
+        states: np.ndarray,
+        meta: dict[str, Any],
+        where: str = "plan",
+        joint_velocities: np.ndarray | None = None,
+    ) -> Plan:
+        """Build and validate a plan from its ``states`` array, metadata dictionary and, for a Panda plan,
+        its ``joint_velocities`` array."""
         if not isinstance(meta, dict):
             raise PlanError(f"{where}: metadata must be a JSON object")
         missing = [k for k in _REQUIRED if k not in meta]
@@ -245,20 +343,25 @@ class Plan:
                 f"{where}: schema version {version} is newer than this fvrs reads ({SCHEMA_VERSION}); upgrade fvrs"
             )
         task = meta["task"]
-        try:
-            check_task(task)
-        except FvrsError as e:
-            raise PlanError(f"{where}: {e}") from None
-        if list(meta["layout"]) != list(LAYOUTS[task]):
+        if task not in _ALL_LAYOUTS:
             raise PlanError(
-                f"{where}: state layout {meta['layout']} does not match the {task} layout {list(LAYOUTS[task])}"
+                f"{where}: unknown task {task!r}: expected one of {', '.join((*TASKS, *PANDA_TASKS))}"
             )
-        if list(meta["compared"]) != list(COMPARED[task]):
+        if list(meta["layout"]) != list(_ALL_LAYOUTS[task]):
             raise PlanError(
-                f"{where}: compared coordinates {meta['compared']} do not match {list(COMPARED[task])}"
+                f"{where}: state layout {meta['layout']} does not match the {task} layout {list(_ALL_LAYOUTS[task])}"
             )
+        if list(meta["compared"]) != list(_ALL_COMPARED[task]):
+            raise PlanError(
+                f"{where}: compared coordinates {meta['compared']} do not match {list(_ALL_COMPARED[task])}"
+            )
+        if joint_velocities is not None and joint_velocities.dtype.kind not in "fiu":
+            raise PlanError(f"{where}: joint_velocities must be numeric, got dtype {joint_velocities.dtype}")
+        scene: Scene | PandaScene
         try:
-            scene = Scene.from_dict(meta["scene"])
+            scene = (
+                PandaScene.from_dict(meta["scene"]) if task in PANDA_TASKS else Scene.from_dict(meta["scene"])
+            )
         except FvrsError as e:
             raise PlanError(f"{where}: {e}") from None
         if scene.task != task:
@@ -274,6 +377,8 @@ class Plan:
             versions=dict(meta.get("versions") or {}),
             source=str(meta.get("source", "fvrs")),
             phases=meta.get("phases") or [],
+            joint_velocities=joint_velocities,
+            joint_trajectory=meta.get("joint_trajectory"),
         )
         return plan.validate(where)
 
@@ -315,6 +420,7 @@ _METADATA_TYPES: dict[str, tuple[str, Any]] = {
         lambda v: isinstance(v, dict) and all(isinstance(x, str) for x in v.values()),
     ),
     "source": ("a string", lambda v: isinstance(v, str)),
+    "joint_trajectory": ("an object (joints and their limits)", lambda v: isinstance(v, dict)),
 }
 
 
@@ -326,6 +432,43 @@ def _check_metadata_types(meta: dict[str, Any], where: str) -> None:
             continue
         if not ok(value):
             raise PlanError(f"{where}: metadata field {name}: expected {expected}, got {value!r}")
+
+
+JOINT_TOLERANCE = 1e-6  # slack on the joint position and velocity limits (rad, rad/s), for round-off
+_JOINT_LIMIT_FIELDS = ("velocity_limits_rad_s", "acceleration_limits_rad_s2")
+
+
+def _joint_limits(meta: dict[str, Any], where: str) -> dict[str, np.ndarray]:
+    """The joint_trajectory metadata's limits as arrays; a PlanError naming the first bad field."""
+    field_name = "joint_trajectory"
+    if list(meta.get("joints", [])) != list(ARM_JOINTS):
+        raise PlanError(
+            f"{where}: metadata field {field_name}.joints: expected the Panda's arm joints {list(ARM_JOINTS)}, "
+            f"got {meta.get('joints')!r}"
+        )
+    out: dict[str, np.ndarray] = {}
+    pos = meta.get("position_limits_rad")
+    try:
+        lim = np.array(pos, dtype=np.float64)
+    except (TypeError, ValueError):
+        lim = np.zeros(0)
+    if lim.shape != (N_JOINTS, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
+        raise PlanError(
+            f"{where}: metadata field {field_name}.position_limits_rad: expected 7 [lower, upper] pairs with "
+            f"lower < upper (rad), got {pos!r}"
+        )
+    out["position_limits_rad"] = lim
+    for name in _JOINT_LIMIT_FIELDS:
+        value = meta.get(name)
+        ok = (
+            isinstance(value, list) and len(value) == N_JOINTS and all(_is_number(x) and x > 0 for x in value)
+        )
+        if not ok or not np.all(np.isfinite(np.array(value, dtype=np.float64))):
+            raise PlanError(
+                f"{where}: metadata field {field_name}.{name}: expected 7 positive numbers, got {value!r}"
+            )
+        out[name] = np.array(value, dtype=np.float64)
+    return out
 
 
 _STATE_ARRAY_SUFFIXES = (".npy", ".csv", ".txt")

@@ -24,6 +24,7 @@ from planning.motion import MotionPlanner, MotionSettings
 from planning.plan import Plan
 from planning.retime import Retimer, RetimeSettings
 from sim.layout import IDENTITY_QUAT_WXYZ
+from sim.panda_scene import PandaScene
 from sim.scene import Scene
 
 logger = logging.getLogger(__name__)
@@ -225,6 +226,14 @@ def library_versions() -> dict[str, str]:
     return out
 
 
-def plan_scene(scene: Scene, seed: int = 0, settings: PlannerSettings | None = None) -> Plan:
-    """Plan ``scene`` (start to goal) with the default stages; raises :class:`PlanningError` if no plan exists."""
+def plan_scene(scene: Scene | PandaScene, seed: int = 0, settings: PlannerSettings | None = None) -> Plan:
+    """Plan ``scene`` (start to goal) with the default stages; raises :class:`PlanningError` if no plan exists.
+
+    A Panda scene is planned by ``planning.panda_planner`` (in the arm's joint space; ``settings`` are
+    the sphere planner's and do not apply to it).
+    """
+    if isinstance(scene, PandaScene):
+        from planning.panda_planner import plan_panda_scene
+
+        return plan_panda_scene(scene, seed=seed)
     return Planner(scene, settings).plan(seed=seed)

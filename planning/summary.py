@@ -28,7 +28,9 @@ def summary_lines(plan: Plan) -> list[str]:
         lines.append(f"planning time: {stages}")
     if plan.phases:
         lines.append("phases: " + ", ".join(f"{p['name']} [{p['start']}..{p['end']}]" for p in plan.phases))
-    if plan.task == "pick-place":
+    if plan.joint_velocities is not None and plan.joint_trajectory is not None:
+        lines.append(_joint_line(plan, plan.joint_velocities, plan.joint_trajectory))
+    if "grasp" in plan.layout:
         flag = plan.states[:, GRASP]
         at = int(np.argmax(flag > 0.5)) if flag.max() > 0.5 else None
         lines.append(f"grasp at state {at}" if at is not None else "no grasp in the plan")
@@ -38,3 +40,17 @@ def summary_lines(plan: Plan) -> list[str]:
     if plan.seed is not None or plan.source:
         lines.append(f"source {plan.source}, seed {plan.seed}")
     return lines
+
+
+def _joint_line(plan: Plan, velocities: np.ndarray, limits: dict) -> str:
+    """The joint trajectory's fastest joint against its limit and its closest approach to a position limit."""
+    v = np.abs(velocities) / np.asarray(limits["velocity_limits_rad_s"])
+    q = plan.joints
+    assert q is not None
+    bounds = np.asarray(limits["position_limits_rad"])
+    room = float(np.minimum(q - bounds[:, 0], bounds[:, 1] - q).min())
+    j = int(np.unravel_index(np.argmax(v), v.shape)[1])
+    return (
+        f"joint trajectory: fastest joint q{j + 1} at {v.max():.0%} of its velocity limit; closest to a position "
+        f"limit: {room:.3f} rad"
+    )

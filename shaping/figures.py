@@ -21,10 +21,11 @@ from shaping.rewards import RewardShaper
 from shaping.toy import ACTIONS, SHAPINGS, ToyConfig, toy_tables
 from sim.atomic_file import atomic_open
 from sim.layout import EE, EE_XY, OBJ_XY
-from sim.scene import BoxObject
+from sim.scene import BoxObject, Scene
 
 logger = logging.getLogger(__name__)
 
+PANDA_FINGERTIP_RADIUS = 0.015  # m: the marker of a Panda plan's end effector (its closed fingertips)
 SHAPING_TITLES = {"none": "no shaping", "pb": "PB-RS", "fv": "FV-RS"}
 
 
@@ -155,7 +156,8 @@ def potential_slices_figure(
             ax.add_patch(Rectangle((ox - w / 2, oy - h / 2), w, h, color="0.25", alpha=0.8))
             ax.set_title(f"object at p_{i}, end effector at z = {ee_z}", fontsize=9)
         else:
-            ax.add_patch(Circle((ex, ey), scene.ee.radius, color="0.25"))
+            radius = scene.ee.radius if isinstance(scene, Scene) else PANDA_FINGERTIP_RADIUS
+            ax.add_patch(Circle((ex, ey), radius, color="0.25"))
             ax.set_title(f"end effector at p_{i}, object x-y varying", fontsize=9)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")

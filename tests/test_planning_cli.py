@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from planning import Plan
+from sim.panda_robot import have_robot_files
 
 
 def _fvrs(*args: str) -> subprocess.CompletedProcess:
@@ -90,9 +91,10 @@ def test_bench_plan_ends_with_a_json_line_per_example():
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["benchmark"] == "plan"
-    assert {"push/paper", "push/easy", "push/hard", "pick-place/paper", "pick-place/second"} == set(
-        result["examples"]
-    )
+    sphere = {"push/paper", "push/easy", "push/hard", "pick-place/paper", "pick-place/second"}
+    panda = {"panda-push/paper", "panda-push/easy", "panda-push/hard", "panda-pick-place/paper"}
+    panda |= {"panda-pick-place/second"}
+    assert set(result["examples"]) == (sphere | panda if have_robot_files() else sphere)
     assert {"ompl_median_s", "casadi_max_s", "toppra_median_s", "total_max_s"} <= set(
         result["examples"]["push/paper"]
     )

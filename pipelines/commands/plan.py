@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 
 from pipelines.options import add_scene_arguments, output_file, scene_from_args, writing_file
+from sim.panda_scene import PANDA_EXAMPLES
+from sim.scene import EXAMPLES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -12,10 +14,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "plan",
         help="make a noise-free approximate plan for a start and goal and write it to a plan file",
         description="Plans the end effector's motions (OMPL), the contact phases (CasADi: pushes, or grasp and "
-        "carry) and retimes them (toppra, at most 0.1 per axis per control step). Writes the plan (.npz), "
-        "prints its length, the time per stage and the final object distance to the goal.",
+        "carry) and retimes them (toppra, at most 0.1 per axis per control step). The Panda tasks (panda-push, "
+        "panda-pick-place) are planned in the arm's 7-D joint space (OMPL with the hand pointing down, CasADi "
+        "contact phases mapped to joints by IK, toppra under the joint and end-effector limits, at most 0.025 per "
+        "axis per step); their plan files carry the joint trajectory. Writes the plan (.npz), prints its length, "
+        "the time per stage and the final object distance to the goal.",
     )
-    add_scene_arguments(p)
+    add_scene_arguments(p, tasks=(*EXAMPLES, *PANDA_EXAMPLES))
     p.add_argument("-o", "--output", required=True, help="plan file to write (.npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of OMPL's sampling (default 0)")
     p.add_argument("--plot", metavar="FILE.png", help="also draw a top view of the plan (paper Fig. 2b)")

@@ -12,8 +12,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="validate a plan file and print its summary",
         description="Loads and validates a plan file (schema, layout, finite states, step limit, start, goal "
         "region) and prints its summary. --replay executes the plan's end-effector displacements open-loop in "
-        "the SAPIEN env with noise off and reports the object's final distance to the goal; it exits with "
-        "code 1 when the object misses the goal region (2 for an invalid file).",
+        "the SAPIEN env with noise off (a Panda plan's through the env's IK control) and reports the object's "
+        "final distance to the goal; it exits with code 1 when the object misses the goal region (2 for an "
+        "invalid file).",
     )
     p.add_argument("file", help="the plan file (.npz)")
     p.add_argument("--replay", action="store_true", help="replay open-loop in the noise-free simulator")
@@ -36,6 +37,11 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"open-loop replay (noise off): final object distance to goal {r.final_distance:.4f}, "
             f"success {r.success}, largest object deviation from the plan {r.max_object_deviation:.4f}"
+            + (
+                ""
+                if r.max_joint_deviation is None
+                else f", largest joint deviation {r.max_joint_deviation:.4f} rad (the env's IK control)"
+            )
         )
         if not r.success:
             print(

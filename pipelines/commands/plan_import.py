@@ -26,9 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from planning.importer import import_plan
+    from sim.scene import Scene
 
     output = output_file(args.output, "-o")
     scene = scene_from_args(args, task=args.task)
+    assert isinstance(scene, Scene), "--task offers the sphere tasks only"
     plan = import_plan(args.states, scene)
     with writing_file(output, "-o"):
         out = plan.save(output)
