@@ -86,7 +86,9 @@ def measure_push_reach(arm: PandaArmModel, height: float) -> tuple[float, float]
     box = scene.object
     if not isinstance(box, BoxObject):
         raise PlanningError("a push reach needs a box object")
-    centre = np.array([*scene.example.object_start, box.rest_z])
+    # The hand's shape about the end effector is the same wherever it points down: measure mid-workspace.
+    ws = scene.workspace
+    centre = np.array([(ws.x[0] + ws.x[1]) / 2, (ws.y[0] + ws.y[1]) / 2, box.rest_z])
     model = arm.collision
     reach = []
     for axis in (0, 1):
@@ -150,7 +152,12 @@ class PandaContactOptimizer:
             if best is None or cost < best[0]:
                 best = (cost, segs)
         if best is None:
-            raise PlanningError("no feasible push sequence for the arm: " + "; ".join(errors))
+            ws, reach = self.scene.workspace, self.scene.arm.max_reach
+            raise PlanningError(
+                f"no push sequence keeps the fingers, {self.push_reach[0]:.3f} m (x) and {self.push_reach[1]:.3f} m (y) "
+                f"behind the box's centre, inside the workspace x {ws.x}, y {ws.y} and within arm.max_reach = "
+                f"{reach} m of the arm's base ({'; '.join(errors)})"
+            )
         return best[1]
 
     def _solve_push(
@@ -183,8 +190,11 @@ class PandaContactOptimizer:
             for j in (0, 1):
                 lim = table_half[j] - box.half_size[j]
                 opti.subject_to(opti.bounded(-lim, boxes[i + 1][j], lim))  # the box stays on the table
-                for p in (pre, end):
-                    opti.subject_to(opti.bounded(ws[j][0], p[j], ws[j][1]))
+                for p in (
+                    pre,
+                    end,
+                ):  # inside by ipopt's tolerance: the env stops the end effector at the bounds
+                    opti.subject_to(opti.bounded(ws[j][0] + 1e-6, p[j], ws[j][1] - 1e-6))
             for p in (pre, end):
                 opti.subject_to(ca.sumsqr(p - base) <= max_r2)  # the arm reaches it
             opti.subject_to(opti.bounded(st.gap_min, gap[i], st.gap_max))

@@ -5,9 +5,10 @@ a fixed pose (an obstacle; none while it is held) and the table below. The env's
 holds the hand pointing down (``sim.panda_robot.EE_ROTATION``) and moves only the end
 effector, so the motions it can execute lie on the hand-down manifold of the joint space:
 4-D (the end effector's position and the elbow's one redundant degree of freedom) in the
-7-D joint space. OMPL plans on exactly that manifold: a ``ProjectedStateSpace`` over the 7-D
+7-D joint space. OMPL plans on exactly that manifold: a constrained state space
+(``ProjectedStateSpace``, then ``TangentBundleStateSpace`` where that fails) over the 7-D
 joint box (the joint limits less the env's margin, cut down to the two ends' joints +-
-``bounds_padding_rad``) with the orientation error as its constraint, RRTConnect, and a state
+``attempts``) with the orientation error as its constraint, RRTConnect, and a state
 validity check of the links against the table and the object with a clearance
 (``planning.panda_arm``), the end effector inside the workspace and the arm's reach.
 
@@ -45,13 +46,17 @@ class PandaMotionSettings:
     the object and the table (OMPL's states too; its motions are checked between states at most
     ``delta_rad`` apart on the manifold, so the clearances cover what lies between).
     ``check_step_m``: spacing of the checked points of a straight end-effector move.
-    ``time_limit_s``: OMPL's time for one query. ``bounds_padding_rad``: how far beyond the two
-    ends' joint positions OMPL may sample (within the limits), one value per attempt: a query whose
-    path cannot be followed (OMPL checks its motions only every ``delta_rad``) or that finds none in
-    time is planned again in a wider box, the random numbers going on from the last attempt. A small
-    box finds the local path the arm needs around a box in a tenth of the time of the whole joint
-    space (0.3 rad: 30 of 30 queries solved in a median 0.06-0.18 s; 0.8 rad: 0.4 s and 2 of 12 not
-    within 1 s; measured on the examples' repositioning and approach motions).
+    ``time_limit_s``: OMPL's time for one attempt. ``attempts``: OMPL's constrained state space
+    (``projected``: ``ProjectedStateSpace``; ``tangent-bundle``: ``TangentBundleStateSpace``, an
+    atlas that projects lazily) and how far beyond the two ends' joint positions it may sample
+    (rad, within the limits), per attempt: a query whose path cannot be followed (OMPL checks its
+    motions only every ``delta_rad``) or that finds none in time is planned again with the next,
+    the random numbers going on from the last attempt. A small box finds the local path the arm
+    needs around a box in a fraction of the time of a large one (0.3 rad: 30 of 30 queries solved in
+    a median 0.06-0.18 s; 0.8 rad: 0.4 s and 2 of 12 not within 1 s; the examples' approach and
+    repositioning motions); the projected space is the faster, the tangent bundle solves the long
+    motions across the workspace that the projected one misses (from a stretched arm at one side to
+    a folded one at the other: 6 of 6 in a median 0.22 s, against 3 of 6 within 1 s).
     """
 
     object_clearance: float = 0.005
@@ -59,7 +64,11 @@ class PandaMotionSettings:
     check_step_m: float = 0.004
     time_limit_s: float = 0.5
     delta_rad: float = 0.03
-    bounds_padding_rad: tuple[float, ...] = (0.3, 0.6, 1.2)
+    attempts: tuple[tuple[str, float], ...] = (
+        ("projected", 0.3),
+        ("tangent-bundle", 0.3),
+        ("tangent-bundle", 0.8),
+    )
     constraint_tolerance: float = 1e-5
 
 
@@ -169,13 +178,13 @@ class PandaMotionPlanner:
         if line is not None:
             return JointMotion(np.stack([start, goal]), line[0], line[1], used_ompl=False)
         errors = []
-        for padding in self.settings.bounds_padding_rad:
+        for manifold, padding in self.settings.attempts:
             try:
-                vertices = self._ompl(q_start, q_goal, finger, padding)
+                vertices = self._ompl(q_start, q_goal, finger, manifold, padding)
                 return self._shortcut(q_start, vertices, finger)
             except PlanningError as e:
-                logger.info("joint-space motion, padding %.2f rad: %s", padding, e)
-                errors.append(f"{e} (joints +-{padding} rad)")
+                logger.info("joint-space motion, %s, padding %.2f rad: %s", manifold, padding, e)
+                errors.append(f"{e} ({manifold}, joints +-{padding} rad)")
         raise PlanningError("; ".join(errors))
 
     def _shortcut(self, q_start: np.ndarray, vertices: np.ndarray, finger: float) -> JointMotion:
@@ -199,9 +208,12 @@ class PandaMotionPlanner:
             q, i = line[1][-1], j
         return JointMotion(np.stack(keep), np.concatenate(points), np.concatenate(joints), used_ompl=True)
 
-    def _ompl(self, q_start: np.ndarray, q_goal: np.ndarray, finger: float, padding: float) -> np.ndarray:
-        """End-effector positions of the states of OMPL's path (RRTConnect on the hand-down manifold), its
-        joint box the two ends' joints +- ``padding`` (rad) within the limits."""
+    def _ompl(
+        self, q_start: np.ndarray, q_goal: np.ndarray, finger: float, manifold_kind: str, padding: float
+    ) -> np.ndarray:
+        """End-effector positions of the states of OMPL's path (RRTConnect on the hand-down manifold, in the
+        constrained space ``manifold_kind``), its joint box the two ends' joints +- ``padding`` (rad) within
+        the limits."""
         st, arm = self.settings, self.arm
         low = np.maximum(arm.lower, np.minimum(q_start, q_goal) - padding)
         high = np.minimum(arm.upper, np.maximum(q_start, q_goal) + padding)
@@ -212,7 +224,10 @@ class PandaMotionPlanner:
             bounds.setHigh(i, float(high[i]))
         space.setBounds(bounds)
         constraint = _HandDown(arm, st.constraint_tolerance)
-        manifold = ob.ProjectedStateSpace(space, constraint)
+        kinds = {"projected": ob.ProjectedStateSpace, "tangent-bundle": ob.TangentBundleStateSpace}
+        if manifold_kind not in kinds:
+            raise PlanningError(f"motion.attempts: unknown constrained state space {manifold_kind!r}")
+        manifold = kinds[manifold_kind](space, constraint)
         manifold.setDelta(st.delta_rad)
         si = ob.ConstrainedSpaceInformation(manifold)
         ss = og.SimpleSetup(si)
@@ -226,6 +241,9 @@ class PandaMotionPlanner:
         a, b = manifold.allocState(), manifold.allocState()
         a.copy([float(v) for v in q_start])
         b.copy([float(v) for v in q_goal])
+        if manifold_kind == "tangent-bundle":  # an atlas needs charts at the ends before it samples
+            manifold.anchorChart(a)
+            manifold.anchorChart(b)
         ss.setStartAndGoalStates(a, b)
         ss.setPlanner(og.RRTConnect(si))
         solved = ss.solve(st.time_limit_s)

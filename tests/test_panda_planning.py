@@ -109,6 +109,37 @@ def test_end_effector_states_are_the_forward_kinematics_of_the_joints(task, name
     np.testing.assert_allclose(plan.states[:, EE], fk, atol=1e-9)
 
 
+def _random_scenes(task: str, n: int, seed: int) -> list:
+    """n seeded random starts and goals in the workspace's inner part (an object within a push reach of
+    the workspace's edge cannot be pushed away from it), as ``make_panda_scene`` accepts them."""
+    from sim.errors import ConfigError
+
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        obj, goal = rng.uniform([-0.12, -0.2], [0.17, 0.2], size=(2, 2))
+        if np.linalg.norm(goal - obj) < 0.08:
+            continue
+        ee = (*rng.uniform([-0.2, -0.3], [0.25, 0.3]), rng.uniform(0.03, 0.2))
+        try:
+            out.append(make_panda_scene(task, None, ee_start=ee, object_start=tuple(obj), goal=tuple(goal)))
+        except ConfigError:
+            continue
+    return out
+
+
+@pytest.mark.parametrize("task", list(PANDA_EXAMPLES))
+def test_plans_are_found_for_random_starts_and_goals(task):
+    from planning.panda_planner import PandaPlanner
+
+    for scene in _random_scenes(task, 4, seed=13):
+        plan = PandaPlanner(scene).plan(seed=0)
+        assert plan.final_distance < 1e-7
+        assert plan.timings_s["total"] < 2.0  # the examples' goal is 1 s; some slack for a busy machine
+        q = plan.joints
+        assert q is not None and np.all(np.abs(np.diff(q, axis=0)) / plan.control_step_s <= 2.61)
+
+
 def test_the_same_seed_gives_the_same_plan():
     from planning.panda_planner import PandaPlanner
 
@@ -236,6 +267,16 @@ def test_open_loop_replay_of_the_straight_push_moves_the_box_into_the_goal_regio
     assert r.success
     # The env's own IK, fed only end-effector displacements, follows the plan's joints closely.
     assert r.max_joint_deviation is not None and r.max_joint_deviation < 0.05
+
+
+@pytest.mark.slow
+def test_plan_check_replays_a_panda_plan_through_the_env(tmp_path, capsys):
+    out = tmp_path / "pp.npz"
+    _plan("panda-pick-place", "second").save(out)
+    code, stdout, stderr = fvrs_in_process(capsys, "plan-check", str(out), "--replay")
+    assert code == 0, stderr
+    assert "grasp at state" in stdout and "success True" in stdout
+    assert "largest joint deviation" in stdout
 
 
 def test_fvrs_plan_and_plan_check_take_a_panda_task(tmp_path, capsys):
