@@ -82,7 +82,7 @@ def test_plan_check_rejects_a_corrupt_file_in_one_line(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"garbage")
     r = _fvrs("plan-check", str(bad))
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "unreadable" in r.stderr
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "not a plan file" in r.stderr
 
 
 @pytest.mark.slow
