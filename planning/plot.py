@@ -29,7 +29,7 @@ def plan_figure(plan: Plan) -> Any:
     """
     from matplotlib.figure import Figure
 
-    heights = plan.task == "pick-place"
+    heights = "grasp" in plan.layout  # pick-and-place, the sphere's or the Panda's
     fig = Figure(figsize=(11.5 if heights else 7.0, 5.2), layout="constrained")
     if heights:
         top, side = fig.subplots(1, 2, width_ratios=[1.0, 0.9])
