@@ -17,7 +17,20 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 HERE = Path(__file__).resolve().parent
-DDPG_KEYS = ("critic_layernorm", "n_step", "updates_per_transition", "scale_critic_action", "batch_size")
+DDPG_KEYS = (
+    "critic_layernorm",
+    "n_step",
+    "updates_per_transition",
+    "scale_critic_action",
+    "batch_size",
+    "normalize_obs",
+    "buffer_epochs",
+    "buffer_size",
+    "tau",
+    "twin_critics",
+    "target_noise",
+    "policy_delay",
+)
 
 
 def collect(run: Path) -> dict:
@@ -48,10 +61,14 @@ def collect(run: Path) -> dict:
 def main(runs: list[str]) -> None:
     study = [collect(Path(r)) for r in runs]
     (HERE / "study.json").write_text(json.dumps(study, indent=1) + "\n")
+    cols = min(5, len(study))
+    rows = -(-len(study) // cols)
     fig, axes = plt.subplots(
-        1, len(study), figsize=(3.2 * len(study), 3.4), sharey=True, squeeze=False, layout="constrained"
+        rows, cols, figsize=(3.2 * cols, 3.1 * rows), sharey=True, squeeze=False, layout="constrained"
     )
-    for ax, run in zip(axes[0], study, strict=True):
+    for ax in axes.flat[len(study) :]:
+        ax.set_visible(False)
+    for ax, run in zip(axes.flat, study, strict=False):
         for a in run["agents"]:
             xs, ys = zip(*a["evals"], strict=True) if a["evals"] else ((), ())
             ax.plot(xs, ys, marker=".", label=a["agent"])
@@ -61,7 +78,8 @@ def main(runs: list[str]) -> None:
         ax.set_xlabel("training rollouts")
         ax.set_xlim(0, 300)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("d_a (mean final distance, 30 tests)")
+    for row in axes:
+        row[0].set_ylabel("d_a (mean final distance, 30 tests)")
     axes[0][0].set_ylim(0, 2.0)
     axes[0][0].legend(fontsize=7, loc="upper right")
     fig.savefig(HERE / "study.png", dpi=110)
