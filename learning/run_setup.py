@@ -21,6 +21,7 @@ import numpy as np
 from learning import rundir
 from learning.config_file import option_name
 from learning.experiment_config import ExperimentConfig, read_run_config
+from sim import PANDA_ENV_IDS
 from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -187,6 +188,13 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
 
     if config.plan:
         plan = Plan.load(config.plan)
+        if plan.task in PANDA_ENV_IDS:
+            # Its shaping width, success distance and PB-RS factor are the sphere scene's, four times
+            # too large for the arm's scene: learning on it waits until those are chosen (issue 13).
+            raise ConfigError(
+                f"{config.plan}: a {plan.task} plan; learning on the Panda tasks is not supported yet "
+                "(plan, plan-check --replay and the envs are)"
+            )
         if config.task and config.task != plan.task:
             raise ConfigError(f"{config.plan}: the plan is for task {plan.task!r}, not {config.task!r}")
         if config.example and config.example != plan.scene.example.name:
