@@ -220,3 +220,33 @@ def test_a_non_empty_out_is_refused(tmp_path, capsys):
     (tmp_path / "other.txt").write_text("x")
     code, _, err = fvrs_in_process(capsys, "bench", "peers", "--out", str(tmp_path))
     assert code == 2 and "not an empty directory" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_resume_keeps_finished_peers_retrains_the_others_and_refuses_new_options(tmp_path, capsys, plan):
+    out = tmp_path / "cmp"
+    seed = _seed_with_a_short_first_rollout(plan)
+    args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "1", "--eval-every", "1",
+            "--test-episodes", "1", "--workers", "1", "--seed", str(seed), "--out", str(out)]  # fmt: skip
+    code, stdout, err = fvrs_in_process(capsys, *args)
+    assert code == 0, err
+    first = json.loads(stdout.strip().splitlines()[-1])
+    kept = (out / "peers" / "td3-her" / "000.json").read_bytes()
+    (out / "peers" / "td3-fv" / "000.json").unlink()  # as if stopped while this agent trained
+
+    code, stdout, err = fvrs_in_process(
+        capsys, "bench", "peers", "--resume", "--out", str(out), "--workers", "1"
+    )
+    assert code == 0, err
+    assert "1 peer agent(s) already finished, kept" in stdout
+    again = json.loads(stdout.strip().splitlines()[-1])
+    assert (out / "peers" / "td3-her" / "000.json").read_bytes() == kept
+    for name, row in first["methods"].items():  # the same seeds give the same results (wall times aside)
+        assert {k: v for k, v in again["methods"][name].items() if "wall" not in k} == {
+            k: v for k, v in row.items() if "wall" not in k
+        }, name
+
+    code, _, err = fvrs_in_process(capsys, "bench", "peers", "--resume", "--out", str(out), "--agents", "2")
+    assert code == 2 and "leave out --agents" in err and len(err.strip().splitlines()) == 1
+    code, _, err = fvrs_in_process(capsys, "bench", "peers", "--resume", "--out", str(tmp_path / "none"))
+    assert code == 2 and "no comparison to resume there" in err

@@ -60,6 +60,9 @@ PROTOCOL_OPTIONS = {
 }
 
 
+PEERS_DEFAULT = "td3-her,td3-fv"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("task", nargs="?", choices=["push", "pick-place"], help="the task (default: push)")
     p.add_argument("--example", help="named start/goal (default: paper)")
@@ -74,7 +77,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--peers",
-        default="td3-her,td3-fv",
+        default=PEERS_DEFAULT,
         help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (default: td3-her,td3-fv)",
     )
     p.add_argument(
@@ -91,12 +94,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out", help="a new or empty output directory (default: runs/peers-<task>-<example>-<time>)"
     )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the comparison in --out with the options it was started with: fvrs's agents resume "
+        "from their checkpoints, finished peer agents are kept, unfinished ones train again from the start",
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from sim.errors import ConfigError, MissingDependencyError
 
     t0 = time.perf_counter()
+    if args.resume:
+        args = _resumed_args(args)
     peers = _peer_methods(args.peers)
     _check_counts(args)
     if args.workers < 0:
@@ -122,20 +133,29 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.out
         else Path("runs") / f"peers-{opts['task']}-{opts['example']}-{datetime.now():%Y%m%d-%H%M%S}"
     )
-    _check_out(out)
+    resuming = bool(args.resume) and (out / rundir.PLAN).is_file()
+    if not args.resume:
+        _check_out(out)
     if fvrs_cfg is None:
         train = TrainConfig(rollouts=opts["rollouts"])
         evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
         experiment = _experiment_config(
             opts, out, train, evaluation, args.workers
         )  # validated before planning
-        plan = _plan(opts, out)
+        # fvrs's run continues where it stopped (a run directory written before the stop).
+        experiment = dataclasses.replace(experiment, resume=(out / "fvrs" / rundir.CONFIG).is_file())
+        plan = Plan.load(out / rundir.PLAN) if resuming else _plan(opts, out)
     else:
         train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
         evaluation = fvrs_cfg.eval
         plan = Plan.load(Path(args.fvrs_run) / rundir.PLAN)
         with rundir.writing(out):
             rundir.atomic_write(out / rundir.PLAN, (Path(args.fvrs_run) / rundir.PLAN).read_bytes())
+    if not args.resume:  # written once every option has been checked
+        with rundir.writing(out):
+            rundir.atomic_write_json(
+                out / OPTIONS, {"options": opts, "peers": peers, "fvrs_run": args.fvrs_run}
+            )
 
     methods = {}
     if fvrs_cfg is None:
@@ -192,6 +212,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "figure": str(paths["top_quartile"]),
         "methods": rows,
     }
+
+
+OPTIONS = Path("peers") / "options.json"  # the options a comparison was started with, for --resume
+
+
+def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` with the options stored in ``--out`` (``--workers`` stays the caller's); any other option
+    given with ``--resume`` is a ConfigError."""
+    from learning import rundir
+    from sim.errors import ConfigError
+
+    if not args.out:
+        raise ConfigError("--resume needs --out DIR, the comparison to continue")
+    path = Path(args.out) / OPTIONS
+    if not path.is_file():
+        raise ConfigError(f"--out {args.out}: no comparison to resume there (no {OPTIONS})")
+    given = [k for k in (*DEFAULTS, "fvrs_run") if getattr(args, k, None) is not None]
+    if args.peers != PEERS_DEFAULT:
+        given.append("peers")
+    if given:
+        names = ", ".join("task" if k == "task" else "--" + k.replace("_", "-") for k in given)
+        raise ConfigError(f"--resume takes every option from {path}; leave out {names}")
+    stored = rundir.read_json(path)
+    values = {k: ",".join(v) if isinstance(v, list) else v for k, v in stored["options"].items()}
+    return argparse.Namespace(
+        **{**vars(args), **values, "peers": ",".join(stored["peers"]), "fvrs_run": stored["fvrs_run"]}
+    )
 
 
 def _peer_methods(text: str) -> list[str]:
@@ -385,9 +432,16 @@ def _train_peers(
         for i in range(opts["agents"])
         for m in methods
     ]
-    workers = min(workers or os.cpu_count() or 1, len(tasks))
+    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
     print(f"SB3 peers {','.join(methods)}: {opts['agents']} agent(s) each on {workers} worker(s)", flush=True)
     done: dict[tuple[str, int], dict[str, Any]] = {}
+    for t in list(tasks):  # agents of an earlier session of this comparison (--resume) are kept
+        kept = out / "peers" / t[0] / f"{t[1]:03d}.json"
+        if kept.is_file():
+            done[(t[0], t[1])] = rundir.read_json(kept)
+            tasks.remove(t)
+    if done:
+        print(f"  {len(done)} peer agent(s) already finished, kept", flush=True)
 
     def finished(d: dict[str, Any]) -> None:
         rundir.atomic_write_json(out / "peers" / d["method"] / f"{d['index']:03d}.json", d)
