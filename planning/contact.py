@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -93,6 +94,40 @@ class Grasp:
     offset: np.ndarray
 
 
+def cheapest_push_order(
+    delta: np.ndarray,
+    tol: float,
+    solve: Callable[[tuple[int, ...]], tuple[float, list[PushSegment]]],
+) -> tuple[list[PushSegment] | None, list[str]]:
+    """The cheapest axis-aligned push sequence that moves the box by ``delta`` (x-y, metres): no push when
+    both components are within ``tol``, one along the only other axis, else x then y or y then x.
+
+    ``solve(axes)`` gives an order's (cost, segments) or raises PlanningError. Returns the cheapest
+    order's segments (None if every order failed) and the failed orders' messages.
+    """
+    if np.all(np.abs(delta) <= tol):
+        return [], []
+    candidates: list[tuple[int, ...]]
+    if abs(delta[1]) <= tol:
+        candidates = [(0,)]
+    elif abs(delta[0]) <= tol:
+        candidates = [(1,)]
+    else:
+        candidates = [(0, 1), (1, 0)]
+    best: tuple[float, list[PushSegment]] | None = None
+    errors = []
+    for axes in candidates:
+        try:
+            cost, segs = solve(axes)
+        except PlanningError as e:
+            errors.append(str(e))
+            continue
+        logger.info("push order %s: cost %.4f", "".join("xy"[a] for a in axes), cost)
+        if best is None or cost < best[0]:
+            best = (cost, segs)
+    return (best[1] if best is not None else None), errors
+
+
 class ContactOptimizer:
     """Contact phases of a scene: push segments (box) or grasp and carry (disk)."""
 
@@ -108,31 +143,13 @@ class ContactOptimizer:
             raise PlanningError("push segments need a box object")
         b0 = np.array(self.scene.example.object_start, dtype=float)
         goal = np.array(self.scene.example.goal, dtype=float)
-        delta = goal - b0
-        tol = self.settings.aligned_tol
-        if np.all(np.abs(delta) <= tol):
-            return []
-        candidates: list[tuple[int, ...]]
-        if abs(delta[1]) <= tol:
-            candidates = [(0,)]
-        elif abs(delta[0]) <= tol:
-            candidates = [(1,)]
-        else:
-            candidates = [(0, 1), (1, 0)]
-        best: tuple[float, list[PushSegment]] | None = None
-        errors = []
-        for axes in candidates:
-            try:
-                cost, segs = self._solve_push(axes, b0, goal, np.asarray(ee_start, float)[:2])
-            except PlanningError as e:
-                errors.append(str(e))
-                continue
-            logger.info("push order %s: cost %.3f", "".join("xy"[a] for a in axes), cost)
-            if best is None or cost < best[0]:
-                best = (cost, segs)
-        if best is None:
+        ee0 = np.asarray(ee_start, float)[:2]
+        segs, errors = cheapest_push_order(
+            goal - b0, self.settings.aligned_tol, lambda axes: self._solve_push(axes, b0, goal, ee0)
+        )
+        if segs is None:
             raise PlanningError("no feasible push sequence: " + "; ".join(errors))
-        return best[1]
+        return segs
 
     def _solve_push(
         self, axes: tuple[int, ...], b0: np.ndarray, goal: np.ndarray, ee0: np.ndarray

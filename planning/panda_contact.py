@@ -35,7 +35,7 @@ from typing import Any, cast
 import casadi as ca
 import numpy as np
 
-from planning.contact import ContactOptimizer, ContactSettings, Grasp, PushSegment
+from planning.contact import ContactOptimizer, ContactSettings, Grasp, PushSegment, cheapest_push_order
 from planning.errors import PlanningError
 from planning.panda_arm import PandaArmModel
 from sim.panda_scene import PandaScene
@@ -130,35 +130,18 @@ class PandaContactOptimizer:
             raise PlanningError("push segments need a box object")
         b0 = np.array(self.scene.example.object_start, dtype=float)
         goal = np.array(self.scene.example.goal, dtype=float)
-        delta = goal - b0
-        tol = self.settings.aligned_tol
-        if np.all(np.abs(delta) <= tol):
-            return []
-        if abs(delta[1]) <= tol:
-            candidates: list[tuple[int, ...]] = [(0,)]
-        elif abs(delta[0]) <= tol:
-            candidates = [(1,)]
-        else:
-            candidates = [(0, 1), (1, 0)]
-        best: tuple[float, list[PushSegment]] | None = None
-        errors = []
-        for axes in candidates:
-            try:
-                cost, segs = self._solve_push(axes, b0, goal, np.asarray(ee_start, float)[:2])
-            except PlanningError as e:
-                errors.append(str(e))
-                continue
-            logger.info("push order %s: cost %.4f", "".join("xy"[a] for a in axes), cost)
-            if best is None or cost < best[0]:
-                best = (cost, segs)
-        if best is None:
+        ee0 = np.asarray(ee_start, float)[:2]
+        segs, errors = cheapest_push_order(
+            goal - b0, self.settings.aligned_tol, lambda axes: self._solve_push(axes, b0, goal, ee0)
+        )
+        if segs is None:
             ws, reach = self.scene.workspace, self.scene.arm.max_reach
             raise PlanningError(
                 f"no push sequence keeps the fingers, {self.push_reach[0]:.3f} m (x) and {self.push_reach[1]:.3f} m (y) "
                 f"behind the box's centre, inside the workspace x {ws.x}, y {ws.y} and within arm.max_reach = "
                 f"{reach} m of the arm's base ({'; '.join(errors)})"
             )
-        return best[1]
+        return segs
 
     def _solve_push(
         self, axes: tuple[int, ...], b0: np.ndarray, goal: np.ndarray, ee0: np.ndarray
