@@ -42,7 +42,14 @@ class ExperimentInterrupted(KeyboardInterrupt):
 
 
 class AgentFailedError(FvrsError, RuntimeError):
-    """Some agents of an experiment raised an error or their workers kept dying."""
+    """Some agents of an experiment raised an error or their workers kept dying.
+
+    ``failures`` says which and why; the message adds ``hint``, the command that continues.
+    """
+
+    def __init__(self, failures: str, hint: str) -> None:
+        super().__init__(f"{failures}; {hint}")
+        self.failures = failures
 
 
 def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None, poll_s: float = 1.0) -> Path:
@@ -113,5 +120,5 @@ def _train(
         error_file = rundir.agent_dir(run, s, i) / ERROR_FILE
         see = f" (see {error_file})" if error_file.is_file() else ""
         raise AgentFailedError(
-            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg}{see}; rerun with --resume --out {run}"
+            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg}{see}", f"rerun with --resume --out {run}"
         )

@@ -250,3 +250,25 @@ def test_resume_keeps_finished_peers_retrains_the_others_and_refuses_new_options
     assert code == 2 and "leave out --agents" in err and len(err.strip().splitlines()) == 1
     code, _, err = fvrs_in_process(capsys, "bench", "peers", "--resume", "--out", str(tmp_path / "none"))
     assert code == 2 and "no comparison to resume there" in err
+
+
+@pytest.mark.parametrize("stop", ["interrupt", "failure"])
+def test_a_stopped_comparison_names_its_own_resume_command(tmp_path, capsys, monkeypatch, stop):
+    from learning.experiment import AgentFailedError
+    from pipelines.benchmarks import peers as bench_peers
+
+    def stopped(cfg):
+        if stop == "interrupt":
+            raise KeyboardInterrupt
+        raise AgentFailedError("1 agent(s) failed, e.g. fv #0: boom", f"rerun with --resume --out {cfg.out}")
+
+    monkeypatch.setattr(bench_peers, "_train_fvrs", stopped)
+    out = tmp_path / "cmp"
+    args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "1",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
+    code, _, err = fvrs_in_process(capsys, *args)
+    assert code == (130 if stop == "interrupt" else 2), err
+    assert f"fvrs bench peers --resume --out {out} continues the comparison" in err
+    assert "/fvrs" not in err and len(err.strip().splitlines()) == 1
+    if stop == "failure":
+        assert "fv #0: boom" in err

@@ -122,6 +122,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     from learning import rundir
     from learning.evaluation import EvalConfig
+    from learning.experiment import AgentFailedError, ExperimentInterrupted
     from learning.training import TrainConfig
     from planning.plan import Plan
 
@@ -158,16 +159,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             )
 
     methods = {}
-    if fvrs_cfg is None:
-        print(
-            f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
-            f"{opts['rollouts']} rollouts",
-            flush=True,
-        )
-        methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
-    else:
-        methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
-    methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
+    try:
+        if fvrs_cfg is None:
+            print(
+                f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
+                f"{opts['rollouts']} rollouts",
+                flush=True,
+            )
+            methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
+        else:
+            methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
+        methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
+    except (KeyboardInterrupt, AgentFailedError) as e:
+        # fvrs train's own hint (--resume --out DIR/fvrs) would continue only fvrs's part
+        hint = f"fvrs bench peers --resume --out {out} continues the comparison"
+        if isinstance(e, AgentFailedError):
+            raise AgentFailedError(e.failures, hint) from None
+        raise ExperimentInterrupted(f"finished agents are kept; {hint}") from None
 
     from learning.peers_report import method_row, write_comparison
     from learning.provenance import library_versions, machine
