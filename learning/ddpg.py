@@ -33,7 +33,9 @@ from learning.validation import (
     POSITIVE,
     at_least,
     check_fields,
+    field_label,
 )
+from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
@@ -73,6 +75,14 @@ class DDPGConfig:
         metadata={
             "help": "actor output: tanh scaled to the action bound, or the authors' LayerNorm then clip "
             "(saturates the bound)"
+        },
+    )
+    preact_penalty: float = field(
+        default=0.0,
+        metadata={
+            "help": "weight of mean(z^2), z the tanh actor's pre-activation, in the actor's loss: keeps the "
+            "tanh out of saturation, where the actor's gradient vanishes and its action can no longer change "
+            "(SAC's code: 1e-3); 0: off"
         },
     )
     epsilon: float = field(
@@ -183,6 +193,7 @@ class DDPGConfig:
                 "epsilon": FRACTION,
                 "random_action_scale": FRACTION,
                 "action_noise_std": NON_NEGATIVE,
+                "preact_penalty": NON_NEGATIVE,
                 "buffer_size": at_least(1),
                 "batch_size": at_least(1),
                 "updates_per_transition": NON_NEGATIVE,
@@ -193,6 +204,11 @@ class DDPGConfig:
                 "policy_delay": at_least(1),
             },
         )
+        if self.preact_penalty > 0 and self.actor_output != "tanh":
+            raise ConfigError(
+                f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "
+                f"not {self.actor_output!r}"
+            )
 
     @classmethod
     def authors(cls, **overrides: Any) -> DDPGConfig:
@@ -519,10 +535,14 @@ class Actor(nn.Module):
         self.norm = nn.LayerNorm(act_dim) if output == "layernorm" else None
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.squash(self.net(obs))
+
+    def squash(self, z: torch.Tensor) -> torch.Tensor:
+        """The action of pre-activation ``z`` (the network's output)."""
         if self.norm is not None:
             # The authors' actor: LayerNorm outputs of ~+-1 clipped to the bound, i.e. mostly saturated.
-            return self.norm(self.net(obs)).clamp(-self.act_limit, self.act_limit)
-        return torch.tanh(self.net(obs)) * self.act_limit
+            return self.norm(z).clamp(-self.act_limit, self.act_limit)
+        return torch.tanh(z) * self.act_limit
 
 
 class Critic(nn.Module):
@@ -828,12 +848,17 @@ class DDPG:
             self._norm_into(v.obs, v.td_obs_in)
             torch.mul(v.act, self.critic_action_scale, out=v.td_act_in)
         v.pi_obs_in.copy_(v.td_obs_in)
-        pi = torch.tanh_(v.actor.forward())
+        z = v.actor.forward()
+        if v.pre is not None:
+            v.pre.copy_(z)
+        pi = torch.tanh_(z)
         torch.mul(pi, k, out=v.pi_act_in)
         v.critic.forward()
         td_error = torch.sub(v.q_td, v.target, out=v.dq_td)
         critic_loss = torch.dot(td_error, td_error).mul_(v.inv_n)
         actor_loss = torch.dot(v.q_pi, v.dq_pi)  # dq_pi = -1 / n: -mean(Q(s, actor(s)))
+        if v.pre is not None:  # + penalty * mean(z^2)
+            actor_loss += torch.dot(v.pre.view(-1), v.pre.view(-1)).mul_(v.pre_loss_factor)
 
         # Backward. dLoss/dq: 2 (q - target) / n for the TD rows (MSE), -1 / n for the actor's rows.
         td_error.mul_(v.two_inv_n)
@@ -845,6 +870,8 @@ class DDPG:
         # Computed transposed: MKL is ~20% faster at W^T g^T than at g W for a 3-column result.
         torch.mm(v.critic_w_act_t, v.critic_grad_pi_t, out=v.d_act_t)
         torch.addcmul(k, pi, pi, value=-self.critic_act_factor, out=v.d_pre_tanh).mul_(v.d_act)
+        if v.pre is not None:
+            v.d_pre_tanh.addcmul_(v.pre, v.pre_grad_factor)  # d(penalty mean(z^2))/dz = 2 penalty z / size
         v.actor.backward()
         for step in self._optimizer_steps:
             step()
@@ -868,8 +895,7 @@ class DDPG:
         # gradient from its TD loss and the actor's from -Q alone (the critic's weight gradients for the
         # actor's loss are never computed). The actor thus uses the critic from before this step's
         # critic update: the simultaneous variant of DDPG's update.
-        frozen = [p.detach() for p in self.critic.net.flat_params()]
-        actor_loss = -self.critic(obs, self.actor(obs), frozen).mean()
+        actor_loss = self._actor_loss_autograd(obs)
         self._grads.zero_()  # backward() adds into the parameters' .grad, views of this tensor
         (critic_loss + actor_loss).backward()
         for opt in self.optimizers:
@@ -878,6 +904,15 @@ class DDPG:
             self._soft_update()
         self.gradient_steps += 1
         return critic_loss.detach(), actor_loss.detach()
+
+    def _actor_loss_autograd(self, obs: torch.Tensor) -> torch.Tensor:
+        """-mean Q(s, actor(s)) through detached critic weights, plus the pre-activation penalty."""
+        frozen = [p.detach() for p in self.critic.net.flat_params()]
+        z = self.actor.net(obs)
+        loss = -self.critic(obs, self.actor.squash(z), frozen).mean()
+        if self.config.preact_penalty > 0:
+            loss = loss + self.config.preact_penalty * z.square().mean()
+        return loss
 
     def _gradient_step_td3(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """One TD3 step (Fujimoto et al. 2018), each part switched by its option: TD targets from the
@@ -912,8 +947,7 @@ class DDPG:
         critic_opt.step()
         self.gradient_steps += 1
         if self.gradient_steps % c.policy_delay == 0:
-            frozen = [p.detach() for p in self.critic.net.flat_params()]
-            actor_loss = -self.critic(obs, self.actor(obs), frozen).mean()
+            actor_loss = self._actor_loss_autograd(obs)
             self._grads.zero_()
             actor_loss.backward()
             actor_opt.step()
@@ -981,6 +1015,9 @@ class _UpdateBuffers:
         self.target = torch.empty(b, device=dev)
         self.d_act_t = torch.empty(agent.act_dim, b, device=dev)
         self.d_pre_tanh = torch.empty(b, agent.act_dim, device=dev)
+        self.preact_penalty = agent.config.preact_penalty
+        # The actor's pre-activation, kept for the penalty's gradient (tanh is taken in place).
+        self.pre = torch.empty(b, agent.act_dim, device=dev) if self.preact_penalty > 0 else None
         self.critic_act_factor = torch.tensor(agent.critic_act_factor, device=dev)
         self.actor = _MLPPass(agent.actor.net, b)
         self.critic = _MLPPass(agent.critic.net, 2 * b)
@@ -1015,6 +1052,9 @@ class _StepViews:
         self.td_in, self.td_obs_in, self.td_act_in = x[:n], x[:n, :o], x[:n, o:]
         self.pi_obs_in, self.pi_act_in = x[n:, :o], x[n:, o:]
         self.target, self.d_pre_tanh = w.target[:n], w.d_pre_tanh[:n]
+        self.pre = None if w.pre is None else w.pre[:n]
+        self.pre_loss_factor = x.new_tensor(w.preact_penalty / (n * w.act_dim))
+        self.pre_grad_factor = x.new_tensor(2.0 * w.preact_penalty / (n * w.act_dim))
         self.d_act_t = w.d_act_t[:, :n]
         self.d_act = self.d_act_t.t()
         self.critic_act_factor = w.critic_act_factor

@@ -149,6 +149,9 @@ def test_optimiser_state_is_torch_adams_of_plain_tensors():
         {"critic_layernorm": True, "buffer_epochs": 1.0, "critic_lr": 3e-3, "normalize_obs": True},
         {"scale_critic_action": True, "critic_layernorm": True},
         {"scale_critic_action": True, "normalize_obs": True},
+        # A weight large enough that the penalty's gradient dominates the actor's.
+        {"preact_penalty": 10.0},
+        {"preact_penalty": 0.5, "critic_layernorm": True, "buffer_epochs": 1.0},
     ],
 )
 def test_hand_written_update_matches_autograd(kw):
@@ -231,3 +234,37 @@ def test_twin_critics_regress_both_critics_towards_the_smaller_target_value():
     assert not torch.isclose(expected, loss(q1)) and not torch.isclose(expected, loss(q2))
     critic_loss, _ = a._gradient_step_td3(idx, soft_update=False)
     torch.testing.assert_close(critic_loss, expected)
+
+
+def _max_preactivation(agent: DDPG, obs: np.ndarray) -> float:
+    with torch.no_grad():
+        return float(agent.actor.net(torch.as_tensor(obs, dtype=torch.float32)).abs().max())
+
+
+def test_preact_penalty_keeps_the_actor_out_of_tanh_saturation():
+    """A critic that always wants a larger action drives a plain tanh actor into saturation (where its
+    gradient vanishes); the pre-activation penalty holds the actor where tanh still has a slope."""
+    env = PointReachEnv()
+    env.reset(seed=0)
+    explorer = _agent(1, epsilon=1.0)
+    rollouts = [collect_rollout(env, explorer, 40) for _ in range(3)]
+    for r in rollouts:  # reward: the action's first coordinate, so Q grows with it everywhere
+        r["rewards"] = (r["actions"][:, 0] * 10.0).astype(r["rewards"].dtype)
+    obs = np.concatenate([r["obs"] for r in rollouts])
+    peak = {}
+    for penalty in (0.0, 0.05):
+        a = _agent(2, preact_penalty=penalty, learning_starts=10, batch_size=32, actor_lr=1e-2)
+        for r in rollouts:
+            a.observe_rollout(r)
+        for _ in range(30):
+            a.update(40)
+        peak[penalty] = _max_preactivation(a, obs)
+    assert peak[0.0] > 5.0, peak  # saturated: tanh'(5) < 2e-4
+    assert peak[0.05] < 3.0, peak  # tanh'(3) ~ 0.01
+
+
+def test_preact_penalty_needs_the_tanh_actor():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="preact-penalty.*needs actor_output tanh"):
+        DDPGConfig(preact_penalty=0.1, actor_output="layernorm").validate()
