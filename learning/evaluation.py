@@ -4,11 +4,13 @@ Every E training rollouts, M test episodes run for at most 300 steps or until th
 goal is reached (the test env terminates on success), with the env's noise on.
 d_am is the object's final distance to the goal in test episode m and
 d_a = 1/M sum_m d_am; an agent is *consistently successful* once d_a < 0.1, and
-its training halts then.
+its training halts then. The 0.1 m is the sphere scene's: a task's success distance
+scales with its scene (:func:`default_success_distance`, 0.025 m for the Panda tasks).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -17,8 +19,24 @@ from typing import Any
 import numpy as np
 
 from learning.validation import POSITIVE, at_least, check_fields
+from sim.panda_scene import length_scale
 
 logger = logging.getLogger(__name__)
+
+SUCCESS_DISTANCE = 0.1  # m: the paper's success distance, for the sphere tasks
+
+
+def default_success_distance(task: str | None) -> float:
+    """The task's success distance (m): the paper's 0.1 at the task scene's scale
+    (``sim.panda_scene.length_scale``: 0.1 for push and pick-place, 0.025 for the Panda tasks).
+    ``None`` (an env without a scene, e.g. a test's toy env) takes the paper's 0.1."""
+    return SUCCESS_DISTANCE * (length_scale(task) if task is not None else 1.0)
+
+
+def scene_task(env: Any) -> str | None:
+    """The task of an fvrs env's scene (its ``desc``, under any wrappers), or None for an env without one."""
+    scene = getattr(getattr(env, "unwrapped", env), "desc", None)
+    return getattr(scene, "task", None)
 
 
 @dataclass
@@ -41,10 +59,12 @@ class EvalConfig:
         default=300,
         metadata={"help": "length limit of a test episode in steps (paper: 300)", "flag": "--test-steps"},
     )
-    success_distance: float = field(
-        default=0.1,
+    success_distance: float | None = field(
+        default=None,
         metadata={
-            "help": "consistently successful when the mean final distance d_a is below this (paper: 0.1)"
+            "help": "consistently successful when the mean final distance d_a is below this, m (default: "
+            f"the task's, {default_success_distance('push'):g} for the sphere tasks as the paper, "
+            f"{default_success_distance('panda-push'):g} for the Panda tasks at their 1/4 scale)"
         },
     )
     at_start: bool = field(default=True, metadata={"help": "also test the untrained agent (rollout 0)"})
@@ -62,9 +82,16 @@ class EvalConfig:
                 "every": at_least(1),
                 "episodes": at_least(1),
                 "max_steps": at_least(1),
-                "success_distance": POSITIVE,
+                "success_distance": dataclasses.replace(POSITIVE, optional=True),
             },
         )
+
+    def for_task(self, task: str | None) -> EvalConfig:
+        """This config with the settings left to the task (``success_distance`` ``None``) set to
+        ``task``'s (:func:`default_success_distance`)."""
+        if self.success_distance is not None:
+            return self
+        return dataclasses.replace(self, success_distance=default_success_distance(task))
 
 
 @dataclass
@@ -91,8 +118,9 @@ class EvalRecord:
         )
 
 
-def consistently_successful(d_a: float, success_distance: float = 0.1) -> bool:
-    """The paper's criterion: the mean final object-goal distance over the test episodes is below 0.1."""
+def consistently_successful(d_a: float, success_distance: float = SUCCESS_DISTANCE) -> bool:
+    """The paper's criterion: the mean final object-goal distance over the test episodes is below 0.1
+    (``success_distance``, m: the task's, see :func:`default_success_distance`)."""
     return bool(d_a < success_distance)
 
 

@@ -8,6 +8,7 @@ so a bad value is a ConfigError naming the field before anything is written.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from dataclasses import dataclass, field
@@ -34,7 +35,10 @@ class ExperimentConfig:
     )
     task: str = field(
         default="",
-        metadata={"help": "with no plan: the task to plan for first (push, pick-place); with one: checked"},
+        metadata={
+            "help": "with no plan: the task to plan for first (push, pick-place, panda-push, "
+            "panda-pick-place); with one: checked"
+        },
     )
     example: str = field(
         default="",
@@ -119,6 +123,16 @@ class ExperimentConfig:
         """A JSON-ready dictionary of every field (nested configs as tables)."""
         return config_file.to_dict(self)
 
+    def for_task(self, task: str) -> ExperimentConfig:
+        """This config with every setting left to the task set to ``task``'s: the shaping width
+        ``shaping.sigma`` and the success distance ``eval.success_distance`` (both lengths, so they scale
+        with the task's scene; an explicit value is kept). ``config.json`` holds them so resolved."""
+        return dataclasses.replace(self, shaping=self.shaping.for_task(task), eval=self.eval.for_task(task))
+
+    def with_task_defaults(self) -> ExperimentConfig:
+        """:meth:`for_task` of this config's own ``task``; unchanged while the task is not known yet."""
+        return self.for_task(self.task) if self.task else self
+
     def validate(self) -> None:
         """Raise a ConfigError naming the first bad field (of this config or the ones it holds)."""
         check_fields(
@@ -181,5 +195,6 @@ def read_run_config(run_dir: str | Path) -> ExperimentConfig:
     """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file).
 
     Its paths (``plan``, ``out``) are relative to the run directory, so a moved run still reads.
+    Settings left to the task (none in a ``config.json`` that fvrs wrote) are the task's.
     """
-    return config_from_file(Path(run_dir) / rundir.CONFIG)
+    return config_from_file(Path(run_dir) / rundir.CONFIG).with_task_defaults()

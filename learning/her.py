@@ -7,9 +7,9 @@ even a rollout that misses the goal teaches the critic something.
 
 - **Input.** The networks see ``[observation | desired_goal]`` (:class:`GoalInObservation`
   over the goal-conditioned view of :mod:`sim.goal_env`): 13 numbers for push, 14 for
-  pick-and-place. Rollouts and test episodes use the task's fixed goal, so the test
-  protocol is the other strategies'; a saved policy gets the goal appended by
-  :func:`task_policy`.
+  pick-and-place (20 and 21 on the Panda, whose states add the 7 joints). Rollouts and test
+  episodes use the task's fixed goal, so the test protocol is the other strategies'; a saved
+  policy gets the goal appended by :func:`task_policy`.
 - **Relabelling** happens when a rollout is stored (:meth:`HindsightDDPG.observe_rollout`,
   the paper's Algorithm 1): each of its T transitions t is stored once as it happened and
   k more times (default :data:`learning.strategies.HER_K` = 4, ``her[k=8]`` to change it),

@@ -38,7 +38,7 @@ from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
-from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate
+from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
 from learning.training import TrainConfig, TrainResult
 from shaping.rewards import Mode
 from sim.errors import ConfigError
@@ -101,7 +101,9 @@ class ProtocolCallback(BaseCallback):
 
     def __init__(self, test_env: gym.Env, train: TrainConfig, evaluation: EvalConfig) -> None:
         super().__init__()
-        self.test_env, self.train_config, self.eval_config = test_env, train, evaluation
+        # A success distance left to the task is the task's of the test env's scene.
+        self.test_env, self.train_config = test_env, train
+        self.eval_config = evaluation.for_task(scene_task(test_env))
         self.history: list[EvalRecord] = []
         self.rollouts = self.transitions = 0
         self.rollouts_to_success: int | None = None
@@ -143,6 +145,7 @@ class ProtocolCallback(BaseCallback):
         ev = self.eval_config
         d_a, rate, dists = evaluate(self.policy, self.test_env, ev.episodes, ev.max_steps)
         self.history.append(EvalRecord(self.rollouts, self.transitions, d_a, rate, dists))
+        assert ev.success_distance is not None  # for_task set it
         success = consistently_successful(d_a, ev.success_distance)
         if success and self.rollouts_to_success is None:
             self.rollouts_to_success, self.transitions_to_success = self.rollouts, self.transitions

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
+from learning.evaluation import default_success_distance
 from learning.report import strategy_curves, success_figure, top_quartile_figure
 from learning.results import AgentResult, rollout_grid, success_table
 
@@ -69,9 +70,13 @@ def write_comparison(
     Returns the written paths.
     """
     out = Path(out_dir)
+    protocol = about["protocol"]
+    if protocol.get("success_distance") is None:  # left to the task (EvalConfig's default): the task's
+        protocol = {**protocol, "success_distance": default_success_distance(about["task"])}
+        about = {**about, "protocol": protocol}
     results = {name: m.agents for name, m in methods.items()}
     grid = rollout_grid([r for lst in results.values() for r in lst])
-    threshold = float(about["protocol"]["success_distance"])
+    threshold = float(protocol["success_distance"])
     paths = {
         "top_quartile": _save_png(top_quartile_figure(results, grid, threshold), out / TOP_QUARTILE_PNG),
         "success_fraction": _save_png(success_figure(results, grid, threshold), out / SUCCESS_PNG),

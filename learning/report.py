@@ -74,12 +74,15 @@ def write_report(
     run = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run
     # As written by the run (paths as stored); a ConfigError names a missing, malformed or unknown field.
-    cfg = ExperimentConfig.from_dict(read_config_file(run / rundir.CONFIG), where=str(run / rundir.CONFIG))
+    cfg = ExperimentConfig.from_dict(
+        read_config_file(run / rundir.CONFIG), where=str(run / rundir.CONFIG)
+    ).with_task_defaults()
     results = load_results(run, include_running=include_running)
     everyone = [r for lst in results.values() for r in lst]
     grid = rollout_grid(everyone)
     paths: dict[str, Path] = {}
     threshold = cfg.eval.success_distance
+    assert threshold is not None  # with_task_defaults set it
     _save(success_figure(results, grid, threshold), out / SUCCESS_PNG)
     paths["success_fraction"] = out / SUCCESS_PNG
     _save(top_quartile_figure(results, grid, threshold), out / TOP_QUARTILE_PNG)
@@ -296,7 +299,7 @@ def _scene_lines(cfg: ExperimentConfig, plan: Any, has_plan_png: bool) -> list[s
             "",
         ]
     sc, ex = plan.scene, plan.scene.example
-    obj = "box" if sc.task == "push" else "disk"
+    obj = sc.object.kind  # box (push) or disk (pick-and-place), the Panda tasks' too
     lines += [
         f"Task **{sc.task}**, example **{ex.name}**" + (f" [{ex.figure}]" if ex.figure else "") + ": "
         f"end effector from ({_xyz(ex.ee_start)}), {obj} from ({_xyz(ex.object_start)}) to the goal "

@@ -161,7 +161,7 @@ def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str
     run_dir = Path(run_dir)
     path = run_dir / rundir.CONFIG
     # A ConfigError names a missing or malformed file, or a field of the wrong type.
-    cfg = ExperimentConfig.from_dict(read_config_file(path), where=str(path))
+    cfg = ExperimentConfig.from_dict(read_config_file(path), where=str(path)).with_task_defaults()
     out: dict[str, list[AgentResult]] = {}
     for strategy in cfg.strategies:
         lst = []

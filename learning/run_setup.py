@@ -1,6 +1,7 @@
 """Run preparation: create a run directory or reopen one to resume, and check what a resume may change.
 
-:func:`prepare_run` resolves the plan (a file, or planning the task's example), writes
+:func:`prepare_run` resolves the plan (a file, or planning the task's example) and the
+settings left to the plan's task (the shaping width sigma, the success distance), writes
 the run directory's ``config.json`` and ``plan.npz`` and takes its lock; on resume it
 reads the stored config, applies the changes :func:`resumed_config` allows, and
 :func:`check_checkpoints` checks every agent to continue before any is trained.
@@ -68,13 +69,14 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
             raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
         if not (run / rundir.PLAN).exists() or not _same_plan(plan, run / rundir.PLAN):
             plan.save(run / rundir.PLAN)
+        # The settings left to the task (the shaping width, the success distance) as config.json records them.
         resolved = dataclasses.replace(
             config,
             plan=str(run / rundir.PLAN),
             task=plan.task,
             example=plan.scene.example.name,
             out=str(run),
-        )
+        ).for_task(plan.task)
         rundir.atomic_write_json(run / rundir.CONFIG, _stored_dict(resolved))
     return run, resolved
 
@@ -96,6 +98,9 @@ CHANGEABLE_ON_RESUME = (
     "device",
 )
 
+# Settings whose default is the task's (ExperimentConfig.for_task); None in a requested config means "as stored".
+LEFT_TO_THE_TASK = ("shaping.sigma", "eval.success_distance")
+
 
 def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: Path) -> ExperimentConfig:
     """The config a resume of ``run`` runs: ``stored`` with ``requested``'s changes that are safe.
@@ -103,7 +108,8 @@ def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: P
     Safe are the execution settings (:data:`CHANGEABLE_ON_RESUME`) and a larger
     ``train.rollouts``, which extends the run (agents that stopped at the old budget
     continue from their checkpoints). Empty ``plan``, ``task`` and ``example`` mean "as
-    stored". Any other difference is a ConfigError naming the options, what the run has
+    stored", and so do the settings left to the task (:data:`LEFT_TO_THE_TASK` ``None``: the
+    stored config holds the value its run used). Any other difference is a ConfigError naming the options, what the run has
     and what was asked, so that nothing given is ignored silently.
     """
     have, want = _flat(stored.to_dict()), _flat(requested.to_dict())
@@ -112,6 +118,8 @@ def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: P
         if key in CHANGEABLE_ON_RESUME or value == have.get(key):
             continue
         if key in ("plan", "task", "example") and value == "":
+            continue
+        if key in LEFT_TO_THE_TASK and value is None:
             continue
         if key == "plan" and _same_plan_file(value, run / rundir.PLAN):
             continue
@@ -188,13 +196,6 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
 
     if config.plan:
         plan = Plan.load(config.plan)
-        if plan.task in PANDA_ENV_IDS:
-            # Its shaping width, success distance and PB-RS factor are the sphere scene's, four times
-            # too large for the arm's scene: learning on it waits until those are chosen (issue 13).
-            raise ConfigError(
-                f"{config.plan}: a {plan.task} plan; learning on the Panda tasks is not supported yet "
-                "(plan, plan-check --replay and the envs are)"
-            )
         if config.task and config.task != plan.task:
             raise ConfigError(f"{config.plan}: the plan is for task {plan.task!r}, not {config.task!r}")
         if config.example and config.example != plan.scene.example.name:
@@ -205,8 +206,10 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
         return plan
     if not config.task:
         raise ConfigError("give a plan file (--plan) or a task to plan for")
+    from sim.panda_scene import make_panda_scene
     from sim.scene import make_scene
 
+    make = make_panda_scene if config.task in PANDA_ENV_IDS else make_scene
     try:
         from planning import plan_scene
     except ImportError as e:
@@ -215,7 +218,7 @@ def _resolve_plan(config: ExperimentConfig) -> Any:
         ) from None
     example = config.example or "paper"
     logger.info("planning %s example %s", config.task, example)
-    return plan_scene(make_scene(config.task, example), seed=config.seed)
+    return plan_scene(make(config.task, example), seed=config.seed)
 
 
 def check_checkpoints(run: Path, cfg: ExperimentConfig, agents: list[tuple[str, int]]) -> None:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from learning.validation import Rule, check_fields
-from shaping.rewards import SIGMA_MAX, SIGMA_MIN
+from shaping.rewards import SIGMA_MAX, SIGMA_MIN, default_sigma
 from sim.errors import ConfigError
 
 MODES = ("fv", "pb", "none", "her")
@@ -34,12 +34,20 @@ class ShapingConfig:
         default="gauss",
         metadata={"help": "potential Phi: the Gaussian plan potential or minus the object's distance"},
     )
-    sigma: float = field(
-        default=0.2, metadata={"help": "width of the Gaussian potential (paper: 0.2; authors: 0.1)"}
+    sigma: float | None = field(
+        default=None,
+        metadata={
+            "help": f"width of the Gaussian potential, m (default: the task's, {default_sigma('push'):g} for "
+            f"the sphere tasks as the paper, {default_sigma('panda-push'):g} for the Panda tasks at their "
+            "1/4 scale; authors: 0.1)"
+        },
     )
     K: float | None = field(
         default=None,
-        metadata={"help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper)"},
+        metadata={
+            "help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper; the Panda tasks "
+            "take their sphere task's)"
+        },
     )
     gamma: float | None = field(
         default=None,
@@ -53,10 +61,16 @@ class ShapingConfig:
         """Raise a ConfigError naming the first field outside its range."""
         check_fields(self, section, SHAPING_RULES)
 
+    def for_task(self, task: str) -> ShapingConfig:
+        """This config with the settings left to the task (``sigma`` ``None``) set to ``task``'s."""
+        if self.sigma is not None:
+            return self
+        return dataclasses.replace(self, sigma=default_sigma(task))
+
 
 # Also applied to each strategy's own parameters (parse_strategy).
 SHAPING_RULES = {
-    "sigma": Rule(low=SIGMA_MIN, high=SIGMA_MAX),
+    "sigma": Rule(low=SIGMA_MIN, high=SIGMA_MAX, optional=True),
     "K": Rule(optional=True),
     "gamma": Rule(low=0.0, high=1.0, low_open=True, optional=True),
 }
@@ -69,7 +83,7 @@ class Strategy:
     label: str
     mode: str
     potential: str
-    sigma: float
+    sigma: float | None  # None: the task's (shaping.rewards.default_sigma)
     K: float | None
     gamma: float | None
     index_convention: str

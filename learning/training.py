@@ -24,7 +24,7 @@ import numpy as np
 
 from learning import checkpoint as checkpoint_file
 from learning import rundir
-from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate
+from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
 from learning.validation import at_least, check_fields
 
 logger = logging.getLogger(__name__)
@@ -148,12 +148,15 @@ def train_agent(
     run is checkpointed there and resumed from its checkpoint if one exists; a
     ``done.json`` is written when the agent finishes. ``should_stop`` is asked before
     every rollout: when it returns True the loop checkpoints and raises
-    :class:`TrainingInterrupted` (a Ctrl-C of the experiment).
+    :class:`TrainingInterrupted` (a Ctrl-C of the experiment). A success distance left to the task
+    (``evaluation.success_distance`` ``None``) is the task's of ``test_env``'s scene.
     """
     train = train or TrainConfig()
-    evaluation = evaluation or EvalConfig()
+    evaluation = (evaluation or EvalConfig()).for_task(scene_task(test_env))
     train.validate()
     evaluation.validate()
+    success_distance = evaluation.success_distance
+    assert success_distance is not None  # for_task set it
     seeds = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(seeds[0])
     train_env.reset(seed=int(seeds[1].generate_state(1)[0]))
@@ -212,7 +215,7 @@ def train_agent(
         if writer is not None:
             writer.add_scalar("eval/d_a", d_a, rollouts)
             writer.add_scalar("eval/success_rate", rate, rollouts)
-        success = consistently_successful(d_a, evaluation.success_distance)
+        success = consistently_successful(d_a, success_distance)
         if success and rollouts_to_success is None:
             rollouts_to_success, transitions_to_success = rollouts, transitions
         logger.debug("rollout %d: d_a = %.3f", rollouts, d_a)

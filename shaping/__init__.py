@@ -9,7 +9,7 @@
 
 from __future__ import annotations
 
-from shaping.rewards import DEFAULT_GAMMA, DEFAULT_K, DEFAULT_SIGMA, RewardShaper
+from shaping.rewards import DEFAULT_GAMMA, DEFAULT_K, DEFAULT_SIGMA, RewardShaper, default_sigma
 from shaping.wrapper import PlanShapingWrapper, check_plan_matches_env
 
 __all__ = [
@@ -19,4 +19,5 @@ __all__ = [
     "PlanShapingWrapper",
     "RewardShaper",
     "check_plan_matches_env",
+    "default_sigma",
 ]

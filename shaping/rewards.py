@@ -29,6 +29,8 @@ from planning.plan import Plan
 from shaping.nearest import Method, NearestPlanPoint, SingleStateNearest, column_selector
 from sim.errors import ConfigError
 from sim.layout import OBJ_POS
+from sim.panda_layout import SPHERE_TASK
+from sim.panda_scene import length_scale
 
 logger = logging.getLogger(__name__)
 
@@ -40,10 +42,18 @@ MODES: tuple[str, ...] = ("fv", "pb", "none")
 POTENTIALS: tuple[str, ...] = ("gauss", "dist")
 INDEX_CONVENTIONS: tuple[str, ...] = ("paper", "authors")
 
-# PB-RS scale K of Phi_PB = K Phi (paper Sec. 5.2 and App. A.4; the authors' code agrees).
-DEFAULT_K: dict[str, float] = {"push": 50.0, "pick-place": 30.0}
-DEFAULT_SIGMA = 0.2
+# PB-RS scale K of Phi_PB = K Phi (paper Sec. 5.2 and App. A.4; the authors' code agrees). K is
+# dimensionless (Phi is unchanged when d and sigma scale together), so a Panda task takes its sphere task's.
+_SPHERE_K: dict[str, float] = {"push": 50.0, "pick-place": 30.0}
+DEFAULT_K: dict[str, float] = {**_SPHERE_K, **{task: _SPHERE_K[s] for task, s in SPHERE_TASK.items()}}
+DEFAULT_SIGMA = 0.2  # m: the paper's width for the sphere tasks; default_sigma scales it to a task's scene
 DEFAULT_GAMMA = 0.9
+
+
+def default_sigma(task: str) -> float:
+    """The task's width of the Gaussian potential (m): the paper's 0.2 at the task scene's scale
+    (``sim.panda_scene.length_scale``: 0.2 for push and pick-place, 0.05 for the Panda tasks)."""
+    return DEFAULT_SIGMA * length_scale(task)
 
 
 # Widths of the Gaussian potential whose 1/(2 sigma^2) is a finite, non-zero float (with room to spare).
@@ -91,10 +101,12 @@ class RewardShaper:
         ``"gauss"`` (Phi_FV, the paper's choice) or ``"dist"`` (Phi_Dist, minus the object's
         distance to its planned final position, in metres).
     sigma:
-        Width of the Gaussian potential, in metres of the compared coordinates (paper: 0.2;
-        the authors' scripts: 0.1).
+        Width of the Gaussian potential, in metres of the compared coordinates; ``None`` takes the
+        task's (:func:`default_sigma`: the paper's 0.2 for the sphere tasks, 0.05 for the Panda
+        tasks at their 1/4 scale; the authors' scripts: 0.1).
     K:
-        PB-RS scale of Phi_PB = K Phi; ``None`` takes 50 for push and 30 for pick-and-place.
+        PB-RS scale of Phi_PB = K Phi; ``None`` takes 50 for push and 30 for pick-and-place (and
+        their Panda tasks).
     gamma:
         PB-RS discount gamma~ in R + gamma~ Phi_PB(s') - Phi_PB(s) (paper: 0.9).
     index_convention:
@@ -112,7 +124,7 @@ class RewardShaper:
         plan: Plan,
         mode: Mode = "fv",
         potential: PotentialKind = "gauss",
-        sigma: float = DEFAULT_SIGMA,
+        sigma: float | None = None,
         K: float | None = None,
         gamma: float = DEFAULT_GAMMA,
         index_convention: IndexConvention = "paper",
@@ -126,7 +138,7 @@ class RewardShaper:
             raise ConfigError(
                 f"unknown index convention {index_convention!r}: expected one of {', '.join(INDEX_CONVENTIONS)}"
             )
-        sigma = _number("sigma", sigma)
+        sigma = default_sigma(plan.task) if sigma is None else _number("sigma", sigma)
         if not SIGMA_MIN <= sigma <= SIGMA_MAX:
             raise ConfigError(
                 f"sigma: expected a width in [{SIGMA_MIN:g}, {SIGMA_MAX:g}] (so that 1/(2 sigma^2) is a "

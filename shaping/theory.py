@@ -22,6 +22,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from planning.plan import Plan
+from shaping.rewards import default_sigma
 from sim.layout import OBJ_POS
 
 logger = logging.getLogger(__name__)
@@ -86,8 +87,12 @@ def _power_bound(delta: float, n: int, name: str) -> float:
     return float(delta ** (1.0 / (n - 1)))
 
 
-def fv_plan_summary(plan: Plan, sigma: float = 0.2, index_convention: str = "paper") -> dict[str, Any]:
+def fv_plan_summary(
+    plan: Plan, sigma: float | None = None, index_convention: str = "paper"
+) -> dict[str, Any]:
     """Delta of the Gaussian FV-RS reward of ``plan`` and the discount bound of Corollary 4.1.1 with t0 = L.
+
+    ``sigma`` (m): the potential's width; ``None`` takes the task's (``shaping.rewards.default_sigma``).
 
     Outside B, R~ = Phi_FV(s) = 1/2 (k+c)/L exp(-d(s, p_k)^2 / (2 sigma^2)) with k = k(s)
     (c = 1 for the paper's convention, 0 for the authors'). d includes the object
@@ -105,6 +110,8 @@ def fv_plan_summary(plan: Plan, sigma: float = 0.2, index_convention: str = "pap
     ``gamma_lower_bound`` (t0 = L, the plan's length taken as the time to reach B)
     and ``gamma_lower_bound_at_plan_states``.
     """
+    if sigma is None:
+        sigma = default_sigma(plan.task)
     if not sigma > 0:
         raise ValueError(f"sigma must be positive, got {sigma}")
     c = {"paper": 1.0, "authors": 0.0}[index_convention]
@@ -277,10 +284,11 @@ def check_compatible(mdp: FiniteMDP, shaped: FiniteMDP) -> Compatibility:
     return Compatibility(bool(g_shaped) and g_shaped <= g, g, g_shaped)
 
 
-def fv_bound_line(plan: Plan, sigma: float = 0.2) -> str:
-    """FV-RS with this plan (Gaussian potential): Delta of Theorem 4.1 and Corollary 4.1.1's bound with t0 = L."""
+def fv_bound_line(plan: Plan, sigma: float | None = None) -> str:
+    """FV-RS with this plan (Gaussian potential; ``sigma`` ``None``: the task's): Delta of Theorem 4.1 and
+    Corollary 4.1.1's bound with t0 = L."""
     s = fv_plan_summary(plan, sigma=sigma)
     return (
-        f"FV-RS (sigma {sigma}): Delta = {s['delta']:.4f}; compatible for gamma~ > Delta^(1/(L-1)) = "
+        f"FV-RS (sigma {s['sigma']}): Delta = {s['delta']:.4f}; compatible for gamma~ > Delta^(1/(L-1)) = "
         f"{s['gamma_lower_bound']:.4f} (Corollary 4.1.1 with t0 = L = {s['L']})"
     )

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from planning.plan import Plan, PlanError
-from shaping.rewards import DEFAULT_GAMMA, DEFAULT_SIGMA, IndexConvention, Mode, PotentialKind, RewardShaper
+from shaping.rewards import DEFAULT_GAMMA, IndexConvention, Mode, PotentialKind, RewardShaper
 
 logger = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ class PlanShapingWrapper(gym.Wrapper):
         plan: Plan,
         mode: Mode = "fv",
         potential: PotentialKind = "gauss",
-        sigma: float = DEFAULT_SIGMA,
+        sigma: float | None = None,
         K: float | None = None,
         gamma: float = DEFAULT_GAMMA,
         index_convention: IndexConvention = "paper",

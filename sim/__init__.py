@@ -3,7 +3,8 @@
 Importing this package registers ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``, and their
 goal-conditioned views ``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` (``sim.goal_env``),
 and the Franka Panda versions ``fvrs/PandaPush-v0`` and ``fvrs/PandaPickPlace-v0``
-(``sim.panda_env``; making them needs the ``panda`` extra, example-robot-data).
+(``sim.panda_env``; making them needs the ``panda`` extra, example-robot-data) with theirs,
+``fvrs/PandaPushGoal-v0`` and ``fvrs/PandaPickPlaceGoal-v0``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 ENV_IDS = {"push": "fvrs/Push-v0", "pick-place": "fvrs/PickPlace-v0"}
 GOAL_ENV_IDS = {"push": "fvrs/PushGoal-v0", "pick-place": "fvrs/PickPlaceGoal-v0"}
 PANDA_ENV_IDS = {"panda-push": "fvrs/PandaPush-v0", "panda-pick-place": "fvrs/PandaPickPlace-v0"}
+PANDA_GOAL_ENV_IDS = {"panda-push": "fvrs/PandaPushGoal-v0", "panda-pick-place": "fvrs/PandaPickPlaceGoal-v0"}
 MAX_EPISODE_STEPS = 300
 
 if "fvrs/Push-v0" not in gym.registry:
@@ -51,6 +53,14 @@ if "fvrs/PandaPush-v0" not in gym.registry:
         entry_point="sim.panda_pick_place:PandaPickPlaceEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+if "fvrs/PandaPushGoal-v0" not in gym.registry:
+    for _task, _env_id in PANDA_GOAL_ENV_IDS.items():
+        gym.register(
+            _env_id,
+            entry_point="sim.goal_env:make_goal_env",
+            kwargs={"task": _task},
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
 
 
 def make_env(
@@ -63,10 +73,10 @@ def make_env(
 ):
     """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's).
 
-    ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``sim.goal_env``;
-    sphere tasks only). A :class:`~sim.panda_scene.PandaScene` makes its Panda env (``PANDA_ENV_IDS``).
+    ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``PANDA_GOAL_ENV_IDS``,
+    ``sim.goal_env``). A :class:`~sim.panda_scene.PandaScene` makes its Panda env (``PANDA_ENV_IDS``).
     """
-    ids = GOAL_ENV_IDS if goal_conditioned else {**ENV_IDS, **PANDA_ENV_IDS}
+    ids = {**GOAL_ENV_IDS, **PANDA_GOAL_ENV_IDS} if goal_conditioned else {**ENV_IDS, **PANDA_ENV_IDS}
     return gym.make(
         ids[scene.task],
         scene=scene,
@@ -84,6 +94,7 @@ __all__ = [
     "LAYOUTS",
     "MAX_EPISODE_STEPS",
     "PANDA_ENV_IDS",
+    "PANDA_GOAL_ENV_IDS",
     "PICK_PLACE_LAYOUT",
     "PUSH_LAYOUT",
     "Example",

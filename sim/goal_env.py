@@ -3,6 +3,8 @@
 ``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` are ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``
 seen through :class:`GoalConditionedWrapper`: the same physics, noise, start state and sparse
 reward, with a Dict observation a goal-relabelling learner (SB3's ``HerReplayBuffer``) can use.
+``fvrs/PandaPushGoal-v0`` and ``fvrs/PandaPickPlaceGoal-v0`` are the Panda tasks' (their states
+lead with the sphere tasks' coordinates, so the achieved goal lies at the same place).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from sim.layout import OBJ_POS, check_task
+from sim.panda_layout import PANDA_TASKS
 
 # Rows whose vectorised distance lies this close to the tolerance (m) are decided again with the
 # env's own arithmetic (math.dist), so that compute_reward agrees with the env's reward exactly.
@@ -26,7 +29,8 @@ class GoalConditionedWrapper(gym.Wrapper):
     Observation (``gymnasium.spaces.Dict``):
 
     - ``"observation"``: the task state, exactly the wrapped env's observation (float32; 10-D
-      for push, 11-D with the grasp flag for pick-and-place, see ``sim.layout``);
+      for push, 11-D with the grasp flag for pick-and-place, see ``sim.layout``; the Panda tasks'
+      add the 7 joint positions, ``sim.panda_layout``);
     - ``"achieved_goal"``: the object's centre, 3-D, world frame (float64; SAPIEN's poses are
       float32, so this is the physics' position exactly);
     - ``"desired_goal"``: the goal of the object's centre, 3-D, world frame (float64): the
@@ -59,7 +63,7 @@ class GoalConditionedWrapper(gym.Wrapper):
         scene = getattr(base, "desc", None)
         if scene is None or not isinstance(env.observation_space, gym.spaces.Box):
             raise TypeError(f"GoalConditionedWrapper needs an fvrs tabletop env, got {type(base).__name__}")
-        check_task(scene.task)
+        _check_goal_task(scene.task)
         self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
         self.goal_tolerance = float(scene.goal_tolerance)
         self._terminate_on_success = bool(getattr(base, "terminate_on_success", False))
@@ -165,10 +169,24 @@ class GoalConditionedWrapper(gym.Wrapper):
         return g
 
 
+def _check_goal_task(task: str) -> str:
+    """``task`` if it is a sphere or a Panda task (a ConfigError names the choices otherwise)."""
+    return task if task in PANDA_TASKS else check_task(task)
+
+
 def make_goal_env(task: str, **kwargs: Any) -> GoalConditionedWrapper:
-    """The goal-conditioned view of ``task``'s env (the entry point of ``fvrs/PushGoal-v0`` and
-    ``fvrs/PickPlaceGoal-v0``); ``kwargs`` are the task env's (``example``, ``scene``, ``noise_p`` ...)."""
-    check_task(task)
+    """The goal-conditioned view of ``task``'s env (the entry point of ``fvrs/PushGoal-v0``,
+    ``fvrs/PickPlaceGoal-v0`` and the Panda tasks' ``fvrs/PandaPushGoal-v0`` and
+    ``fvrs/PandaPickPlaceGoal-v0``); ``kwargs`` are the task env's (``example``, ``scene``, ``noise_p`` ...)."""
+    _check_goal_task(task)
+    if task == "panda-push":
+        from sim.panda_push import PandaPushEnv
+
+        return GoalConditionedWrapper(PandaPushEnv(**kwargs))
+    if task == "panda-pick-place":
+        from sim.panda_pick_place import PandaPickPlaceEnv
+
+        return GoalConditionedWrapper(PandaPickPlaceEnv(**kwargs))
     if task == "push":
         from sim.push import PushEnv
 

@@ -15,12 +15,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Final
 
 from sim.errors import ConfigError
+from sim.layout import TASKS
 from sim.panda_layout import PANDA_TASKS, SPHERE_TASK, check_panda_task
 from sim.panda_robot import FINGER_OPEN, MOUNT_CLEARANCE, PAD_HALF_SIZE
 from sim.scene import BoxObject, Control, DiskObject, Example, Table, Workspace
+
+# The Panda scene's lengths are the sphere scene's times this (the module docstring lists them). Whatever
+# is a length in the sphere tasks' settings scales with it too: the shaping width sigma and the success
+# distance of the evaluation (``length_scale``); dimensionless settings (K, gamma, noise) do not.
+PANDA_SCALE: Final = 0.25
 
 
 def _number(name: str, value: Any, ok, expected: str) -> None:
@@ -321,6 +327,16 @@ class PandaScene:
             )
 
 
+def length_scale(task: str) -> float:
+    """How the scene of ``task`` scales the sphere scene's lengths: 1 for push and pick-place,
+    :data:`PANDA_SCALE` for the Panda tasks; a ConfigError names the choices for other names."""
+    if task in PANDA_TASKS:
+        return PANDA_SCALE
+    if task in TASKS:
+        return 1.0
+    raise ConfigError(f"unknown task {task!r}: expected one of {', '.join((*TASKS, *PANDA_TASKS))}")
+
+
 def gripper_object_distance(scene: PandaScene, ee: tuple[float, ...], obj_xy: tuple[float, ...]) -> float:
     """Distance between the fingertip pads' bounding box around the end effector at ``ee`` (the pads open
     or closed as at the start) and the bounding box of the upright object resting at ``obj_xy``; 0 or less
@@ -409,10 +425,12 @@ def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
 
 __all__ = [
     "PANDA_EXAMPLES",
+    "PANDA_SCALE",
     "PANDA_TASKS",
     "PandaArm",
     "PandaGrasp",
     "PandaScene",
     "gripper_object_distance",
+    "length_scale",
     "make_panda_scene",
 ]

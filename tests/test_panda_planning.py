@@ -289,17 +289,6 @@ def test_fvrs_plan_and_plan_check_take_a_panda_task(tmp_path, capsys):
     assert code == 0 and "valid plan" in stdout, stderr
 
 
-def test_training_on_a_panda_plan_is_refused_in_one_line_before_a_run_directory(tmp_path, capsys):
-    plan = tmp_path / "easy.npz"
-    _plan("panda-push", "easy").save(plan)
-    run = tmp_path / "run"
-    code, _, stderr = fvrs_in_process(
-        capsys, "train", "--plan", str(plan), "--agents", "1", "--out", str(run)
-    )
-    assert code == 2 and "learning on the Panda tasks is not supported yet" in stderr, stderr
-    assert len(stderr.strip().splitlines()) == 1 and not run.exists()
-
-
 @pytest.mark.parametrize(
     ("args", "match"),
     [

@@ -12,7 +12,10 @@ from pipelines.commands.train import add_experiment_arguments, config_from_args,
 from pipelines.config import option_given
 from pipelines.options import add_scene_arguments, scene_from_args
 from pipelines.progress import run_with_progress
+from sim.panda_scene import PANDA_EXAMPLES
+from sim.scene import EXAMPLES
 
+TASK_CHOICES = (*EXAMPLES, *PANDA_EXAMPLES)  # push, pick-place, panda-push, panda-pick-place
 # The options that pick a scene; a plan (--plan, or a config file's plan) fixes all of them.
 SCENE_OPTIONS = ("example", "ee_start", "object_start", "goal", "noise", "substeps")
 
@@ -26,15 +29,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paper's protocol, and writes the report (report.md, success_fraction.png, top_quartile.png). "
         "Defaults are the paper's (40 agents x 1500 rollouts per strategy: hours on a workstation; "
         "--agents 2 --rollouts 30 finishes in a few minutes). `fvrs run --config RUN_DIR/config.json` reruns "
-        "a run with its plan, into a new directory unless --out names one.",
+        "a run with its plan, into a new directory unless --out names one. The Franka Panda's tasks (panda-push, "
+        "panda-pick-place) are planned in the arm's joint space; their scene is the sphere's at 1/4 scale, and "
+        "so are their defaults of --shaping.sigma and --eval.success-distance.",
     )
     p.add_argument(
         "task",
         nargs="?",
-        choices=["push", "pick-place"],
-        help="the manipulation task (optional with --config)",
+        choices=TASK_CHOICES,
+        help="the manipulation task: the sphere's or the Franka Panda's (optional with --config)",
     )
-    add_scene_arguments(p, task_positional=False)
+    add_scene_arguments(p, task_positional=False, tasks=TASK_CHOICES)
     add_experiment_arguments(p, skip=("task", "example"))
     p.set_defaults(func=run)
 
@@ -51,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"task {args.task!r} contradicts the config's task {cfg.task!r}")
     if not cfg.resume:
         if not task and not cfg.plan:
-            raise ConfigError("give the task (push or pick-place), or --config FILE")
+            raise ConfigError(f"give the task ({', '.join(TASK_CHOICES)}), or --config FILE")
         given = [name for name in SCENE_OPTIONS if getattr(args, name) is not None]
         if cfg.plan and [g for g in given if g != "example"]:
             options = ", ".join("--" + g.replace("_", "-") for g in given)
