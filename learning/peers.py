@@ -40,7 +40,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
 from learning.training import TrainConfig, TrainResult
-from shaping.rewards import Mode
+from shaping.rewards import Mode, default_sigma
 from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -168,8 +168,9 @@ class PeerSettings:
     her_goal_selection_strategy: str = field(
         default="future", metadata={"help": "HER: future, final or episode"}
     )
-    sigma: float = field(
-        default=0.2, metadata={"help": "FV-RS / PB-RS sigma of the plan's potential (fvrs's)"}
+    sigma: float | None = field(
+        default=None,
+        metadata={"help": "FV-RS / PB-RS sigma of the plan's potential (default: the task's, as fvrs's)"},
     )
     td3_kwargs: dict[str, Any] = field(
         default_factory=dict,
@@ -266,7 +267,7 @@ def train_peer(
         kwargs["learning_starts"] = train.max_rollout_steps
     else:
         gamma = float(settings.td3_kwargs.get("gamma", 0.99))  # SB3's default; PB-RS's gamma~ follows it
-        base = PlanShapingWrapper(base, plan, mode=mode, sigma=settings.sigma, gamma=gamma)
+        base = PlanShapingWrapper(base, plan, mode=mode, sigma=_sigma(settings, plan), gamma=gamma)
     train_env = RolloutLengthWrapper(
         base, train.min_rollout_steps, train.max_rollout_steps, seed=seeds["lengths"]
     )
@@ -301,13 +302,15 @@ def train_peer(
         transitions_to_success=callback.transitions_to_success,
         wall_s=wall,
     )
-    out = PeerOutcome(method, index, result, td3_settings(model, settings, her), seeds)
+    out = PeerOutcome(
+        method, index, result, td3_settings(model, settings, her, _sigma(settings, plan)), seeds
+    )
     train_env.close()
     test_env.close()
     return out
 
 
-def td3_settings(model: Any, settings: PeerSettings, her: bool) -> dict[str, Any]:
+def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float) -> dict[str, Any]:
     """The settings a TD3 model really ran with, read back from it (for the report)."""
     import stable_baselines3
 
@@ -335,5 +338,10 @@ def td3_settings(model: Any, settings: PeerSettings, her: bool) -> dict[str, Any
         out["her_n_sampled_goal"] = settings.her_n_sampled_goal
         out["her_goal_selection_strategy"] = settings.her_goal_selection_strategy
     else:
-        out["sigma"] = settings.sigma
+        out["sigma"] = sigma
     return out
+
+
+def _sigma(settings: PeerSettings, plan: Any) -> float:
+    """The potential's width: the settings' or, if not given, the plan's task's (as fvrs's agents)."""
+    return default_sigma(plan.task) if settings.sigma is None else settings.sigma

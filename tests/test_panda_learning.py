@@ -184,3 +184,20 @@ def test_fvrs_train_learns_on_a_saved_panda_pick_place_plan(tmp_path, capsys):
     assert code == 0, err
     report = (run / "report.md").read_text()
     assert "disk from" in report and "| pb | PB-RS | gauss | 0.1 | 30 |" in report
+
+
+@pytest.mark.slow
+def test_sb3_peers_on_a_panda_plan_take_the_tasks_sigma():
+    pytest.importorskip("stable_baselines3")
+    from learning.evaluation import EvalConfig
+    from learning.peers import PeerSettings, train_peer
+    from learning.training import TrainConfig
+
+    small = PeerSettings(td3_kwargs={"policy_kwargs": {"net_arch": [8]}, "learning_starts": 1000})
+    short, tests = TrainConfig(rollouts=1, max_rollout_steps=5), EvalConfig(every=1, episodes=1, max_steps=5)
+    plan = _plan("panda-push", "easy")
+    out = train_peer("td3-fv", plan, seed=0, train=short, evaluation=tests, settings=small)
+    assert out.settings["sigma"] == default_sigma("panda-push") == 0.05
+    wide = PeerSettings(td3_kwargs=small.td3_kwargs, sigma=0.1)
+    explicit = train_peer("td3-fv", plan, seed=0, train=short, evaluation=tests, settings=wide)
+    assert explicit.settings["sigma"] == 0.1

@@ -192,7 +192,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "every": evaluation.every,
             "episodes": evaluation.episodes,
             "max_steps": evaluation.max_steps,
-            "success_distance": evaluation.success_distance,
+            "success_distance": evaluation.for_task(plan.task).success_distance,
             "min_rollout_steps": train.min_rollout_steps,
             "max_rollout_steps": train.max_rollout_steps,
             "seed": opts["seed"],
