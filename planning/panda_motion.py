@@ -46,7 +46,11 @@ class PandaMotionSettings:
     the object and the table (OMPL's states too; its motions are checked between states at most
     ``delta_rad`` apart on the manifold, so the clearances cover what lies between).
     ``check_step_m``: spacing of the checked points of a straight end-effector move.
-    ``time_limit_s``: OMPL's time for one attempt. ``attempts``: OMPL's constrained state space
+    ``check_budget``: OMPL's work for one attempt, in state validity checks (a budget of work, not
+    time, so that a plan does not depend on how busy the machine is: the examples' and the tests'
+    random queries use at most ~330 when solved, the hardest random query of the tests needs between
+    1000 and 3000, and a free core checks ~2500 per second); ``time_limit_s`` only guards against a
+    hang. ``attempts``: OMPL's constrained state space
     (``projected``: ``ProjectedStateSpace``; ``tangent-bundle``: ``TangentBundleStateSpace``, an
     atlas that projects lazily) and how far beyond the two ends' joint positions it may sample
     (rad, within the limits), per attempt: a query whose path cannot be followed (OMPL checks its
@@ -56,13 +60,15 @@ class PandaMotionSettings:
     a median 0.06-0.18 s; 0.8 rad: 0.4 s and 2 of 12 not within 1 s; the examples' approach and
     repositioning motions); the projected space is the faster, the tangent bundle solves the long
     motions across the workspace that the projected one misses (from a stretched arm at one side to
-    a folded one at the other: 6 of 6 in a median 0.22 s, against 3 of 6 within 1 s).
+    a folded one at the other: 6 of 6 in a median 0.22 s, against 3 of 6 within 1 s; measured with
+    a 0.5 s limit per attempt).
     """
 
     object_clearance: float = 0.005
     table_clearance: float = 0.003
     check_step_m: float = 0.004
-    time_limit_s: float = 0.5
+    check_budget: int = 3000
+    time_limit_s: float = 30.0
     delta_rad: float = 0.03
     attempts: tuple[tuple[str, float], ...] = (
         ("projected", 0.3),
@@ -232,7 +238,10 @@ class PandaMotionPlanner:
         si = ob.ConstrainedSpaceInformation(manifold)
         ss = og.SimpleSetup(si)
 
+        checks = [0]
+
         def valid(s) -> bool:
+            checks[0] += 1
             q = np.array([s[0], s[1], s[2], s[3], s[4], s[5], s[6]])
             return bool(np.all(q >= low) and np.all(q <= high)) and self.is_valid(q, finger)
 
@@ -246,11 +255,18 @@ class PandaMotionPlanner:
             manifold.anchorChart(b)
         ss.setStartAndGoalStates(a, b)
         ss.setPlanner(og.RRTConnect(si))
-        solved = ss.solve(st.time_limit_s)
+        # A budget of work, not of wall time: the same seed gives the same plan however busy the machine.
+        # The wall-clock limit only guards against a hang.
+        budget = ob.plannerOrTerminationCondition(
+            ob.PlannerTerminationCondition(lambda: checks[0] >= st.check_budget),
+            ob.timedPlannerTerminationCondition(st.time_limit_s),
+        )
+        solved = ss.solve(budget)
         if not solved or not ss.haveExactSolutionPath():
             raise PlanningError(
                 f"no collision-free arm motion from {np.round(arm.ee_position(q_start), 3).tolist()} to "
-                f"{np.round(arm.ee_position(q_goal), 3).tolist()} within OMPL's time limit of {st.time_limit_s} s"
+                f"{np.round(arm.ee_position(q_goal), 3).tolist()} within OMPL's budget of {st.check_budget} "
+                "state checks"
             )
         path = ss.getSolutionPath()
         path.interpolate()  # states about delta_rad apart: straight end-effector lines between them stay close

@@ -134,10 +134,20 @@ def test_plans_are_found_for_random_starts_and_goals(task):
 
     for scene in _random_scenes(task, 4, seed=13):
         plan = PandaPlanner(scene).plan(seed=0)
-        assert plan.final_distance < 1e-7
-        assert plan.timings_s["total"] < 2.0  # the examples' goal is 1 s; some slack for a busy machine
+        assert plan.final_distance < 1e-7  # (its time is `fvrs bench plan`'s: a busy machine slows it)
         q = plan.joints
         assert q is not None and np.all(np.abs(np.diff(q, axis=0)) / plan.control_step_s <= 2.61)
+
+
+def test_ompl_stops_at_its_budget_of_state_checks_not_at_a_time():
+    from planning.errors import PlanningError
+    from planning.panda_motion import PandaMotionSettings
+    from planning.panda_planner import PandaPlanner, PandaPlannerSettings
+
+    scene = make_panda_scene("panda-push", "paper")  # two free motions that need OMPL
+    settings = PandaPlannerSettings(motion=PandaMotionSettings(check_budget=5))
+    with pytest.raises(PlanningError, match="within OMPL's budget of 5 state checks"):
+        PandaPlanner(scene, settings).plan(seed=0)
 
 
 def test_the_same_seed_gives_the_same_plan():
