@@ -14,30 +14,34 @@ collision model (``planning.panda_model``) are all built from a :class:`PandaSce
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Final
 
 from sim.errors import ConfigError
 from sim.layout import TASKS
 from sim.panda_layout import PANDA_TASKS, SPHERE_TASK, check_panda_task
 from sim.panda_robot import FINGER_OPEN, MOUNT_CLEARANCE, PAD_HALF_SIZE
-from sim.scene import BoxObject, Control, DiskObject, Example, Table, Workspace
+from sim.scene import (
+    NON_NEGATIVE,
+    POSITIVE,
+    BoxObject,
+    Control,
+    DiskObject,
+    Example,
+    Table,
+    Workspace,
+    check_ee_start_in_workspace,
+    check_object_on_table,
+    check_step_fits_workspace,
+    control_with,
+    require_number,
+    resolve_example,
+)
 
 # The Panda scene's lengths are the sphere scene's times this (the module docstring lists them). Whatever
 # is a length in the sphere tasks' settings scales with it too: the shaping width sigma and the success
 # distance of the evaluation (``length_scale``); dimensionless settings (K, gamma, noise) do not.
 PANDA_SCALE: Final = 0.25
-
-
-def _number(name: str, value: Any, ok, expected: str) -> None:
-    if not (
-        isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and ok(value)
-    ):
-        raise ConfigError(f"{name}: expected {expected}, got {value!r}")
-
-
-def _positive(name: str, value: Any) -> None:
-    _number(name, value, lambda v: v > 0, "a positive finite number")
 
 
 @dataclass(frozen=True)
@@ -81,16 +85,20 @@ class PandaArm:
         if not (isinstance(b, tuple | list) and len(b) == 3 and all(isinstance(v, int | float) for v in b)):
             raise ConfigError(f"arm.base_xyz: expected 3 numbers (m), got {b!r}")
         for name in ("stiffness", "damping", "force_limit", "finger_stiffness", "finger_damping"):
-            _positive(f"arm.{name}", getattr(self, name))
-        _positive("arm.finger_force_limit", self.finger_force_limit)
-        _number("arm.friction", self.friction, lambda v: v >= 0, "a finite number >= 0")
-        _positive("arm.ik_damping", self.ik_damping)
+            require_number(f"arm.{name}", getattr(self, name), POSITIVE)
+        require_number("arm.finger_force_limit", self.finger_force_limit, POSITIVE)
+        require_number("arm.friction", self.friction, NON_NEGATIVE)
+        require_number("arm.ik_damping", self.ik_damping, POSITIVE)
         n = self.ik_iterations
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ConfigError(f"arm.ik_iterations: expected an integer >= 1, got {n!r}")
-        _number("arm.joint_margin", self.joint_margin, lambda v: 0 <= v < 0.1, "a margin in [0, 0.1) rad")
-        _positive("arm.max_lag", self.max_lag)
-        _number("arm.max_reach", self.max_reach, lambda v: 0.3 <= v <= 0.8, "a distance in [0.3, 0.8] m")
+        require_number(
+            "arm.joint_margin", self.joint_margin, ("a margin in [0, 0.1) rad", lambda v: 0 <= v < 0.1)
+        )
+        require_number("arm.max_lag", self.max_lag, POSITIVE)
+        require_number(
+            "arm.max_reach", self.max_reach, ("a distance in [0.3, 0.8] m", lambda v: 0.3 <= v <= 0.8)
+        )
 
 
 @dataclass(frozen=True)
@@ -116,10 +124,10 @@ class PandaGrasp:
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
-        _positive("grasp.radius_xy", self.radius_xy)
-        _number("grasp.min_dz", self.min_dz, lambda v: True, "a finite number of metres")
-        _number(
-            "grasp.max_dz", self.max_dz, lambda v: v > self.min_dz, f"a number above min_dz {self.min_dz}"
+        require_number("grasp.radius_xy", self.radius_xy, POSITIVE)
+        require_number("grasp.min_dz", self.min_dz, ("a finite number of metres", lambda v: True))
+        require_number(
+            "grasp.max_dz", self.max_dz, (f"a number above min_dz {self.min_dz}", lambda v: v > self.min_dz)
         )
 
     def contains(self, dx: float, dy: float, dz: float) -> bool:
@@ -289,31 +297,19 @@ class PandaScene:
                     f"object.radius {self.object.radius} + grasp.radius_xy {self.grasp.radius_xy}: the open "
                     f"fingers stand {FINGER_OPEN} m either side of the hand's axis, so the disk would not fit between"
                 )
-        _number("noise_p", self.noise_p, lambda v: 0 <= v <= 1, "a probability in [0, 1]")
-        _positive("goal_tolerance", self.goal_tolerance)
+        require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0 <= v <= 1))
+        require_number("goal_tolerance", self.goal_tolerance, POSITIVE)
         ws, ex = self.workspace, self.example
-        widest_step = min(ws.x[1] - ws.x[0], ws.y[1] - ws.y[0], ws.z[1] - ws.z[0])
-        if self.control.max_step > widest_step:
-            raise ConfigError(
-                f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
-                f"control step, got {self.control.max_step!r}"
-            )
-        for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
-            if not lo <= v <= hi:
-                raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+        check_step_fits_workspace(self.control, ws)
+        check_ee_start_in_workspace(ex, ws)
         reach = self.arm.max_reach
         if self.reach_of(ex.ee_start[0], ex.ee_start[1]) > reach:
             raise ConfigError(
                 f"end-effector start {ex.ee_start} lies {self.reach_of(ex.ee_start[0], ex.ee_start[1]):.3f} m from "
                 f"the arm's base axis, beyond its reach arm.max_reach = {reach}"
             )
-        (tx, ty, _), r = self.table.half_size, self.object.footprint_radius
         for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
-            if abs(x) + r > tx or abs(y) + r > ty:
-                raise ConfigError(
-                    f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
-                    f"{r:.3f} inside the {self.table.size_x} x {self.table.size_y} table"
-                )
+            check_object_on_table(what, (x, y), self.object, self.table)
             if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]) or self.reach_of(x, y) > reach:
                 raise ConfigError(
                     f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y} within arm.max_reach = "
@@ -371,56 +367,20 @@ def make_panda_scene(
     ``example=None`` all three (``ee_start``, ``object_start``, ``goal``) must be given.
     """
     check_panda_task(task)
-    if example is not None:
-        if example not in PANDA_EXAMPLES[task]:
-            raise ConfigError(
-                f"unknown {task} example {example!r}: expected one of {', '.join(PANDA_EXAMPLES[task])}"
-            )
-        ex = PANDA_EXAMPLES[task][example]
-    else:
-        missing = [
-            n
-            for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal))
-            if v is None
-        ]
-        if missing:
-            raise ConfigError(f"without an example, give {', '.join(missing)}")
-        ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-    if ee_start is not None or object_start is not None or goal is not None:
-        ex = Example(
-            "custom",
-            _vec(ee_start, 3, "ee_start") if ee_start is not None else ex.ee_start,
-            _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
-            _vec(goal, 2, "goal") if goal is not None else ex.goal,
-        )
-    control = PANDA_CONTROL
-    if substeps is not None or step_s is not None:
-        control = replace(
-            control,
-            substeps=int(substeps) if substeps is not None else control.substeps,
-            step_s=float(step_s) if step_s is not None else control.step_s,
-        )
+    ex = resolve_example(
+        task, example, PANDA_EXAMPLES[task], ee_start=ee_start, object_start=object_start, goal=goal
+    )
     pick = task == "panda-pick-place"
     scene = PandaScene(
         task=task,
         example=ex,
         object=PANDA_DISK if pick else PANDA_BOX,
-        control=control,
+        control=control_with(PANDA_CONTROL, substeps=substeps, step_s=step_s),
         grasp=PandaGrasp() if pick else None,
         noise_p=0.1 if noise_p is None else float(noise_p),
     )
     scene.validate()
     return scene
-
-
-def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
-    try:
-        out = tuple(float(x) for x in v)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be {n} numbers, got {v!r}") from None
-    if len(out) != n or not all(math.isfinite(x) for x in out):
-        raise ConfigError(f"{name} must be {n} finite numbers, got {v!r}")
-    return out
 
 
 __all__ = [

@@ -28,8 +28,8 @@ class Table:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         for name in ("size_x", "size_y", "thickness"):
-            _require(f"table.{name}", getattr(self, name), POSITIVE_M)
-        _require("table.friction", self.friction, NON_NEGATIVE)
+            require_number(f"table.{name}", getattr(self, name), POSITIVE_M)
+        require_number("table.friction", self.friction, NON_NEGATIVE)
 
     @property
     def half_size(self) -> tuple[float, float, float]:
@@ -51,9 +51,9 @@ class BoxObject:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         for name in ("size_x", "size_y", "size_z"):
-            _require(f"object.{name}", getattr(self, name), POSITIVE_M)
-        _require("object.mass_kg", self.mass_kg, POSITIVE)
-        _require("object.friction", self.friction, NON_NEGATIVE)
+            require_number(f"object.{name}", getattr(self, name), POSITIVE_M)
+        require_number("object.mass_kg", self.mass_kg, POSITIVE)
+        require_number("object.friction", self.friction, NON_NEGATIVE)
         if self.kind != "box":
             raise ConfigError(f"object.kind: expected 'box', got {self.kind!r}")
 
@@ -101,9 +101,9 @@ class DiskObject:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         for name in ("radius", "height"):
-            _require(f"object.{name}", getattr(self, name), POSITIVE_M)
-        _require("object.mass_kg", self.mass_kg, POSITIVE)
-        _require("object.friction", self.friction, NON_NEGATIVE)
+            require_number(f"object.{name}", getattr(self, name), POSITIVE_M)
+        require_number("object.mass_kg", self.mass_kg, POSITIVE)
+        require_number("object.friction", self.friction, NON_NEGATIVE)
         if self.kind != "disk":
             raise ConfigError(f"object.kind: expected 'disk', got {self.kind!r}")
 
@@ -140,8 +140,8 @@ class EndEffector:
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
-        _require("ee.radius", self.radius, POSITIVE_M)
-        _require("ee.friction", self.friction, NON_NEGATIVE)
+        require_number("ee.radius", self.radius, POSITIVE_M)
+        require_number("ee.friction", self.friction, NON_NEGATIVE)
 
 
 @dataclass(frozen=True)
@@ -160,10 +160,10 @@ class Control:
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
-        _require("control.step_s", self.step_s, ("a positive number of seconds", lambda v: v > 0))
+        require_number("control.step_s", self.step_s, ("a positive number of seconds", lambda v: v > 0))
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
             raise ConfigError(f"control.substeps: expected an integer >= 1, got {self.substeps!r}")
-        _require("control.max_step", self.max_step, POSITIVE_M)
+        require_number("control.max_step", self.max_step, POSITIVE_M)
 
     @property
     def dt_s(self) -> float:
@@ -225,8 +225,8 @@ class Grasp:
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
-        _require("grasp.radius_xy", self.radius_xy, POSITIVE_M)
-        _require("grasp.max_dz", self.max_dz, POSITIVE_M)
+        require_number("grasp.radius_xy", self.radius_xy, POSITIVE_M)
+        require_number("grasp.max_dz", self.max_dz, POSITIVE_M)
 
     def contains(self, dx: float, dy: float, dz: float) -> bool:
         """Whether an end effector at (dx, dy, dz) from the disk's centre (world frame) is in the region.
@@ -377,26 +377,13 @@ class Scene:
             )
         if self.task == "pick-place" and self.grasp is None:
             raise ConfigError("grasp: the pick-place task needs a grasp region, got none")
-        _require("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
-        _require("goal_tolerance", self.goal_tolerance, POSITIVE_M)
-        ws = self.workspace
-        widest_step = min(ws.x[1] - ws.x[0], ws.y[1] - ws.y[0], ws.z[1] - ws.z[0])
-        if self.control.max_step > widest_step:
-            raise ConfigError(
-                f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
-                f"control step, got {self.control.max_step!r}"
-            )
-        ex, (tx, ty, _) = self.example, self.table.half_size
-        for axis, v, (lo, hi) in zip("xyz", ex.ee_start, (ws.x, ws.y, ws.z)):
-            if not lo <= v <= hi:
-                raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
-        r = self.object.footprint_radius
-        for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
-            if abs(x) + r > tx or abs(y) + r > ty:
-                raise ConfigError(
-                    f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
-                    f"{r:.3f} inside the {self.table.size_x} x {self.table.size_y} table"
-                )
+        require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
+        require_number("goal_tolerance", self.goal_tolerance, POSITIVE_M)
+        ex = self.example
+        check_step_fits_workspace(self.control, self.workspace)
+        check_ee_start_in_workspace(ex, self.workspace)
+        for what, xy in (("object start", ex.object_start), ("goal", ex.goal)):
+            check_object_on_table(what, xy, self.object, self.table)
         d = sphere_object_distance(self, ex.ee_start, ex.object_start)
         if d <= 0.0:
             raise ConfigError(
@@ -449,12 +436,41 @@ def make_scene(
     (``ee_start``, ``object_start``, ``goal``) must be given.
     """
     check_task(task)
+    ex = resolve_example(
+        task, example, EXAMPLES[task], ee_start=ee_start, object_start=object_start, goal=goal
+    )
+    pick = task == "pick-place"
+    scene = Scene(
+        task=task,
+        example=ex,
+        object=DiskObject() if pick else BoxObject(),
+        control=control_with(Control(), substeps=substeps, step_s=step_s),
+        grasp=Grasp() if pick else None,
+        noise_p=0.1 if noise_p is None else float(noise_p),
+    )
+    validate(scene)
+    return scene
+
+
+def resolve_example(
+    task: str,
+    example: str | None,
+    examples: dict[str, Example],
+    *,
+    ee_start: tuple[float, float, float] | None = None,
+    object_start: tuple[float, float] | None = None,
+    goal: tuple[float, float] | None = None,
+) -> Example:
+    """The start and goal of a ``task`` scene (``make_scene``, ``sim.panda_scene.make_panda_scene``).
+
+    The example named ``example`` among ``examples`` (the task's), with the explicit coordinates given
+    overriding its (then named ``custom``); with ``example=None`` all three must be given. A ConfigError
+    names an unknown example (and the known ones) or the missing coordinates.
+    """
     if example is not None:
-        if example not in EXAMPLES[task]:
-            raise ConfigError(
-                f"unknown {task} example {example!r}: expected one of {', '.join(EXAMPLES[task])}"
-            )
-        ex = EXAMPLES[task][example]
+        if example not in examples:
+            raise ConfigError(f"unknown {task} example {example!r}: expected one of {', '.join(examples)}")
+        ex = examples[example]
     else:
         missing = [
             n
@@ -471,24 +487,52 @@ def make_scene(
             _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
             _vec(goal, 2, "goal") if goal is not None else ex.goal,
         )
-    control = Control()
-    if substeps is not None or step_s is not None:
-        control = replace(
-            control,
-            substeps=int(substeps) if substeps is not None else control.substeps,
-            step_s=float(step_s) if step_s is not None else control.step_s,
-        )
-    pick = task == "pick-place"
-    scene = Scene(
-        task=task,
-        example=ex,
-        object=DiskObject() if pick else BoxObject(),
-        control=control,
-        grasp=Grasp() if pick else None,
-        noise_p=0.1 if noise_p is None else float(noise_p),
+    return ex
+
+
+def control_with(control: Control, *, substeps: int | None = None, step_s: float | None = None) -> Control:
+    """``control`` with the ``substeps`` and ``step_s`` given replacing its own."""
+    if substeps is None and step_s is None:
+        return control
+    return replace(
+        control,
+        substeps=int(substeps) if substeps is not None else control.substeps,
+        step_s=float(step_s) if step_s is not None else control.step_s,
     )
-    validate(scene)
-    return scene
+
+
+def check_step_fits_workspace(control: Control, workspace: Workspace) -> None:
+    """Raise a ConfigError unless one control step (``control.max_step`` an axis) fits the workspace's
+    smallest extent."""
+    ws = workspace
+    widest_step = min(ws.x[1] - ws.x[0], ws.y[1] - ws.y[0], ws.z[1] - ws.z[0])
+    if control.max_step > widest_step:
+        raise ConfigError(
+            f"control.max_step: expected at most {widest_step:g} m (the workspace's smallest extent) per "
+            f"control step, got {control.max_step!r}"
+        )
+
+
+def check_ee_start_in_workspace(example: Example, workspace: Workspace) -> None:
+    """Raise a ConfigError naming the axis on which the end-effector start lies outside the workspace."""
+    ws = workspace
+    for axis, v, (lo, hi) in zip("xyz", example.ee_start, (ws.x, ws.y, ws.z)):
+        if not lo <= v <= hi:
+            raise ConfigError(f"end-effector start {axis} = {v} lies outside the workspace [{lo}, {hi}]")
+
+
+def check_object_on_table(
+    what: str, xy: tuple[float, ...], obj: BoxObject | DiskObject, table: Table
+) -> None:
+    """Raise a ConfigError unless the object's footprint, centred at ``xy`` (its start or goal,
+    ``what``), lies on the table."""
+    (tx, ty, _), r = table.half_size, obj.footprint_radius
+    x, y = xy
+    if abs(x) + r > tx or abs(y) + r > ty:
+        raise ConfigError(
+            f"{what} ({x}, {y}) puts the object off the table: its centre must stay "
+            f"{r:.3f} inside the {table.size_x} x {table.size_y} table"
+        )
 
 
 def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
@@ -522,7 +566,7 @@ def validate(scene: Scene) -> None:
     scene.validate()
 
 
-# (what a number must be, the test) pairs for _require
+# (what a number must be, the test) pairs for require_number
 POSITIVE = ("a positive finite number", lambda v: v > 0)
 POSITIVE_M = ("a positive finite number of metres", lambda v: v > 0)
 NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
@@ -532,7 +576,7 @@ def _is_finite_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _require(name: str, value: Any, rule: tuple[str, Callable[[float], bool]]) -> None:
+def require_number(name: str, value: Any, rule: tuple[str, Callable[[float], bool]]) -> None:
     """Raise a ConfigError naming field ``name`` unless ``value`` is a finite number that passes ``rule``."""
     expected, ok = rule
     if not (_is_finite_number(value) and ok(value)):
