@@ -8,11 +8,11 @@ import numpy as np
 import sapien
 
 from sim.errors import MissingDependencyError
-from sim.scene import BoxObject, Scene
+from sim.scene import BoxObject, DiskObject, Scene
 
 # The cylinder's axis is x in SAPIEN; this turns it upright so that the disk actor's
 # identity orientation is the disk lying flat on the table.
-_CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
+CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
 
 
 def _table_top_plane(thickness: float) -> sapien.Pose:
@@ -46,8 +46,66 @@ def make_render_system() -> sapien.render.RenderSystem:
         raise MissingDependencyError(f"{VULKAN_HINT} ({e})") from None
 
 
-def _material(friction: float) -> sapien.physx.PhysxMaterial:
+def physx_material(friction: float) -> sapien.physx.PhysxMaterial:
+    """A PhysX material of static and dynamic friction ``friction`` that does not bounce."""
     return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
+
+
+def new_sapien_scene(dt_s: float, renderer: bool) -> sapien.Scene:
+    """An empty SAPIEN scene stepping ``dt_s`` seconds, physics only or, with ``renderer``, rendered too."""
+    systems: list = [sapien.physx.PhysxCpuSystem()]
+    if renderer:
+        systems.append(make_render_system())
+    scene = sapien.Scene(systems)
+    scene.set_timestep(dt_s)
+    return scene
+
+
+def build_object(
+    scene: sapien.Scene, o: BoxObject | DiskObject, position: tuple[float, ...], renderer: bool
+) -> sapien.Entity:
+    """The task's object (dynamic): a box, or an upright disk, of the object's mass, placed at ``position``."""
+    b = scene.create_actor_builder()
+    if isinstance(o, BoxObject):
+        half = list(o.half_size)
+        volume = o.size_x * o.size_y * o.size_z
+        b.add_box_collision(half_size=half, material=physx_material(o.friction), density=o.mass_kg / volume)
+        if renderer:
+            b.add_box_visual(half_size=half, material=[0.3, 0.3, 0.3, 1.0])
+    else:
+        volume = np.pi * o.radius**2 * o.height
+        b.add_cylinder_collision(
+            pose=CYLINDER_UPRIGHT,
+            radius=o.radius,
+            half_length=o.height / 2,
+            material=physx_material(o.friction),
+            density=o.mass_kg / volume,
+        )
+        if renderer:
+            b.add_cylinder_visual(
+                pose=CYLINDER_UPRIGHT,
+                radius=o.radius,
+                half_length=o.height / 2,
+                material=[0.3, 0.3, 0.3, 1.0],
+            )
+    obj = b.build(name=o.kind)
+    obj.set_pose(sapien.Pose(list(position)))
+    return obj
+
+
+def add_goal_marker(
+    scene: sapien.Scene, goal_xy: tuple[float, ...], radius: float, half_height: float
+) -> None:
+    """The goal region, drawn as a flat green disc of ``radius`` on the table at ``goal_xy`` (no collision)."""
+    b = scene.create_actor_builder()
+    b.add_cylinder_visual(
+        pose=CYLINDER_UPRIGHT,
+        radius=radius,
+        half_length=half_height,
+        material=[0.1, 0.8, 0.2, 1.0],
+    )
+    marker = b.build_kinematic(name="goal")
+    marker.set_pose(sapien.Pose([*goal_xy, half_height]))
 
 
 def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
@@ -56,17 +114,13 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     Bodies are placed at the example's start; nothing is stepped. With ``renderer``
     the scene also gets a render system and visual shapes (needs a Vulkan device).
     """
-    systems: list = [sapien.physx.PhysxCpuSystem()]
-    if renderer:
-        systems.append(make_render_system())
-    scene = sapien.Scene(systems)
-    scene.set_timestep(desc.control.dt_s)
+    scene = new_sapien_scene(desc.control.dt_s, renderer)
 
     t = desc.table
     b = scene.create_actor_builder()
     half = list(t.half_size)
     if isinstance(desc.object, BoxObject):
-        b.add_box_collision(half_size=half, material=_material(t.friction))
+        b.add_box_collision(half_size=half, material=physx_material(t.friction))
     else:
         # Under the disk the table collides as the half-space below its top. PhysX's contact
         # manifold between the cylinder and the 3 m table box now and then degenerates to two
@@ -75,42 +129,17 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
         # most 2 mm. Nothing changes on the table: the episode ends when the disk's centre leaves
         # it. The box keeps the box table: box-box contacts are sound (at most 3 mm), and a
         # plane would change every push (the paper plan's replay ends 0.022 from the goal, not 0.003).
-        b.add_plane_collision(pose=_table_top_plane(t.thickness), material=_material(t.friction))
+        b.add_plane_collision(pose=_table_top_plane(t.thickness), material=physx_material(t.friction))
     if renderer:
         b.add_box_visual(half_size=half, material=[0.8, 0.8, 0.8, 1.0])
     b.set_physx_body_type("static")
     table = b.build(name="table")
     table.set_pose(sapien.Pose([0.0, 0.0, -t.thickness / 2]))
 
-    o = desc.object
-    b = scene.create_actor_builder()
-    if isinstance(o, BoxObject):
-        half = list(o.half_size)
-        volume = o.size_x * o.size_y * o.size_z
-        b.add_box_collision(half_size=half, material=_material(o.friction), density=o.mass_kg / volume)
-        if renderer:
-            b.add_box_visual(half_size=half, material=[0.3, 0.3, 0.3, 1.0])
-    else:
-        volume = np.pi * o.radius**2 * o.height
-        b.add_cylinder_collision(
-            pose=_CYLINDER_UPRIGHT,
-            radius=o.radius,
-            half_length=o.height / 2,
-            material=_material(o.friction),
-            density=o.mass_kg / volume,
-        )
-        if renderer:
-            b.add_cylinder_visual(
-                pose=_CYLINDER_UPRIGHT,
-                radius=o.radius,
-                half_length=o.height / 2,
-                material=[0.3, 0.3, 0.3, 1.0],
-            )
-    obj = b.build(name=o.kind)
-    obj.set_pose(sapien.Pose(list(desc.object_start_position)))
+    obj = build_object(scene, desc.object, desc.object_start_position, renderer)
 
     b = scene.create_actor_builder()
-    b.add_sphere_collision(radius=desc.ee.radius, material=_material(desc.ee.friction))
+    b.add_sphere_collision(radius=desc.ee.radius, material=physx_material(desc.ee.friction))
     if renderer:
         b.add_sphere_visual(radius=desc.ee.radius, material=[0.1, 0.1, 0.1, 1.0])
     b.set_physx_body_type("kinematic")
@@ -118,16 +147,7 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     ee.set_pose(sapien.Pose(list(desc.example.ee_start)))
 
     if renderer:
-        # The goal region, drawn as a flat green disc of the goal tolerance's radius (no collision).
-        b = scene.create_actor_builder()
-        b.add_cylinder_visual(
-            pose=_CYLINDER_UPRIGHT,
-            radius=desc.goal_tolerance,
-            half_length=0.002,
-            material=[0.1, 0.8, 0.2, 1.0],
-        )
-        marker = b.build_kinematic(name="goal")
-        marker.set_pose(sapien.Pose([*desc.example.goal, 0.002]))
+        add_goal_marker(scene, desc.example.goal, desc.goal_tolerance, 0.002)
 
     return PhysicsScene(
         scene=scene,

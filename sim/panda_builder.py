@@ -13,16 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import sapien
 
-from sim.builder import make_render_system
+from sim.builder import add_goal_marker, build_object, new_sapien_scene, physx_material
 from sim.panda_robot import ARM_JOINTS, EE_FRAME, FINGER_JOINTS, package_dir, srdf_path, urdf_path
 from sim.panda_scene import PandaScene
-from sim.scene import BoxObject
 
-# SAPIEN's cylinder axis is x; this turns it upright (the disk's identity orientation is lying flat).
-_CYLINDER_UPRIGHT = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
 # A bit of collision group word 2 that the arm's shapes carry: PhysX (SAPIEN's filter) skips pairs
 # whose word-2 bits overlap while their word 3 is equal, so the arm's links skip each other, and an
 # object given the bit too (a held disk, set_arm_collisions) skips the arm.
@@ -43,10 +39,6 @@ class PandaPhysicsScene:
     obj_body: sapien.physx.PhysxRigidDynamicComponent
 
 
-def _material(friction: float) -> sapien.physx.PhysxMaterial:
-    return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
-
-
 def set_arm_collisions(body: sapien.physx.PhysxRigidDynamicComponent, enabled: bool) -> None:
     """Let ``body`` collide with the arm's links (``enabled``) or pass through them (a held object)."""
     for shape in body.collision_shapes:
@@ -61,50 +53,19 @@ def build_panda_physics_scene(desc: PandaScene, renderer: bool = False) -> Panda
     The object rests at the example's start; the arm's joints are left at zero with drives
     set and gravity off for its links (the env puts it at its start). Nothing is stepped.
     """
-    systems: list = [sapien.physx.PhysxCpuSystem()]
-    if renderer:
-        systems.append(make_render_system())
-    scene = sapien.Scene(systems)
-    scene.set_timestep(desc.control.dt_s)
+    scene = new_sapien_scene(desc.control.dt_s, renderer)
 
     t = desc.table
     b = scene.create_actor_builder()
     # The table is a box also under the disk: the disk here is carried kinematically, rarely pushed.
-    b.add_box_collision(half_size=list(t.half_size), material=_material(t.friction))
+    b.add_box_collision(half_size=list(t.half_size), material=physx_material(t.friction))
     if renderer:
         b.add_box_visual(half_size=list(t.half_size), material=[0.8, 0.8, 0.8, 1.0])
     b.set_physx_body_type("static")
     table = b.build(name="table")
     table.set_pose(sapien.Pose([0.0, 0.0, -t.thickness / 2]))
 
-    o = desc.object
-    b = scene.create_actor_builder()
-    if isinstance(o, BoxObject):
-        half = list(o.half_size)
-        b.add_box_collision(
-            half_size=half,
-            material=_material(o.friction),
-            density=o.mass_kg / (o.size_x * o.size_y * o.size_z),
-        )
-        if renderer:
-            b.add_box_visual(half_size=half, material=[0.3, 0.3, 0.3, 1.0])
-    else:
-        b.add_cylinder_collision(
-            pose=_CYLINDER_UPRIGHT,
-            radius=o.radius,
-            half_length=o.height / 2,
-            material=_material(o.friction),
-            density=o.mass_kg / (np.pi * o.radius**2 * o.height),
-        )
-        if renderer:
-            b.add_cylinder_visual(
-                pose=_CYLINDER_UPRIGHT,
-                radius=o.radius,
-                half_length=o.height / 2,
-                material=[0.3, 0.3, 0.3, 1.0],
-            )
-    obj = b.build(name=o.kind)
-    obj.set_pose(sapien.Pose(list(desc.object_start_position)))
+    obj = build_object(scene, desc.object, desc.object_start_position, renderer)
 
     arm = desc.arm
     loader = scene.create_urdf_loader()
@@ -132,15 +93,7 @@ def build_panda_physics_scene(desc: PandaScene, renderer: bool = False) -> Panda
     ee_link = robot.find_link_by_name(EE_FRAME)
 
     if renderer:
-        b = scene.create_actor_builder()
-        b.add_cylinder_visual(
-            pose=_CYLINDER_UPRIGHT,
-            radius=desc.goal_tolerance,
-            half_length=0.001,
-            material=[0.1, 0.8, 0.2, 1.0],
-        )
-        marker = b.build_kinematic(name="goal")
-        marker.set_pose(sapien.Pose([*desc.example.goal, 0.001]))
+        add_goal_marker(scene, desc.example.goal, desc.goal_tolerance, 0.001)
 
     return PandaPhysicsScene(
         scene=scene,
