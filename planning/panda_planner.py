@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -41,7 +40,7 @@ from planning.panda_retime import (
     Trajectory,
 )
 from planning.plan import Plan
-from planning.planner import library_versions
+from planning.planner import StageTimings, in_grasp_region, library_versions, validated
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.panda_robot import ARM_JOINTS, FINGER_OPEN
 from sim.panda_scene import PandaScene
@@ -89,31 +88,25 @@ class PandaPlanner:
         self.retimer = PandaRetimer(self.arm, scene.control, self.settings.retime)
         self.start_q = self.arm.ik(np.asarray(scene.example.ee_start, dtype=np.float64))  # the env's start
         self._table_only = Clearance(table=self.settings.motion.table_clearance, object=0.0)
-        self._timings: dict[str, float] = {}
+        self._timings = StageTimings()
 
     def plan(self, seed: int = 0) -> Plan:
         """A validated plan from the scene's start to its goal; raises :class:`PlanningError` if none exists."""
-        t0 = time.perf_counter()
-        self._timings = {"ompl": 0.0, "casadi": 0.0, "ik": 0.0, "toppra": 0.0}
+        self._timings = StageTimings("ompl", "casadi", "ik", "toppra")
         self.motion.seed(seed)
         phases = self._push_phases() if self.scene.task == "panda-push" else self._pick_place_phases()
         plan = self._assemble(phases, seed)
-        self._timings["total"] = time.perf_counter() - t0
-        plan.timings_s = {k: round(v, 6) for k, v in self._timings.items()}
-        logger.info("Panda plan with %d states in %.3f s", len(plan), self._timings["total"])
+        total = self._timings.stamp(plan)
+        logger.info("Panda plan with %d states in %.3f s", len(plan), total)
         return plan
 
     # -- stage wrappers with timing ---------------------------------------------------
-    def _timed(self, stage: str, t: float) -> None:
-        self._timings[stage] += time.perf_counter() - t
-
     def _free(
         self, name: str, q: np.ndarray, goal: np.ndarray, obstacle: np.ndarray, finger: float
     ) -> _Phase:
         """A free motion from joints ``q`` to the end-effector position ``goal`` around the object at ``obstacle``."""
-        t = time.perf_counter()
-        motion = self.motion.plan(q, goal, obstacle, finger)
-        self._timed("ompl", t)
+        with self._timings.stage("ompl"):
+            motion = self.motion.plan(q, goal, obstacle, finger)
         traj = self._retime(motion.joints, motion.points)
         return _Phase(name, "free", traj, np.tile(obstacle, (len(traj), 1)), np.zeros(len(traj)))
 
@@ -122,8 +115,7 @@ class PandaPlanner:
     ) -> np.ndarray:
         """Joints (N x 7) along an end-effector polyline's points from ``q``: the env's IK, every point checked
         against the table (and the object at ``obstacle``, if given, with no clearance: no penetration)."""
-        t = time.perf_counter()
-        try:
+        with self._timings.stage("ik"):
             joints = np.vstack([q[None], self.arm.ik_path(points[1:], q)])
             clearance = Clearance(self._table_only.table, 0.0)
             self.arm.set_obstacle(obstacle, clearance)
@@ -134,15 +126,10 @@ class PandaPlanner:
                         f"end effector at {np.round(p, 4).tolist()}"
                     )
             return joints
-        finally:
-            self._timed("ik", t)
 
     def _retime(self, joints: np.ndarray, points: np.ndarray) -> Trajectory:
-        t = time.perf_counter()
-        try:
+        with self._timings.stage("toppra"):
             return self.retimer.retime(joints, points)
-        finally:
-            self._timed("toppra", t)
 
     def _densify(self, vertices: np.ndarray) -> np.ndarray:
         """Points of a polyline at most ``contact_step_m`` apart, its vertices among them."""
@@ -188,9 +175,8 @@ class PandaPlanner:
     def _push_phases(self) -> list[_Phase]:
         obj = np.array(self.scene.object_start_position, dtype=float)
         q, phases = self._start(obj, 0.0)
-        t = time.perf_counter()
-        segments = self.contact.push_segments(self.arm.ee_position(q))
-        self._timed("casadi", t)
+        with self._timings.stage("casadi"):
+            segments = self.contact.push_segments(self.arm.ee_position(q))
         for i, seg in enumerate(segments):
             move = self._free("approach" if i == 0 else "reposition", q, seg.pre_push, seg.box_start, 0.0)
             phases.append(move)
@@ -220,9 +206,8 @@ class PandaPlanner:
     def _pick_place_phases(self) -> list[_Phase]:
         obj = np.array(self.scene.object_start_position, dtype=float)
         q, phases = self._start(obj, FINGER_OPEN)
-        t = time.perf_counter()
-        grasp = self.contact.grasp()
-        self._timed("casadi", t)
+        with self._timings.stage("casadi"):
+            grasp = self.contact.grasp()
         approach = self._free("approach", q, grasp.pre_grasp, obj, FINGER_OPEN)
         phases.append(approach)
         q = approach.trajectory.joints[-1]
@@ -232,7 +217,7 @@ class PandaPlanner:
         down = self._retime(joints, points)
         # The env grasps at the first substep inside the region; keep only the grasp point inside it so
         # the plan's flag switches exactly where its descent ends.
-        inside = np.array([self._in_grasp_region(p, obj) for p in down.points])
+        inside = np.array([in_grasp_region(self.scene, p, obj) for p in down.points])
         inside[-1] = False
         down = Trajectory(down.joints[~inside], down.velocities[~inside], down.points[~inside])
         flag = np.zeros(len(down))
@@ -240,9 +225,8 @@ class PandaPlanner:
         phases.append(_Phase("grasp", "contact", down, np.tile(obj, (len(down), 1)), flag))
         q = down.joints[-1]
 
-        t = time.perf_counter()
-        knots = self.contact.carry(grasp)
-        self._timed("casadi", t)
+        with self._timings.stage("casadi"):
+            knots = self.contact.carry(grasp)
         disk = self.scene.object
         assert isinstance(disk, DiskObject)
         points = self._densify(knots)
@@ -252,12 +236,6 @@ class PandaPlanner:
         held[:, 2] = np.maximum(held[:, 2], disk.rest_z)  # the disk never below the table top
         phases.append(_Phase("carry", "contact", carry, held, np.ones(len(carry))))
         return phases
-
-    def _in_grasp_region(self, ee: np.ndarray, obj: np.ndarray) -> bool:
-        g = self.scene.grasp
-        assert g is not None
-        dx, dy, dz = (ee - obj).tolist()
-        return g.contains(dx, dy, dz)
 
     # -- assembly --------------------------------------------------------------------
     def _assemble(self, phases: list[_Phase], seed: int) -> Plan:
@@ -301,10 +279,7 @@ class PandaPlanner:
             joint_velocities=np.concatenate(velocities),
             joint_trajectory=limits,
         )
-        try:
-            return plan.validate("planned")
-        except Exception as e:  # a planner bug, not a user error; say so
-            raise PlanningError(f"the planner produced an invalid plan: {e}") from e
+        return validated(plan)
 
 
 def plan_panda_scene(scene: PandaScene, seed: int = 0, settings: PandaPlannerSettings | None = None) -> Plan:

@@ -13,6 +13,8 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -62,37 +64,29 @@ class Planner:
         self.motion = MotionPlanner(self.model, self.settings.motion)
         self.contact = ContactOptimizer(scene, self.settings.contact)
         self.retimer = Retimer(scene.control, self.settings.retime)
-        self._timings: dict[str, float] = {}
+        self._timings = StageTimings()
 
     def plan(self, seed: int = 0) -> Plan:
         """A validated plan from the scene's start to its goal; raises :class:`PlanningError` if none exists."""
-        t0 = time.perf_counter()
-        self._timings = {"ompl": 0.0, "casadi": 0.0, "toppra": 0.0}
+        self._timings = StageTimings("ompl", "casadi", "toppra")
         self.motion.seed(seed)
         if self.scene.task == "push":
             phases = self._push_phases()
         else:
             phases = self._pick_place_phases()
         plan = self._assemble(phases, seed)
-        self._timings["total"] = time.perf_counter() - t0
-        plan.timings_s = {k: round(v, 6) for k, v in self._timings.items()}
-        logger.info("plan with %d states in %.3f s", len(plan), self._timings["total"])
+        total = self._timings.stamp(plan)
+        logger.info("plan with %d states in %.3f s", len(plan), total)
         return plan
 
     # -- stage wrappers with timing ------------------------------------------------
     def _move(self, a: np.ndarray, b: np.ndarray, obj: np.ndarray) -> np.ndarray:
-        t = time.perf_counter()
-        try:
+        with self._timings.stage("ompl"):
             return self.motion.plan(a, b, obj)
-        finally:
-            self._timings["ompl"] += time.perf_counter() - t
 
     def _retime(self, path: np.ndarray) -> np.ndarray:
-        t = time.perf_counter()
-        try:
+        with self._timings.stage("toppra"):
             return self.retimer.retime(path)
-        finally:
-            self._timings["toppra"] += time.perf_counter() - t
 
     def _free(self, name: str, path: np.ndarray, obj: np.ndarray, grasp: float = 0.0) -> _Phase:
         ee = self._retime(path)
@@ -124,9 +118,8 @@ class Planner:
     def _push_phases(self) -> list[_Phase]:
         obj = np.array(self.scene.object_start_position, dtype=float)
         ee, phases = self._start(obj)
-        t = time.perf_counter()
-        segments = self.contact.push_segments(ee)
-        self._timings["casadi"] += time.perf_counter() - t
+        with self._timings.stage("casadi"):
+            segments = self.contact.push_segments(ee)
         for i, seg in enumerate(segments):
             name = "approach" if i == 0 else "reposition"
             phases.append(self._free(name, self._move(ee, seg.pre_push, seg.box_start), seg.box_start))
@@ -148,34 +141,26 @@ class Planner:
     def _pick_place_phases(self) -> list[_Phase]:
         obj = np.array(self.scene.object_start_position, dtype=float)
         ee, phases = self._start(obj)
-        t = time.perf_counter()
-        grasp = self.contact.grasp()
-        self._timings["casadi"] += time.perf_counter() - t
+        with self._timings.stage("casadi"):
+            grasp = self.contact.grasp()
         phases.append(self._free("approach", self._move(ee, grasp.pre_grasp, obj), obj))
 
         down = self._retime(np.stack([grasp.pre_grasp, grasp.grasp_point]))
         # The env grasps at the first substep inside the region; keep only the grasp point
         # inside it so the plan's flag switches exactly where its descent ends.
-        inside = np.array([self._in_grasp_region(p, obj) for p in down])
+        inside = np.array([in_grasp_region(self.scene, p, obj) for p in down])
         inside[-1] = False
         down = down[~inside]
         flag = np.zeros(len(down))
         flag[-1] = 1.0
         phases.append(_Phase("grasp", "contact", down, np.tile(obj, (len(down), 1)), flag))
 
-        t = time.perf_counter()
-        knots = self.contact.carry(grasp)
-        self._timings["casadi"] += time.perf_counter() - t
+        with self._timings.stage("casadi"):
+            knots = self.contact.carry(grasp)
         ee = self._retime(knots)
         ee[:, 2] = np.maximum(ee[:, 2], grasp.grasp_point[2])  # the disk never below the table top
         phases.append(_Phase("carry", "contact", ee, ee - grasp.offset, np.ones(len(ee))))
         return phases
-
-    def _in_grasp_region(self, ee: np.ndarray, obj: np.ndarray) -> bool:
-        g = self.scene.grasp
-        assert g is not None
-        dx, dy, dz = (ee - obj).tolist()
-        return g.contains(dx, dy, dz)
 
     # -- assembly --------------------------------------------------------------------
     def _assemble(self, phases: list[_Phase], seed: int) -> Plan:
@@ -209,10 +194,47 @@ class Planner:
             source="fvrs planning.plan_scene",
             phases=records,
         )
+        return validated(plan)
+
+
+class StageTimings:
+    """Seconds a planner spends in each stage of one plan (the plan file's ``timings_s``), and in all."""
+
+    def __init__(self, *stages: str) -> None:
+        self.seconds = dict.fromkeys(stages, 0.0)
+        self._t0 = time.perf_counter()
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Add the time spent in the ``with`` block to stage ``name``."""
+        t = time.perf_counter()
         try:
-            return plan.validate("planned")
-        except Exception as e:  # a planner bug, not a user error; say so
-            raise PlanningError(f"the planner produced an invalid plan: {e}") from e
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - t
+
+    def stamp(self, plan: Plan) -> float:
+        """Store the stages' times and the total since this object was made (s, to the microsecond) in
+        ``plan.timings_s``; the total."""
+        self.seconds["total"] = time.perf_counter() - self._t0
+        plan.timings_s = {k: round(v, 6) for k, v in self.seconds.items()}
+        return self.seconds["total"]
+
+
+def in_grasp_region(scene: Scene | PandaScene, ee: np.ndarray, obj: np.ndarray) -> bool:
+    """Whether the end effector at ``ee`` grasps the object at ``obj`` (world frame) by the scene's grasp rule."""
+    g = scene.grasp
+    assert g is not None
+    dx, dy, dz = (ee - obj).tolist()
+    return g.contains(dx, dy, dz)
+
+
+def validated(plan: Plan) -> Plan:
+    """``plan``, validated; a PlanningError (a planner bug, not a user error) if it is invalid."""
+    try:
+        return plan.validate("planned")
+    except Exception as e:  # a planner bug, not a user error; say so
+        raise PlanningError(f"the planner produced an invalid plan: {e}") from e
 
 
 def library_versions() -> dict[str, str]:
