@@ -94,6 +94,47 @@ class Grasp:
     offset: np.ndarray
 
 
+def push_segments_of(
+    axes: tuple[int, ...],
+    lengths: np.ndarray,
+    gaps: np.ndarray,
+    b0: np.ndarray,
+    goal: np.ndarray,
+    reach: tuple[float, float],
+    rest_z: float,
+    ee_z: float,
+) -> list[PushSegment]:
+    """The push segments of a solved push order: push i moves the box (x-y, from ``b0``) by ``lengths[i]``
+    along axis ``axes[i]``, the last exactly to ``goal`` (the NLP meets it to ipopt's tolerance), the end
+    effector at ``ee_z``, ``reach[axis]`` behind the box's centre (resting at ``rest_z``) while it pushes
+    and ``gaps[i]`` further back before."""
+    k = len(axes)
+    lift = np.array([0.0, 0.0, ee_z - rest_z])
+    segs = []
+    pos = b0.copy()
+    for i, a in enumerate(axes):
+        d2 = np.zeros(2)
+        d2[a] = math.copysign(1.0, lengths[i])
+        nxt = goal.copy() if i == k - 1 else pos + d2 * abs(lengths[i])
+        direction = np.array([d2[0], d2[1], 0.0])
+        box_start = np.array([pos[0], pos[1], rest_z])
+        box_end = np.array([nxt[0], nxt[1], rest_z])
+        contact = box_start - direction * reach[a] + lift
+        segs.append(
+            PushSegment(
+                direction=direction,
+                box_start=box_start,
+                box_end=box_end,
+                gap=float(gaps[i]),
+                pre_push=contact - direction * gaps[i],
+                contact=contact,
+                end=box_end - direction * reach[a] + lift,
+            )
+        )
+        pos = nxt
+    return segs
+
+
 def cheapest_push_order(
     delta: np.ndarray,
     tol: float,
@@ -198,31 +239,8 @@ class ContactOptimizer:
             ) from e
         lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
         gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
-        z = o.rest_z  # push at the box's mid-height: no tipping moment from the end effector
-        segs = []
-        pos = b0.copy()
-        for i, a in enumerate(axes):
-            d2 = np.zeros(2)
-            d2[a] = math.copysign(1.0, lengths[i])
-            nxt = pos + d2 * abs(lengths[i])
-            if i == k - 1:
-                nxt = goal.copy()  # aim exactly at the goal (the NLP meets it to ipopt's tolerance)
-            direction = np.array([d2[0], d2[1], 0.0])
-            box_start = np.array([pos[0], pos[1], z])
-            box_end = np.array([nxt[0], nxt[1], z])
-            contact = box_start - direction * reach[a]
-            segs.append(
-                PushSegment(
-                    direction=direction,
-                    box_start=box_start,
-                    box_end=box_end,
-                    gap=float(gaps[i]),
-                    pre_push=contact - direction * gaps[i],
-                    contact=contact,
-                    end=box_end - direction * reach[a],
-                )
-            )
-            pos = nxt
+        # Push at the box's mid-height: no tipping moment from the end effector.
+        segs = push_segments_of(axes, lengths, gaps, b0, goal, reach, o.rest_z, o.rest_z)
         return float(sol.value(cost)), segs
 
     # -- pick and place ----------------------------------------------------------

@@ -28,14 +28,20 @@ limits (``PandaArmModel.ik_path``), in ``planning.panda_planner``.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 from typing import Any, cast
 
 import casadi as ca
 import numpy as np
 
-from planning.contact import ContactOptimizer, ContactSettings, Grasp, PushSegment, cheapest_push_order
+from planning.contact import (
+    ContactOptimizer,
+    ContactSettings,
+    Grasp,
+    PushSegment,
+    cheapest_push_order,
+    push_segments_of,
+)
 from planning.errors import PlanningError
 from planning.panda_arm import PandaArmModel
 from sim.panda_scene import PandaScene
@@ -198,30 +204,7 @@ class PandaContactOptimizer:
             ) from e
         lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
         gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
-        z = sc.push_height
-        segs = []
-        pos = b0.copy()
-        for i, a in enumerate(axes):
-            d2 = np.zeros(2)
-            d2[a] = math.copysign(1.0, lengths[i])
-            nxt = goal.copy() if i == k - 1 else pos + d2 * abs(lengths[i])
-            direction = np.array([d2[0], d2[1], 0.0])
-            box_start = np.array([pos[0], pos[1], box.rest_z])
-            box_end = np.array([nxt[0], nxt[1], box.rest_z])
-            lift = np.array([0.0, 0.0, z - box.rest_z])
-            contact = box_start - direction * reach[a] + lift
-            segs.append(
-                PushSegment(
-                    direction=direction,
-                    box_start=box_start,
-                    box_end=box_end,
-                    gap=float(gaps[i]),
-                    pre_push=contact - direction * gaps[i],
-                    contact=contact,
-                    end=box_end - direction * reach[a] + lift,
-                )
-            )
-            pos = nxt
+        segs = push_segments_of(axes, lengths, gaps, b0, goal, reach, box.rest_z, sc.push_height)
         return float(sol.value(cost)), segs
 
     # -- pick and place ----------------------------------------------------------------
