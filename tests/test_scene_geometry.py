@@ -18,7 +18,7 @@ from pipelines.commands.scripted_push import scripted_push_waypoints
 from planning.contact import ContactOptimizer
 from planning.handmade import straight_pick_place_plan, straight_push_plan
 from planning.model import KinematicModel
-from planning.planner import Planner, plan_scene
+from planning.planner import in_grasp_region, plan_scene
 from sim.layout import (
     EE,
     EE_XY,
@@ -105,7 +105,6 @@ def test_the_sim_and_the_planner_grasp_on_the_same_points():
     g = scene.grasp
     assert g is not None
     env = sim.make_env(scene).unwrapped
-    planner = Planner(scene)
     r, h, eps = g.radius_xy, g.max_dz, 1e-9
     radial = [0.0, r / 2, r - eps, r, r + eps, 1.5 * r]
     heights = [-0.01, 0.0, eps, h / 2, h - eps, h, h + eps]
@@ -118,7 +117,7 @@ def test_the_sim_and_the_planner_grasp_on_the_same_points():
         env._ee = tuple(ee.tolist())
         env._after_substep()
         in_sim = env.grasped
-        in_planner = planner._in_grasp_region(ee, disk.astype(np.float64))
+        in_planner = in_grasp_region(scene, ee, disk.astype(np.float64))  # both planners' test
         assert in_sim == in_planner == g.contains(*(ee - disk)), (d, (cx, cy), dz)
         seen.add(in_sim)
     assert seen == {True, False}
