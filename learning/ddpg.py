@@ -13,6 +13,7 @@ paper gives none); ``DDPGConfig.authors()`` the values of the authors' code.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Callable
@@ -36,8 +37,14 @@ from learning.validation import (
     field_label,
 )
 from sim.errors import ConfigError
+from sim.panda_scene import PANDA_EXAMPLES
 
 logger = logging.getLogger(__name__)
+
+# Off for the sphere tasks (the paper's study ran without them), on for the Panda tasks: their
+# observation mixes joint angles (rad) with positions at 1/4 of the sphere scene's scale, and
+# their action bound is 0.025 m (without them FV-RS agents did not learn the straight push).
+ARM_SCALE_SETTINGS = ("normalize_obs", "scale_critic_action")
 
 AUTHORS_CRITIC = (100, 100, 100, 100, 100, 100, 50, 20, 10)
 AUTHORS_ACTOR = (100, 100, 100, 100, 100, 100, 100, 100, 100, 50, 30, 20, 10)
@@ -137,17 +144,21 @@ class DDPGConfig:
             "critic stable under many gradient steps per transition (paper/authors: off)"
         },
     )
-    scale_critic_action: bool = field(
-        default=False,
+    scale_critic_action: bool | None = field(
+        default=None,
         metadata={
             "help": "feed the critic actions divided by the action bound (in [-1, 1], as SB3 does) instead "
-            "of in metres (+-0.1), so that its action inputs have the scale of its state inputs "
-            "(paper/authors: raw)"
+            "of in metres (+-0.1), so that its action inputs have the scale of its state inputs (default: "
+            "the task's: off for the sphere tasks, as the paper/authors; on for the Panda tasks)"
         },
     )
-    normalize_obs: bool = field(
-        default=False,
-        metadata={"help": "normalise observations by running mean and std (paper/authors: off)"},
+    normalize_obs: bool | None = field(
+        default=None,
+        metadata={
+            "help": "normalise observations by running mean and std (default: the task's: off for the sphere "
+            "tasks, as the paper/authors; on for the Panda tasks, whose observation mixes joint angles in "
+            "rad with positions at 1/4 scale)"
+        },
     )
     twin_critics: bool = field(
         default=False,
@@ -172,6 +183,13 @@ class DDPGConfig:
     device: str = field(
         default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
     )
+
+    def for_task(self, task: str | None) -> DDPGConfig:
+        """This config with the settings left to the task (``None``) set to ``task``'s
+        (:data:`ARM_SCALE_SETTINGS` on for the Panda tasks, off otherwise and without a task)."""
+        arm = task in PANDA_EXAMPLES
+        unset: dict[str, Any] = {k: arm for k in ARM_SCALE_SETTINGS if getattr(self, k) is None}
+        return dataclasses.replace(self, **unset) if unset else self
 
     @property
     def td3(self) -> bool:

@@ -126,8 +126,15 @@ class ExperimentConfig:
     def for_task(self, task: str) -> ExperimentConfig:
         """This config with every setting left to the task set to ``task``'s: the shaping width
         ``shaping.sigma`` and the success distance ``eval.success_distance`` (both lengths, so they scale
-        with the task's scene; an explicit value is kept). ``config.json`` holds them so resolved."""
-        return dataclasses.replace(self, shaping=self.shaping.for_task(task), eval=self.eval.for_task(task))
+        with the task's scene), and DDPG's observation normalisation and critic action scaling (on for
+        the Panda tasks, :data:`learning.ddpg.ARM_SCALE_SETTINGS`); an explicit value is kept.
+        ``config.json`` holds them so resolved."""
+        return dataclasses.replace(
+            self,
+            shaping=self.shaping.for_task(task),
+            eval=self.eval.for_task(task),
+            ddpg=self.ddpg.for_task(task),
+        )
 
     def with_task_defaults(self) -> ExperimentConfig:
         """:meth:`for_task` of this config's own ``task``; unchanged while the task is not known yet."""

@@ -21,6 +21,7 @@ import numpy as np
 
 from learning import rundir
 from learning.config_file import option_name
+from learning.ddpg import ARM_SCALE_SETTINGS
 from learning.experiment_config import ExperimentConfig, read_run_config
 from sim import PANDA_ENV_IDS
 from sim.errors import ConfigError
@@ -99,7 +100,11 @@ CHANGEABLE_ON_RESUME = (
 )
 
 # Settings whose default is the task's (ExperimentConfig.for_task); None in a requested config means "as stored".
-LEFT_TO_THE_TASK = ("shaping.sigma", "eval.success_distance")
+LEFT_TO_THE_TASK = (
+    "shaping.sigma",
+    "eval.success_distance",
+    *(f"ddpg.{name}" for name in ARM_SCALE_SETTINGS),
+)
 
 
 def resumed_config(stored: ExperimentConfig, requested: ExperimentConfig, run: Path) -> ExperimentConfig:

@@ -77,6 +77,7 @@ def test_strategy_strings_parse_with_their_parameters():
 def test_the_sphere_tasks_keep_the_papers_sigma_and_success_distance(task):
     cfg = ExperimentConfig().for_task(task)
     assert (cfg.shaping.sigma, cfg.eval.success_distance) == (0.2, 0.1)
+    assert (cfg.ddpg.normalize_obs, cfg.ddpg.scale_critic_action) == (False, False)  # as the paper's study
     # an explicit value wins over the task's default, for every task
     given = ExperimentConfig(shaping=ShapingConfig(sigma=0.4), eval=EvalConfig(success_distance=0.05))
     for t in (task, f"panda-{task}"):

@@ -133,13 +133,23 @@ def test_a_panda_run_records_the_tasks_defaults_in_its_config(tmp_path):
     assert stored["task"] == "panda-push"
     assert (stored["shaping"]["sigma"], stored["eval"]["success_distance"]) == (0.05, 0.025)
     assert stored["shaping"]["K"] is None  # resolved per strategy as before: 50 for push
+    # the learner sees scale-free inputs: normalised observations, actions divided by the bound
+    assert stored["ddpg"]["normalize_obs"] is True and stored["ddpg"]["scale_critic_action"] is True
 
 
 def test_an_explicit_sigma_and_success_distance_win_over_the_panda_tasks_defaults(tmp_path):
     from learning.evaluation import EvalConfig
 
-    stored = _prepare(tmp_path, shaping=ShapingConfig(sigma=0.1), eval=EvalConfig(success_distance=0.05))
+    from learning.ddpg import DDPGConfig
+
+    stored = _prepare(
+        tmp_path,
+        shaping=ShapingConfig(sigma=0.1),
+        eval=EvalConfig(success_distance=0.05),
+        ddpg=DDPGConfig(normalize_obs=False),
+    )
     assert (stored["shaping"]["sigma"], stored["eval"]["success_distance"]) == (0.1, 0.05)
+    assert stored["ddpg"]["normalize_obs"] is False and stored["ddpg"]["scale_critic_action"] is True
 
 
 @pytest.mark.slow
