@@ -30,6 +30,8 @@ DDPG_KEYS = (
     "twin_critics",
     "target_noise",
     "policy_delay",
+    "critic_hidden",
+    "preact_penalty",
 )
 
 
