@@ -78,7 +78,7 @@ def main(runs: list[str]) -> None:
         ax.text(5, 0.12, "d_a = 0.1 (success)", fontsize=7)
         ax.set_title(run["name"], fontsize=8)
         ax.set_xlabel("training rollouts")
-        ax.set_xlim(0, 300)
+        ax.set_xlim(0, max(300, max((x for a in run["agents"] for x, _ in a["evals"]), default=0)))
         ax.grid(alpha=0.3)
     for row in axes:
         row[0].set_ylabel("d_a (mean final distance, 30 tests)")
