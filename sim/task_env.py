@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
@@ -70,6 +71,9 @@ class TaskEnv(gym.Env):
     physics: PhysicsScene | PandaPhysicsScene
     # Per end effector: the scene type, the logger and the camera (eye, looked-at point, near, far).
     _scene_type: ClassVar[type[Scene] | type[PandaScene]]
+    # The scene of a task from a named example and/or explicit coordinates (``sim.scene.make_scene``'s
+    # keywords: ee_start, object_start, goal, noise_p, substeps, step_s).
+    _make_scene: ClassVar[Callable[..., Scene | PandaScene]]
     _logger: ClassVar[logging.Logger]
     _camera_view: ClassVar[tuple[tuple[float, float, float], tuple[float, float, float], float, float]]
 
@@ -131,21 +135,6 @@ class TaskEnv(gym.Env):
         self._camera: Any = None
 
     # -- hooks for end effectors -----------------------------------------
-    @staticmethod
-    def _make_scene(
-        task: str,
-        example: str | None = "paper",
-        *,
-        ee_start: tuple[float, float, float] | None = None,
-        object_start: tuple[float, float] | None = None,
-        goal: tuple[float, float] | None = None,
-        noise_p: float | None = None,
-        substeps: int | None = None,
-        step_s: float | None = None,
-    ) -> Scene | PandaScene:
-        """The scene of ``task`` from a named example and/or explicit coordinates (``sim.scene.make_scene``)."""
-        raise NotImplementedError
-
     @staticmethod
     def _layout(task: str) -> tuple[str, ...]:
         """The state coordinates' names of ``task``."""
