@@ -210,3 +210,13 @@ def test_sb3_peers_on_a_panda_plan_take_the_tasks_sigma():
     wide = PeerSettings(td3_kwargs=small.td3_kwargs, sigma=0.1)
     explicit = train_peer("td3-fv", plan, seed=0, train=short, evaluation=tests, settings=wide)
     assert explicit.settings["sigma"] == 0.1
+
+
+def test_plot_shaping_of_a_panda_plan_takes_the_tasks_width_and_height(tmp_path, capsys):
+    plan_file, png = tmp_path / "easy.npz", tmp_path / "phi.png"
+    _plan("panda-push", "easy").save(plan_file)
+    code, out, err = fvrs_in_process(
+        capsys, "plot-shaping", str(plan_file), "-o", str(png), "--resolution", "11"
+    )
+    assert code == 0, err
+    assert "end effector at z 0.035), sigma 0.05," in out and png.is_file()

@@ -63,6 +63,7 @@ def test_fvrs_plot_shaping_writes_phi_slices(tmp_path):
         out = _fvrs("plot-shaping", str(plan), "-o", str(png), "--vary", vary, "--resolution", "41")
         assert out.returncode == 0, out.stderr
         assert png.read_bytes()[:8] == PNG_MAGIC
+        assert "sigma 0.2," in out.stdout and (vary == "object" or "end effector at z 0.14)" in out.stdout)
 
 
 @pytest.mark.slow

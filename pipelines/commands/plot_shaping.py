@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 
 from sim.errors import ConfigError
+from sim.panda_scene import PANDA_SCALE
+
+PAPER_EE_Z = 0.14  # m: the end effector's height in the paper's Fig. 7 slices (the sphere scene)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,8 +31,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--vary", choices=("ee", "object"), default="ee", help="which position varies (default ee)"
     )
-    p.add_argument("--z", type=float, default=0.14, help="end-effector height with --vary ee (paper: 0.14 m)")
-    p.add_argument("--sigma", type=float, default=0.2, help="width of the Gaussian potential (paper: 0.2)")
+    p.add_argument(
+        "--z",
+        type=float,
+        default=None,
+        help=f"end-effector height with --vary ee, m (default: the paper's {PAPER_EE_Z:g} at the plan's scene scale, "
+        f"{PAPER_EE_Z * PANDA_SCALE:g} for the Panda tasks)",
+    )
+    p.add_argument(
+        "--sigma",
+        type=float,
+        default=None,
+        help="width of the Gaussian potential, m (default: the plan's task's, 0.2 for the sphere tasks as the "
+        "paper, 0.05 for the Panda tasks)",
+    )
     p.add_argument("--resolution", type=int, default=121, help="grid points per axis")
     p.set_defaults(func=run)
 
@@ -37,8 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from planning.plan import Plan
     from shaping.figures import potential_slices_figure, save_png
+    from shaping.rewards import default_sigma
+    from sim.panda_scene import length_scale
 
     plan = Plan.load(args.plan)
+    sigma = default_sigma(plan.task) if args.sigma is None else args.sigma
+    z = PAPER_EE_Z * length_scale(plan.task) if args.z is None else args.z
     L = len(plan)
     indices = (
         args.indices if args.indices is not None else sorted({(L - 1) // 4, (L - 1) // 2, 3 * (L - 1) // 4})
@@ -46,11 +65,15 @@ def run(args: argparse.Namespace) -> int:
     bad = [i for i in indices if not 0 <= i < L]
     if bad:
         raise ConfigError(f"--indices {bad} outside the plan's 0..{L - 1}")
-    if not args.sigma > 0:
-        raise ConfigError(f"--sigma must be positive, got {args.sigma}")
+    if not sigma > 0:
+        raise ConfigError(f"--sigma must be positive, got {sigma}")
     if args.resolution < 2:
         raise ConfigError(f"--resolution must be at least 2, got {args.resolution}")
-    fig = potential_slices_figure(plan, indices, args.vary, args.z, args.sigma, args.resolution)
+    fig = potential_slices_figure(plan, indices, args.vary, z, sigma, args.resolution)
     save_png(fig, args.output)
-    print(f"wrote {args.output}: Phi_FV slices at plan indices {indices} ({args.vary} varying), L = {L}")
+    height = f", end effector at z {z:g}" if args.vary == "ee" else ""
+    print(
+        f"wrote {args.output}: Phi_FV slices at plan indices {indices} ({args.vary} varying{height}), "
+        f"sigma {sigma:g}, L = {L}"
+    )
     return 0
