@@ -37,7 +37,7 @@ from learning.validation import (
     field_label,
 )
 from sim.errors import ConfigError
-from sim.panda_scene import PANDA_EXAMPLES
+from sim.panda_layout import PANDA_TASKS
 
 logger = logging.getLogger(__name__)
 
@@ -187,7 +187,7 @@ class DDPGConfig:
     def for_task(self, task: str | None) -> DDPGConfig:
         """This config with the settings left to the task (``None``) set to ``task``'s
         (:data:`ARM_SCALE_SETTINGS` on for the Panda tasks, off otherwise and without a task)."""
-        arm = task in PANDA_EXAMPLES
+        arm = task in PANDA_TASKS
         unset: dict[str, Any] = {k: arm for k in ARM_SCALE_SETTINGS if getattr(self, k) is None}
         return dataclasses.replace(self, **unset) if unset else self
 

@@ -40,7 +40,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
 from learning.training import TrainConfig, TrainResult
-from shaping.rewards import Mode, default_sigma
+from shaping.rewards import Mode
 from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -256,6 +256,7 @@ def train_peer(
     # Never full within the budget, so it learns as SB3's default 10^6 would, without allocating (for HER:
     # filling) 10^6 rows up front.
     kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, train.rollouts * train.max_rollout_steps)}
+    sigma = None  # the shaped reward's width, as its shaper resolved it (the task's unless given)
     if mode is None:
         kwargs["replay_buffer_class"] = HerReplayBuffer
         kwargs["replay_buffer_kwargs"] = {
@@ -267,7 +268,8 @@ def train_peer(
         kwargs["learning_starts"] = train.max_rollout_steps
     else:
         gamma = float(settings.td3_kwargs.get("gamma", 0.99))  # SB3's default; PB-RS's gamma~ follows it
-        base = PlanShapingWrapper(base, plan, mode=mode, sigma=_sigma(settings, plan), gamma=gamma)
+        base = PlanShapingWrapper(base, plan, mode=mode, sigma=settings.sigma, gamma=gamma)
+        sigma = base.shaper.sigma
     train_env = RolloutLengthWrapper(
         base, train.min_rollout_steps, train.max_rollout_steps, seed=seeds["lengths"]
     )
@@ -302,16 +304,15 @@ def train_peer(
         transitions_to_success=callback.transitions_to_success,
         wall_s=wall,
     )
-    out = PeerOutcome(
-        method, index, result, td3_settings(model, settings, her, _sigma(settings, plan)), seeds
-    )
+    out = PeerOutcome(method, index, result, td3_settings(model, settings, her, sigma), seeds)
     train_env.close()
     test_env.close()
     return out
 
 
-def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float) -> dict[str, Any]:
-    """The settings a TD3 model really ran with, read back from it (for the report)."""
+def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float | None) -> dict[str, Any]:
+    """The settings a TD3 model really ran with, read back from it (for the report); ``sigma``: the
+    shaped reward's width (``None`` for HER, which learns from the sparse reward)."""
     import stable_baselines3
 
     policy = model.policy
@@ -340,8 +341,3 @@ def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float) ->
     else:
         out["sigma"] = sigma
     return out
-
-
-def _sigma(settings: PeerSettings, plan: Any) -> float:
-    """The potential's width: the settings' or, if not given, the plan's task's (as fvrs's agents)."""
-    return default_sigma(plan.task) if settings.sigma is None else settings.sigma
