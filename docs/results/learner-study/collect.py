@@ -32,6 +32,8 @@ DDPG_KEYS = (
     "policy_delay",
     "critic_hidden",
     "preact_penalty",
+    "epsilon",
+    "random_action_scale",
 )
 
 
