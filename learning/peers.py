@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,15 +93,23 @@ class ProtocolCallback(BaseCallback):
     budget (``train.rollouts``), each with :func:`learning.evaluation.evaluate` on
     ``test_env`` (seeded by the caller); it stops SB3's ``learn`` at the budget, or at the
     first test with d_a < ``evaluation.success_distance`` when ``evaluation.halt_on_success``.
-    The model must train on one env.
+    The model must train on one env. ``on_test``, if given, is called with each test's
+    :class:`EvalRecord` (e.g. to show progress).
 
     After training: ``history`` (the :class:`EvalRecord` of every test), ``rollouts`` and
     ``transitions`` (finished training episodes and their steps), ``rollouts_to_success`` and
     ``transitions_to_success`` (None if never consistently successful).
     """
 
-    def __init__(self, test_env: gym.Env, train: TrainConfig, evaluation: EvalConfig) -> None:
+    def __init__(
+        self,
+        test_env: gym.Env,
+        train: TrainConfig,
+        evaluation: EvalConfig,
+        on_test: Callable[[EvalRecord], None] | None = None,
+    ) -> None:
         super().__init__()
+        self.on_test = on_test
         # A success distance left to the task is the task's of the test env's scene.
         self.test_env, self.train_config = test_env, train
         self.eval_config = evaluation.for_task(scene_task(test_env))
@@ -144,7 +153,10 @@ class ProtocolCallback(BaseCallback):
     def _test(self) -> bool:
         ev = self.eval_config
         d_a, rate, dists = evaluate(self.policy, self.test_env, ev.episodes, ev.max_steps)
-        self.history.append(EvalRecord(self.rollouts, self.transitions, d_a, rate, dists))
+        record = EvalRecord(self.rollouts, self.transitions, d_a, rate, dists)
+        self.history.append(record)
+        if self.on_test is not None:
+            self.on_test(record)
         assert ev.success_distance is not None  # for_task set it
         success = consistently_successful(d_a, ev.success_distance)
         if success and self.rollouts_to_success is None:
@@ -227,13 +239,14 @@ def train_peer(
     train: TrainConfig | None = None,
     evaluation: EvalConfig | None = None,
     settings: PeerSettings | None = None,
+    on_test: Callable[[EvalRecord], None] | None = None,
 ) -> PeerOutcome:
     """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
 
     ``train`` gives the rollout budget and the range of rollout lengths, ``evaluation`` the
     tests (both as for fvrs's agents); one ``seed`` drives everything (:func:`peer_seeds`).
     The ``td3-fv``/``-pb``/``-none`` peers are shaped with ``plan``; ``td3-her`` uses only its
-    scene. Runs on the CPU.
+    scene. ``on_test`` is called with each test's :class:`EvalRecord`. Runs on the CPU.
     """
     import sim
     from shaping import PlanShapingWrapper
@@ -291,7 +304,7 @@ def train_peer(
         verbose=0,
         **kwargs,
     )
-    callback = ProtocolCallback(test_env, train, evaluation)
+    callback = ProtocolCallback(test_env, train, evaluation, on_test)
     t0 = time.perf_counter()
     # An upper bound: the callback stops learn() at the budget's last rollout, or at success.
     model.learn(train.rollouts * train.max_rollout_steps + 1, callback=callback)

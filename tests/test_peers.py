@@ -134,12 +134,16 @@ def comparison(tmp_path_factory, plan):
             "--test-episodes", "1", "--workers", "1", "--seed", str(seed), "--out", str(out)]  # fmt: skip
     with contextlib.redirect_stdout(io.StringIO()) as stdout:
         assert main(args) == 0
-    return out, json.loads(stdout.getvalue().strip().splitlines()[-1])
+    return out, json.loads(stdout.getvalue().strip().splitlines()[-1]), stdout.getvalue()
 
 
 @pytest.mark.slow
 def test_bench_peers_runs_end_to_end_and_writes_the_table_figure_and_json(comparison):
-    out, line = comparison
+    out, line, printed = comparison
+    # Every test of an SB3 agent prints a progress line: the untrained policy's, then after the rollout.
+    her = [x.strip() for x in printed.splitlines() if x.strip().startswith("SB3 TD3+HER #0: rollout")]
+    assert [x.split(",")[0] for x in her] == ["SB3 TD3+HER #0: rollout 0/1", "SB3 TD3+HER #0: rollout 1/1"]
+    assert all(" d_a " in x and "(best " in x for x in her)
     assert line["benchmark"] == "peers" and (line["task"], line["example"]) == ("push", "easy")
     methods = line["methods"]
     assert set(methods) == {"fvrs DDPG fv", "SB3 TD3+HER", "SB3 TD3 fv"}
@@ -166,7 +170,7 @@ def test_bench_peers_runs_end_to_end_and_writes_the_table_figure_and_json(compar
 def test_fvrs_run_supplies_fvrs_agents_plan_and_protocol_and_contradicting_it_is_refused(
     comparison, tmp_path, capsys
 ):
-    out, first = comparison
+    out, first, _ = comparison
     again = tmp_path / "again"
     code, stdout, err = fvrs_in_process(
         capsys, "bench", "peers", "--fvrs-run", str(out / "fvrs"), "--peers", "td3-her", "--workers", "1",

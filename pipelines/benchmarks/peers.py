@@ -497,6 +497,18 @@ def _peer_task(task: tuple) -> dict[str, Any]:
     from planning.plan import Plan
 
     method, index, plan_path, seed, train, evaluation = task
+    budget = train["rollouts"]
+    best = [float("inf")]
+
+    def progress(record: Any) -> None:
+        # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool workers share stdout).
+        best[0] = min(best[0], record.d_a)
+        print(
+            f"  {PEER_LABELS[method]} #{index}: rollout {record.rollouts}/{budget}, d_a {record.d_a:.3f}"
+            f" (best {best[0]:.3f})",
+            flush=True,
+        )
+
     outcome = train_peer(
         method,
         Plan.load(plan_path),
@@ -504,6 +516,7 @@ def _peer_task(task: tuple) -> dict[str, Any]:
         seed=seed,
         train=TrainConfig(**train),
         evaluation=EvalConfig(**evaluation),
+        on_test=progress,
     )
     return outcome.to_dict()
 
