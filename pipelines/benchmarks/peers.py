@@ -498,14 +498,16 @@ def _peer_task(task: tuple) -> dict[str, Any]:
 
     method, index, plan_path, seed, train, evaluation = task
     budget = train["rollouts"]
-    best = [float("inf")]
+    best = float("inf")
 
     def progress(record: Any) -> None:
-        # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool workers share stdout).
-        best[0] = min(best[0], record.d_a)
+        # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool
+        # workers share stdout).
+        nonlocal best
+        best = min(best, record.d_a)
         print(
             f"  {PEER_LABELS[method]} #{index}: rollout {record.rollouts}/{budget}, d_a {record.d_a:.3f}"
-            f" (best {best[0]:.3f})",
+            f" (best {best:.3f})",
             flush=True,
         )
 

@@ -12,7 +12,6 @@ as stored). Not part of the package: it documents the table "Goal visits" in lea
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -21,16 +20,11 @@ import numpy as np
 import torch
 
 from learning import checkpoint
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.experiment_config import read_run_config
 from planning.plan import Plan
 
 BUDGET = 300  # the summary line counts goal visits and successes within the budget of rollouts
-
-
-def agent_config(run: Path) -> DDPGConfig:
-    cfg = json.loads((run / "config.json").read_text())["ddpg"]
-    names = {f.name for f in dataclasses.fields(DDPGConfig)}
-    return DDPGConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items() if k in names})
 
 
 def main(runs: list[str]) -> None:
@@ -41,7 +35,7 @@ def main(runs: list[str]) -> None:
         plan = Plan.load(run / "plan.npz")
         goal = np.asarray(plan.scene.goal_position, dtype=np.float64)[:2]
         tol = plan.scene.goal_tolerance
-        config = agent_config(run)
+        config = read_run_config(run).ddpg
         for agent_dir in sorted(run.glob("agents/fv/*")):
             ck = checkpoint.load(agent_dir / "checkpoint.pt")["algo"]
             obs_dim = next(iter(ck["actor"].values())).shape[1]
