@@ -60,14 +60,16 @@ class ReplayBuffer:
         rew: np.ndarray,
         next_obs: np.ndarray,
         discount: np.ndarray,
-    ) -> None:
-        """Append a batch of n transitions (arrays with n rows), overwriting the oldest when full."""
+    ) -> np.ndarray:
+        """Append a batch of n transitions (arrays with n rows), overwriting the oldest when full;
+        returns the indices written (the last ``capacity`` rows' when n exceeds the capacity)."""
         n = len(obs)
         rows = np.concatenate(
             [obs, act, np.asarray(rew).reshape(n, 1), next_obs, np.asarray(discount).reshape(n, 1)], axis=1
         ).astype(np.float32)
         if n >= self.capacity:
             rows, n = rows[-self.capacity :], self.capacity
+        written = (self.pos + np.arange(n)) % self.capacity
         end = self.pos + n
         if end <= self.capacity:
             self.data[self.pos : end] = rows
@@ -77,6 +79,7 @@ class ReplayBuffer:
             self.data[: n - k] = rows[k:]
         self.pos = end % self.capacity
         self.size = min(self.size + n, self.capacity)
+        return written
 
     def sample_rows(self, idx: np.ndarray) -> np.ndarray:
         """The rows at indices ``idx`` (an n x width float32 array)."""

@@ -49,6 +49,7 @@ ARM_SCALE_SETTINGS = ("normalize_obs", "scale_critic_action")
 AUTHORS_CRITIC = (100, 100, 100, 100, 100, 100, 50, 20, 10)
 AUTHORS_ACTOR = (100, 100, 100, 100, 100, 100, 100, 100, 100, 50, 30, 20, 10)
 LAYERNORM_EPS = 1e-5
+PRIORITY_FLOOR = 1e-6  # added to |TD error| so that no stored transition's priority is 0
 
 
 @dataclass
@@ -137,6 +138,21 @@ class DDPGConfig:
             "(1 = standard DDPG; paper/authors: 1)"
         },
     )
+    prioritized_alpha: float = field(
+        default=0.0,
+        metadata={
+            "help": "prioritised replay (Schaul et al. 2016): minibatches drawn with probability "
+            "proportional to |TD error|^alpha, new transitions at the largest priority so far (Schaul: 0.6; "
+            "0 = uniform sampling, standard DDPG; paper/authors: uniform)"
+        },
+    )
+    prioritized_beta: float = field(
+        default=0.4,
+        metadata={
+            "help": "prioritised replay's importance-sampling exponent: the critic's squared TD errors are "
+            "weighted by (min P / P(i))^beta (Schaul: 0.4 annealed to 1; here fixed)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -218,6 +234,8 @@ class DDPGConfig:
                 "buffer_epochs": NON_NEGATIVE,
                 "learning_starts": at_least(0),
                 "n_step": at_least(1),
+                "prioritized_alpha": NON_NEGATIVE,
+                "prioritized_beta": FRACTION,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -226,6 +244,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "
                 f"not {self.actor_output!r}"
+            )
+        if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'prioritized_alpha')}: prioritised replay draws "
+                f"minibatches, buffer_epochs passes over the whole buffer; set one of them to 0"
             )
 
     @classmethod
@@ -709,6 +732,11 @@ class DDPG:
             else:
                 self._optimizer_steps.append(opt.step)
         self.buffer = ReplayBuffer(c.buffer_size, obs_dim, act_dim, path=buffer_path)
+        # Prioritised replay: each row's priority |TD error| + PRIORITY_FLOOR (new rows: the largest so
+        # far), and the |TD error| of the last gradient step's minibatch, which the step writes.
+        self.priorities = np.zeros(c.buffer_size) if c.prioritized_alpha > 0 else None
+        self._max_priority = 1.0
+        self._td_abs = torch.zeros(c.batch_size)
         self.normalizer = RunningNormalizer(obs_dim) if c.normalize_obs else None
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
@@ -790,7 +818,9 @@ class DDPG:
     ) -> None:
         """Store transitions whose TD target parts are already computed (e.g. HER's relabelled ones):
         the return before bootstrapping, the state to bootstrap from and its discount."""
-        self.buffer.add(obs, actions, returns, next_obs, discount)
+        written = self.buffer.add(obs, actions, returns, next_obs, discount)
+        if self.priorities is not None:
+            self.priorities[written] = self._max_priority
         if self.normalizer is not None:
             self.normalizer.update(obs)
             self._sync_normalizer()
@@ -827,19 +857,56 @@ class DDPG:
             n = int(round(c.updates_per_transition * new_transitions))
             if n <= 0:
                 return {}
-            # One call for all indices: cheaper than drawing per step.
-            all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
-            for idx in all_idx:
-                cl, al = step(idx, soft_update=True)
-                critic_losses.append(cl)
-                actor_losses.append(al)
+            if self.priorities is not None:
+                self._prioritized_steps(step, n, critic_losses, actor_losses)
+            else:
+                # One call for all indices: cheaper than drawing per step.
+                all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
+                for idx in all_idx:
+                    cl, al = step(idx, soft_update=True)
+                    critic_losses.append(cl)
+                    actor_losses.append(al)
         return {
             "critic_loss": float(torch.stack(critic_losses).mean()),
             "actor_loss": float(torch.stack(actor_losses).mean()),
         }
 
+    def _prioritized_steps(
+        self,
+        step: Callable[..., tuple[torch.Tensor, torch.Tensor]],
+        n: int,
+        critic_losses: list[torch.Tensor],
+        actor_losses: list[torch.Tensor],
+    ) -> None:
+        """``n`` gradient steps on minibatches drawn by priority. The sampling distribution is the one
+        at the start of the update (one cumulative sum per rollout, not a sum tree per step); each step
+        writes its minibatch's new priorities, which the next rollout's update draws from."""
+        assert self.priorities is not None
+        c = self.config
+        size = len(self.buffer)
+        p = self.priorities[:size] ** c.prioritized_alpha
+        cdf = np.cumsum(p)
+        u = self.rng.random((n, c.batch_size)) * cdf[-1]
+        all_idx = np.minimum(np.searchsorted(cdf, u, side="right"), size - 1)
+        # Importance weights (min P / P(i))^beta: 1 for the least likely row, smaller for the others.
+        all_w = torch.from_numpy(((p.min() / p[all_idx]) ** c.prioritized_beta).astype(np.float32))
+        for idx, w in zip(all_idx, all_w, strict=True):
+            cl, al = step(idx, soft_update=True, weights=w.to(self.device))
+            td = self._td_abs[: len(idx)].numpy().astype(np.float64) + PRIORITY_FLOOR
+            self.priorities[idx] = td
+            self._max_priority = max(self._max_priority, float(td.max()))
+            critic_losses.append(cl)
+            actor_losses.append(al)
+
+    def _record_td(self, td_error: torch.Tensor) -> None:
+        """Keep a minibatch's |TD error| for its new priorities (prioritised replay only)."""
+        if self.priorities is not None:
+            torch.abs(td_error.detach().reshape(-1), out=self._td_abs[: td_error.numel()])
+
     @torch.no_grad()
-    def _gradient_step(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def _gradient_step(
+        self, idx: np.ndarray, soft_update: bool, weights: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One DDPG step with a hand-written backward pass: the maths of :meth:`_gradient_step_autograd`."""
         assert self._work is not None
         v = self._work.views(len(idx))
@@ -873,7 +940,12 @@ class DDPG:
         torch.mul(pi, k, out=v.pi_act_in)
         v.critic.forward()
         td_error = torch.sub(v.q_td, v.target, out=v.dq_td)
-        critic_loss = torch.dot(td_error, td_error).mul_(v.inv_n)
+        if weights is None:
+            critic_loss = torch.dot(td_error, td_error).mul_(v.inv_n)
+        else:  # prioritised replay: mean(w delta^2), whose gradient is 2 w delta / n
+            self._record_td(td_error)
+            critic_loss = torch.dot(td_error.mul(weights), td_error).mul_(v.inv_n)
+            td_error.mul_(weights)
         actor_loss = torch.dot(v.q_pi, v.dq_pi)  # dq_pi = -1 / n: -mean(Q(s, actor(s)))
         if v.pre is not None:  # + penalty * mean(z^2)
             actor_loss += torch.dot(v.pre.view(-1), v.pre.view(-1)).mul_(v.pre_loss_factor)
@@ -899,7 +971,7 @@ class DDPG:
         return critic_loss, actor_loss
 
     def _gradient_step_autograd(
-        self, idx: np.ndarray, soft_update: bool
+        self, idx: np.ndarray, soft_update: bool, weights: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One DDPG step through autograd (any actor output; the reference for :meth:`_gradient_step`)."""
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
@@ -908,7 +980,7 @@ class DDPG:
         with torch.no_grad():
             q_next = self.critic_target(next_obs, self.actor_target(next_obs))
             target = rew + discount * q_next
-        critic_loss = nn.functional.mse_loss(self.critic(obs, act), target)
+        critic_loss = self._critic_loss(self.critic(obs, act), target, weights)
         # The actor ascends Q through detached critic weights, so one backward pass gives the critic's
         # gradient from its TD loss and the actor's from -Q alone (the critic's weight gradients for the
         # actor's loss are never computed). The actor thus uses the critic from before this step's
@@ -923,6 +995,18 @@ class DDPG:
         self.gradient_steps += 1
         return critic_loss.detach(), actor_loss.detach()
 
+    def _critic_loss(
+        self, q: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None, record: bool = True
+    ) -> torch.Tensor:
+        """The mean squared TD error, weighted by prioritised replay's importance weights if given (and
+        then, with ``record``, its |TD error| kept for the new priorities)."""
+        if weights is None:
+            return nn.functional.mse_loss(q, target)
+        td_error = q - target
+        if record:
+            self._record_td(td_error)
+        return (weights * td_error.square()).mean()
+
     def _actor_loss_autograd(self, obs: torch.Tensor) -> torch.Tensor:
         """-mean Q(s, actor(s)) through detached critic weights, plus the pre-activation penalty."""
         frozen = [p.detach() for p in self.critic.net.flat_params()]
@@ -932,7 +1016,9 @@ class DDPG:
             loss = loss + self.config.preact_penalty * z.square().mean()
         return loss
 
-    def _gradient_step_td3(self, idx: np.ndarray, soft_update: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def _gradient_step_td3(
+        self, idx: np.ndarray, soft_update: bool, weights: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One TD3 step (Fujimoto et al. 2018), each part switched by its option: TD targets from the
         smaller of two target critics (``twin_critics``) at a smoothed target action (``target_noise``),
         then, every ``policy_delay`` steps, an actor step up the just-updated first critic and the
@@ -956,9 +1042,9 @@ class DDPG:
             if self.critic2_target is not None:
                 q_next = torch.minimum(q_next, self.critic2_target(next_obs, next_act))
             target = rew + discount * q_next
-        critic_loss = nn.functional.mse_loss(self.critic(obs, act), target)
-        if self.critic2 is not None:
-            critic_loss = critic_loss + nn.functional.mse_loss(self.critic2(obs, act), target)
+        critic_loss = self._critic_loss(self.critic(obs, act), target, weights)
+        if self.critic2 is not None:  # the priorities come from the first critic's TD errors
+            critic_loss = critic_loss + self._critic_loss(self.critic2(obs, act), target, weights, False)
         actor_opt, critic_opt = self.optimizers
         self._grads.zero_()
         critic_loss.backward()
@@ -997,6 +1083,11 @@ class DDPG:
             "normalizer": self.normalizer.state() if self.normalizer is not None else None,
             "rng": self.rng.bit_generator.state,
             "gradient_steps": self.gradient_steps,
+            **(
+                {"priorities": self.priorities.copy(), "max_priority": self._max_priority}
+                if self.priorities is not None
+                else {}
+            ),
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
@@ -1017,6 +1108,11 @@ class DDPG:
             self._sync_normalizer()
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
+        if self.priorities is not None:
+            if "priorities" not in st:
+                raise ConfigError("this checkpoint was saved without prioritised replay; resume it without")
+            self.priorities[:] = st["priorities"]
+            self._max_priority = float(st["max_priority"])
         self._np_actor = None
 
 

@@ -83,10 +83,17 @@ def _separate_tensors(obj):
 
 
 @pytest.mark.parametrize(
-    "normalize, separate, td3",
-    [(False, False, False), (True, False, False), (False, True, False), (False, False, True)],
+    "normalize, separate, td3, prioritized",
+    [
+        (False, False, False, False),
+        (True, False, False, False),
+        (False, True, False, False),
+        (False, False, True, False),
+        (False, False, False, True),
+        (False, False, True, True),
+    ],
 )
-def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate, td3):
+def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate, td3, prioritized):
     def run(agent, env, n):
         out = []
         for _ in range(n):
@@ -99,6 +106,8 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separa
     kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize)
     if td3:
         kw.update(twin_critics=True, target_noise=0.2, policy_delay=2)
+    if prioritized:
+        kw.update(prioritized_alpha=0.6)
     a, env = _agent(1, **kw), PointReachEnv()
     env.reset(seed=3)
     run(a, env, 2)
@@ -152,6 +161,8 @@ def test_optimiser_state_is_torch_adams_of_plain_tensors():
         # A weight large enough that the penalty's gradient dominates the actor's.
         {"preact_penalty": 10.0},
         {"preact_penalty": 0.5, "critic_layernorm": True, "buffer_epochs": 1.0},
+        {"prioritized_alpha": 0.6},
+        {"prioritized_alpha": 1.0, "prioritized_beta": 1.0, "critic_layernorm": True, "normalize_obs": True},
     ],
 )
 def test_hand_written_update_matches_autograd(kw):
@@ -268,3 +279,46 @@ def test_preact_penalty_needs_the_tanh_actor():
 
     with pytest.raises(ConfigError, match="preact-penalty.*needs actor_output tanh"):
         DDPGConfig(preact_penalty=0.1, actor_output="layernorm").validate()
+
+
+def test_prioritized_replay_draws_by_td_error_and_weights_the_critic_loss():
+    a = _filled(_agent(5, learning_starts=8, batch_size=64, prioritized_alpha=1.0, prioritized_beta=1.0))
+    assert a.priorities is not None
+    size = len(a.buffer)
+    np.testing.assert_array_equal(a.priorities[:size], 1.0)  # new transitions: the largest priority so far
+    a.priorities[:size] = 1e-3
+    a.priorities[5] = 1.0  # one row ~25x as likely as all the others together
+    drawn: list[np.ndarray] = []
+    seen: list[torch.Tensor] = []
+    step = a._gradient_step
+
+    def spy(idx, soft_update, weights=None):
+        drawn.append(idx.copy())
+        seen.append(weights.clone())
+        return step(idx, soft_update, weights=weights)
+
+    a._gradient_step = spy
+    a.update(3)
+    idx = np.concatenate(drawn)
+    assert (idx == 5).mean() > 0.9
+    w = torch.cat(seen).numpy()
+    # (min P / P(i))^beta: 1e-3 for the favoured row, 1 for the others.
+    np.testing.assert_allclose(w[idx == 5], 1e-3, rtol=1e-5)
+    np.testing.assert_allclose(w[idx != 5], 1.0, rtol=1e-5)
+    # Each step wrote its rows' |TD error| (+ the floor) as their new priority.
+    assert np.all(a.priorities[drawn[-1]] != 1e-3) and np.all(a.priorities[drawn[-1]] > 0)
+    assert a.priorities[5] != 1.0
+    # A later rollout's transitions enter at the largest priority seen.
+    a.priorities[7] = 50.0
+    a._max_priority = 50.0
+    env = PointReachEnv()
+    env.reset(seed=1)
+    a.observe_rollout(collect_rollout(env, a, 4))
+    np.testing.assert_array_equal(a.priorities[size : size + 4], 50.0)
+
+
+def test_prioritized_replay_refuses_buffer_passes():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="prioritized-alpha.*buffer_epochs"):
+        DDPGConfig(prioritized_alpha=0.6, buffer_epochs=1.0).validate()
