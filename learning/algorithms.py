@@ -42,6 +42,10 @@ def build_algorithm(
             return HindsightDDPG(
                 obs_dim, act_dim, act_limit, columns, strategy.her_k, ddpg, rng=rng, buffer_path=buffer_path
             )
+        if ddpg.heads > 1:
+            from learning.heads import HeadsDDPG
+
+            return HeadsDDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path)
         return DDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path)
     if her:  # ExperimentConfig refuses it; a direct caller gets the same reason
         from sim.errors import ConfigError

@@ -153,6 +153,15 @@ class DDPGConfig:
             "weighted by (min P / P(i))^beta (Schaul: 0.4 annealed to 1; here fixed)"
         },
     )
+    heads: int = field(
+        default=1,
+        metadata={
+            "help": "actor-critic heads sharing one replay buffer (bootstrapped DDPG, after Osband et al. "
+            "2016): each rollout explores epsilon-greedily with respect to one head drawn at random, every "
+            "head trains on all rollouts, tests use the head whose critic values its own action at the start "
+            "state highest; costs heads x the updates (1 = standard DDPG; paper/authors: 1)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -236,6 +245,7 @@ class DDPGConfig:
                 "n_step": at_least(1),
                 "prioritized_alpha": NON_NEGATIVE,
                 "prioritized_beta": FRACTION,
+                "heads": at_least(1),
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -653,6 +663,7 @@ class DDPG:
         config: DDPGConfig | None = None,
         rng: np.random.Generator | None = None,
         buffer_path: str | Path | None = None,
+        buffer: ReplayBuffer | None = None,
     ) -> None:
         self.config = c = config or DDPGConfig()
         self.obs_dim, self.act_dim, self.act_limit = obs_dim, act_dim, float(act_limit)
@@ -731,7 +742,10 @@ class DDPG:
                 self._optimizer_steps.append(self._flat_adams[-1].step)
             else:
                 self._optimizer_steps.append(opt.step)
-        self.buffer = ReplayBuffer(c.buffer_size, obs_dim, act_dim, path=buffer_path)
+        # ``buffer``: another agent's, shared (the heads of learning.heads.HeadsDDPG).
+        self.buffer = (
+            buffer if buffer is not None else ReplayBuffer(c.buffer_size, obs_dim, act_dim, path=buffer_path)
+        )
         # Prioritised replay: each row's priority |TD error| + PRIORITY_FLOOR (new rows: the largest so
         # far), and the |TD error| of the last gradient step's minibatch, which the step writes.
         self.priorities = np.zeros(c.buffer_size) if c.prioritized_alpha > 0 else None
@@ -785,6 +799,12 @@ class DDPG:
                 np.maximum(x, 0.0, out=x)
         return (np.tanh(x) * self.act_limit).astype(np.float32)
 
+    @torch.no_grad()
+    def value(self, obs: np.ndarray) -> float:
+        """The critic's Q(s, actor(s)) of one observation: what the agent expects from it."""
+        x = self._norm(torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)[None])
+        return float(self.critic(x, self.actor(x)))
+
     def explore(self, obs: np.ndarray) -> np.ndarray:
         """The exploring action: uniform random with probability epsilon, else the actor's (plus noise)."""
         c = self.config
@@ -818,7 +838,11 @@ class DDPG:
     ) -> None:
         """Store transitions whose TD target parts are already computed (e.g. HER's relabelled ones):
         the return before bootstrapping, the state to bootstrap from and its discount."""
-        written = self.buffer.add(obs, actions, returns, next_obs, discount)
+        self.stored(obs, self.buffer.add(obs, actions, returns, next_obs, discount))
+
+    def stored(self, obs: np.ndarray, written: np.ndarray) -> None:
+        """Take note of transitions with observations ``obs`` just written to the buffer at ``written``:
+        their priority (prioritised replay) and the observation normaliser."""
         if self.priorities is not None:
             self.priorities[written] = self._max_priority
         if self.normalizer is not None:

@@ -1,0 +1,136 @@
+"""Bootstrapped DDPG: several actor-critic heads on one replay buffer, exploring one head per rollout.
+
+``--ddpg.heads K`` (K > 1) makes the agent :class:`HeadsDDPG`, after Osband et al.'s bootstrapped
+DQN (2016): K independently initialised DDPG actor-critics (each with the configured networks,
+optimisers and update) that share one replay buffer. Each training rollout explores
+epsilon-greedily with respect to one head drawn uniformly at random, so that a rollout differs
+from the others by a whole policy rather than by one random step in 1/epsilon; after every
+rollout each head takes the configured gradient steps on the shared buffer, so every head learns
+from every rollout. The tested (deterministic) policy is the head whose own critic values its
+action at the start state highest, chosen after each update from training data only.
+
+Why: on push ``paper`` the learner study found that an agent succeeds only when its training
+rollouts push the box into the goal region, and that few agents' rollouts ever do under
+epsilon-greedy exploration around one actor (``docs/results/learner-study.md``). Heads are the
+deep-exploration remedy that keeps the paper's exploration rule per rollout.
+
+The heads share the agent's generator (exploration, minibatches, the head draws), so one seed
+gives the same heads, rollouts and updates; head 0 is built first and so has the initial weights
+a single-head agent of the same seed has. Cost: K times the gradient steps of one head.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learning.buffers import ReplayBuffer
+from learning.ddpg import DDPG, DDPGConfig, n_step_targets
+
+
+class HeadsDDPG:
+    """K DDPG heads on one replay buffer, with DDPG's interface (``explore``, ``act``, ``update``, ...)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        act_limit: float,
+        config: DDPGConfig,
+        rng: np.random.Generator | None = None,
+        buffer_path: str | Path | None = None,
+    ) -> None:
+        if config.heads < 2:
+            raise ValueError(f"HeadsDDPG needs heads >= 2, got {config.heads} (use DDPG)")
+        self.config = config
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
+        one = dataclasses.replace(config, heads=1)
+        self.heads = [
+            DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
+            for _ in range(config.heads)
+        ]
+        self.device = self.heads[0].device
+        self.explorer = 0  # the head the next rollout explores with
+        self.tested = 0  # the head act() (the tests) uses
+        self._start_obs: np.ndarray | None = None
+
+    @property
+    def gradient_steps(self) -> int:
+        return sum(h.gradient_steps for h in self.heads)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The tested head's deterministic action."""
+        return self.heads[self.tested].act(obs)
+
+    def explore(self, obs: np.ndarray) -> np.ndarray:
+        """The exploring head's epsilon-greedy action."""
+        return self.heads[self.explorer].explore(obs)
+
+    def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
+        """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""
+        if self._start_obs is None and len(rollout["obs"]):
+            self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
+        returns, next_obs, discount = n_step_targets(
+            rollout["rewards"],
+            rollout["next_obs"],
+            rollout["terminated"],
+            self.config.gamma,
+            self.config.n_step,
+        )
+        self.store(rollout["obs"], rollout["actions"], returns, next_obs, discount)
+
+    def store(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        returns: np.ndarray,
+        next_obs: np.ndarray,
+        discount: np.ndarray,
+    ) -> None:
+        written = self.buffer.add(obs, actions, returns, next_obs, discount)
+        for h in self.heads:
+            h.stored(obs, written)
+
+    def update(self, new_transitions: int) -> dict[str, float]:
+        """Every head's gradient steps; then the next rollout's head (uniform) and the tested head.
+
+        Returns the heads' mean losses and ``head``, the head the tests use from now on.
+        """
+        stats = [h.update(new_transitions) for h in self.heads]
+        self.explorer = int(self.rng.integers(len(self.heads)))
+        if self._start_obs is not None and all(stats):
+            values = [h.value(self._start_obs) for h in self.heads]
+            self.tested = int(np.argmax(values))
+        out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
+        return {**out, "head": float(self.tested)} if out else {}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Each head's state (without the shared buffer's, kept once), the head choices and the start state."""
+        heads = []
+        for h in self.heads:
+            st = h.state_dict()
+            del st["buffer"], st["rng"]
+            heads.append(st)
+        return {
+            "heads": heads,
+            "buffer": self.buffer.state(),
+            "rng": self.rng.bit_generator.state,
+            "explorer": self.explorer,
+            "tested": self.tested,
+            "start_obs": self._start_obs,
+        }
+
+    def load_state_dict(self, st: dict[str, Any]) -> None:
+        if len(st["heads"]) != len(self.heads):
+            from sim.errors import ConfigError
+
+            raise ConfigError(f"checkpoint has {len(st['heads'])} heads, this agent {len(self.heads)}")
+        for h, hs in zip(self.heads, st["heads"], strict=True):
+            h.load_state_dict({**hs, "buffer": st["buffer"], "rng": st["rng"]})
+        self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
+        start = st["start_obs"]
+        self._start_obs = None if start is None else np.asarray(start, dtype=np.float32)

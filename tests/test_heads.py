@@ -1,0 +1,140 @@
+"""Bootstrapped DDPG (``--ddpg.heads K``): heads share one buffer, explore one per rollout, checkpoint exactly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from cli_helpers import fvrs_in_process
+from learning_helpers import short_push_plan
+from point_env import PointReachEnv
+
+from learning import checkpoint, rundir
+from learning.ddpg import DDPG, DDPGConfig
+from learning.evaluation import EvalConfig
+from learning.heads import HeadsDDPG
+from learning.training import TrainConfig, collect_rollout, train_agent
+
+torch.set_num_threads(1)
+
+
+def _heads(seed: int = 0, heads: int = 3, **kw) -> HeadsDDPG:
+    torch.manual_seed(seed)
+    cfg = DDPGConfig(heads=heads, **{"learning_starts": 10, "batch_size": 16, **kw})
+    return HeadsDDPG(3, 3, 0.1, cfg, rng=np.random.default_rng(seed))
+
+
+def _train(agent: HeadsDDPG, env: PointReachEnv, rollouts: int) -> np.ndarray:
+    acts = []
+    for _ in range(rollouts):
+        r = collect_rollout(env, agent, 15)
+        agent.observe_rollout(r)
+        agent.update(len(r["rewards"]))
+        acts.append(agent.act(np.zeros(3, np.float32)))
+    return np.array(acts)
+
+
+def test_heads_share_one_buffer_and_each_head_learns_from_every_rollout():
+    a = _heads(7)
+    torch.manual_seed(7)
+    single = DDPG(3, 3, 0.1, DDPGConfig(learning_starts=10, batch_size=16))
+    # Head 0 is built first: a single-head agent of the same seed has its initial weights.
+    for p, q in zip(a.heads[0].actor.parameters(), single.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert not torch.equal(a.heads[0].actor.net.layers[0].weight, a.heads[1].actor.net.layers[0].weight)
+    before = [[p.clone() for p in h.actor.parameters()] for h in a.heads]
+    env = PointReachEnv()
+    env.reset(seed=0)
+    _train(a, env, 4)
+    assert all(h.buffer is a.buffer for h in a.heads) and len(a.buffer) == 60
+    steps = [h.gradient_steps for h in a.heads]
+    assert steps[0] > 0 and len(set(steps)) == 1 and a.gradient_steps == 3 * steps[0]
+    for h, b in zip(a.heads, before, strict=True):
+        assert not all(torch.equal(p, q) for p, q in zip(h.actor.parameters(), b, strict=True))
+
+
+def test_each_rollout_explores_with_one_head_and_the_tests_use_the_highest_valued_head():
+    a = _heads(1, epsilon=0.0)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    explorers = []
+    for _ in range(30):
+        o = np.array([0.05, -0.1, 0.2], np.float32)
+        np.testing.assert_array_equal(
+            a.explore(o), a.heads[a.explorer].act(o)
+        )  # epsilon 0: the head's action
+        r = collect_rollout(env, a, 12)
+        a.observe_rollout(r)
+        stats = a.update(len(r["rewards"]))
+        explorers.append(a.explorer)
+        start = r["obs"][0]
+        values = [h.value(start) for h in a.heads]
+        assert a.tested == int(np.argmax(values)) and stats["head"] == a.tested
+        np.testing.assert_array_equal(a.act(o), a.heads[a.tested].act(o))
+    assert set(explorers) == {0, 1, 2}  # drawn uniformly per rollout
+
+
+@pytest.mark.parametrize("prioritized", [False, True])
+def test_heads_checkpoint_round_trip_continues_identically(tmp_path, prioritized):
+    kw = {"prioritized_alpha": 0.6} if prioritized else {}
+    a, env = _heads(2, **kw), PointReachEnv()
+    env.reset(seed=3)
+    _train(a, env, 3)
+    checkpoint.save(tmp_path / "ck.pt", {"algo": a.state_dict(), "loop": {}})
+    env_state = env.np_random.bit_generator.state
+    ref = _train(a, env, 3)
+
+    b = _heads(99, **kw)  # other initial weights: everything must come from the checkpoint
+    b.load_state_dict(checkpoint.load(tmp_path / "ck.pt")["algo"])
+    env.np_random.bit_generator.state = env_state
+    np.testing.assert_array_equal(_train(b, env, 3), ref)
+    assert (b.explorer, b.tested) == (a.explorer, a.tested)
+
+
+def test_heads_learn_point_reaching_to_consistent_success():
+    result = train_agent(
+        _heads(0, heads=2, batch_size=256, learning_starts=256),
+        PointReachEnv(),
+        PointReachEnv(terminate_on_success=True),
+        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
+        EvalConfig(every=5, episodes=10, max_steps=60),
+        seed=0,
+    )
+    assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
+    assert result.history[0].d_a > 0.3
+
+
+def test_fvrs_train_with_heads_resumes_and_refuses_her(tmp_path, capsys):
+    plan = short_push_plan().save(tmp_path / "short.npz")
+    out = tmp_path / "run"
+    common = [
+        "--test-episodes",
+        "1",
+        "--test-steps",
+        "10",
+        "--train.max-rollout-steps",
+        "10",
+        "--no-train.tensorboard",
+    ]
+    code, _, err = fvrs_in_process(
+        capsys, "train", "--plan", str(plan), "--strategies", "fv", "--agents", "1", "--workers", "1",
+        "--rollouts", "2", "--eval-every", "1", "--ddpg.heads", "2", "--out", str(out), "--no-progress", *common,
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((out / "config.json").read_text())["ddpg"]["heads"] == 2
+    code, _, err = fvrs_in_process(
+        capsys, "train", "--resume", "--out", str(out), "--rollouts", "4", "--no-progress"
+    )
+    assert code == 0, err
+    adir = rundir.agent_dir(out, "fv", 0)
+    assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
+    rollouts = [json.loads(x) for x in (adir / rundir.METRICS).read_text().splitlines()]
+    assert [r["rollouts"] for r in rollouts if r["type"] == "rollout"] == [1, 2, 3, 4]
+
+    code, _, err = fvrs_in_process(
+        capsys, "train", "--plan", str(plan), "--strategies", "her", "--ddpg.heads", "2", "--out", str(tmp_path / "h")
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1, err
+    assert "her has no learner with several heads" in err and "--ddpg.heads" in err
