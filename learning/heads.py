@@ -98,15 +98,17 @@ class HeadsDDPG:
     def update(self, new_transitions: int) -> dict[str, float]:
         """Every head's gradient steps; then the next rollout's head (uniform) and the tested head.
 
-        Returns the heads' mean losses and ``head``, the head the tests use from now on.
+        Returns the heads' mean losses, ``explorer`` (the head the rollout just stored explored
+        with) and ``head`` (the head the tests use from now on).
         """
         stats = [h.update(new_transitions) for h in self.heads]
+        explored = self.explorer
         self.explorer = int(self.rng.integers(len(self.heads)))
         if self._start_obs is not None and all(stats):
             values = [h.value(self._start_obs) for h in self.heads]
             self.tested = int(np.argmax(values))
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
-        return {**out, "head": float(self.tested)} if out else {}
+        return {**out, "explorer": float(explored), "head": float(self.tested)} if out else {}
 
     def state_dict(self) -> dict[str, Any]:
         """Each head's state (without the shared buffer's, kept once), the head choices and the start state."""

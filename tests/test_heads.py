@@ -62,12 +62,13 @@ def test_each_rollout_explores_with_one_head_and_the_tests_use_the_highest_value
     explorers = []
     for _ in range(30):
         o = np.array([0.05, -0.1, 0.2], np.float32)
-        np.testing.assert_array_equal(
-            a.explore(o), a.heads[a.explorer].act(o)
-        )  # epsilon 0: the head's action
+        # epsilon 0: the exploring head's own action
+        np.testing.assert_array_equal(a.explore(o), a.heads[a.explorer].act(o))
+        explorer = a.explorer
         r = collect_rollout(env, a, 12)
         a.observe_rollout(r)
         stats = a.update(len(r["rewards"]))
+        assert stats["explorer"] == explorer  # the head that explored the rollout, logged with it
         explorers.append(a.explorer)
         start = r["obs"][0]
         values = [h.value(start) for h in a.heads]
