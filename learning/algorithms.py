@@ -34,6 +34,14 @@ def build_algorithm(
         from learning.ddpg import DDPG
 
         ddpg = dataclasses.replace(cfg.ddpg, device=cfg.device)
+        if ddpg.heads > 1:
+            from learning.heads import HeadsDDPG
+
+            goals = None
+            if her:
+                assert strategy is not None
+                goals = (env.get_wrapper_attr("columns"), strategy.her_k)
+            return HeadsDDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path, her=goals)
         if her:
             from learning.her import HindsightDDPG
 
@@ -42,10 +50,6 @@ def build_algorithm(
             return HindsightDDPG(
                 obs_dim, act_dim, act_limit, columns, strategy.her_k, ddpg, rng=rng, buffer_path=buffer_path
             )
-        if ddpg.heads > 1:
-            from learning.heads import HeadsDDPG
-
-            return HeadsDDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path)
         return DDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path)
     if her:  # ExperimentConfig refuses it; a direct caller gets the same reason
         from sim.errors import ConfigError

@@ -178,11 +178,6 @@ class ExperimentConfig:
                 raise ConfigError(
                     f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
                 )
-            if parse_strategy(s, self.shaping).mode == "her" and self.ddpg.heads > 1:
-                raise ConfigError(
-                    f"{label}: {s} has no learner with several heads "
-                    f"({field_label(DDPGConfig, 'ddpg', 'heads')} is {self.ddpg.heads}); use 1"
-                )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
 

@@ -16,23 +16,32 @@ deep-exploration remedy that keeps the paper's exploration rule per rollout.
 
 The heads share the agent's generator (exploration, minibatches, the head draws), so one seed
 gives the same heads, rollouts and updates; head 0 is built first and so has the initial weights
-a single-head agent of the same seed has. Cost: K times the gradient steps of one head.
+a single-head agent of the same seed has. Cost: K times the gradient steps of one head. With the
+strategy ``her`` the agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, n_step_targets
 
+if TYPE_CHECKING:
+    from learning.her import GoalColumns
+
 
 class HeadsDDPG:
-    """K DDPG heads on one replay buffer, with DDPG's interface (``explore``, ``act``, ``update``, ...)."""
+    """K DDPG heads on one replay buffer, with DDPG's interface (``explore``, ``act``, ``update``, ...).
+
+    With ``her`` (the goal columns and k of :class:`learning.her.HindsightDDPG`) each rollout is
+    also stored relabelled with k future goals, as the strategy ``her`` does; the buffer and
+    ``learning_starts`` then count real transitions, as there.
+    """
 
     def __init__(
         self,
@@ -42,9 +51,18 @@ class HeadsDDPG:
         config: DDPGConfig,
         rng: np.random.Generator | None = None,
         buffer_path: str | Path | None = None,
+        her: tuple[GoalColumns, int] | None = None,
     ) -> None:
         if config.heads < 2:
             raise ValueError(f"HeadsDDPG needs heads >= 2, got {config.heads} (use DDPG)")
+        self.her = her
+        self.rows_per_transition = 1 + (her[1] if her is not None else 0)
+        if self.rows_per_transition > 1:
+            config = dataclasses.replace(
+                config,
+                buffer_size=config.buffer_size * self.rows_per_transition,
+                learning_starts=config.learning_starts * self.rows_per_transition,
+            )
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
@@ -82,6 +100,12 @@ class HeadsDDPG:
             self.config.n_step,
         )
         self.store(rollout["obs"], rollout["actions"], returns, next_obs, discount)
+        if self.her is not None and self.her[1] > 0 and len(rollout["obs"]):
+            from learning.her import relabel_future
+
+            columns, k = self.her
+            rel = relabel_future(rollout, k, columns, self.rng, self.config.gamma, self.config.n_step)
+            self.store(rel["obs"], rel["actions"], rel["returns"], rel["next_obs"], rel["discount"])
 
     def store(
         self,

@@ -15,6 +15,7 @@ from learning import checkpoint, rundir
 from learning.ddpg import DDPG, DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.heads import HeadsDDPG
+from learning.her import HindsightDDPG, make_goal_env
 from learning.training import TrainConfig, collect_rollout, train_agent
 
 torch.set_num_threads(1)
@@ -107,7 +108,25 @@ def test_heads_learn_point_reaching_to_consistent_success():
     assert result.history[0].d_a > 0.3
 
 
-def test_fvrs_train_with_heads_resumes_and_refuses_her(tmp_path, capsys):
+def test_heads_with_her_store_each_rollout_relabelled_as_hindsight_ddpg_does():
+    env = make_goal_env(short_push_plan().scene)
+    obs_dim = int(env.observation_space.shape[0])
+    cfg = DDPGConfig(heads=2, learning_starts=5)
+    heads = HeadsDDPG(obs_dim, 3, 0.1, cfg, rng=np.random.default_rng(4), her=(env.columns, 2))
+    single = HindsightDDPG(
+        obs_dim, 3, 0.1, env.columns, 2, DDPGConfig(learning_starts=5), rng=np.random.default_rng(4)
+    )
+    env.reset(seed=0)
+    rollout = collect_rollout(env, single, 6)
+    heads.observe_rollout(rollout)
+    single.observe_rollout(rollout)
+    assert heads.rows_per_transition == 3 and len(heads.buffer) == 18
+    assert heads.buffer.capacity == single.buffer.capacity and heads.config.learning_starts == 15
+    np.testing.assert_array_equal(heads.buffer.data[:18], single.buffer.data[:18])
+    env.close()
+
+
+def test_fvrs_train_with_heads_resumes_with_every_strategy(tmp_path, capsys):
     plan = short_push_plan().save(tmp_path / "short.npz")
     out = tmp_path / "run"
     common = [
@@ -120,7 +139,7 @@ def test_fvrs_train_with_heads_resumes_and_refuses_her(tmp_path, capsys):
         "--no-train.tensorboard",
     ]
     code, _, err = fvrs_in_process(
-        capsys, "train", "--plan", str(plan), "--strategies", "fv", "--agents", "1", "--workers", "1",
+        capsys, "train", "--plan", str(plan), "--strategies", "fv,her", "--agents", "1", "--workers", "1",
         "--rollouts", "2", "--eval-every", "1", "--ddpg.heads", "2", "--out", str(out), "--no-progress", *common,
     )  # fmt: skip
     assert code == 0, err
@@ -129,13 +148,8 @@ def test_fvrs_train_with_heads_resumes_and_refuses_her(tmp_path, capsys):
         capsys, "train", "--resume", "--out", str(out), "--rollouts", "4", "--no-progress"
     )
     assert code == 0, err
-    adir = rundir.agent_dir(out, "fv", 0)
-    assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
-    rollouts = [json.loads(x) for x in (adir / rundir.METRICS).read_text().splitlines()]
-    assert [r["rollouts"] for r in rollouts if r["type"] == "rollout"] == [1, 2, 3, 4]
-
-    code, _, err = fvrs_in_process(
-        capsys, "train", "--plan", str(plan), "--strategies", "her", "--ddpg.heads", "2", "--out", str(tmp_path / "h")
-    )  # fmt: skip
-    assert code == 2 and err.count("\n") == 1, err
-    assert "her has no learner with several heads" in err and "--ddpg.heads" in err
+    for strategy in ("fv", "her"):
+        adir = rundir.agent_dir(out, strategy, 0)
+        assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
+        lines = [json.loads(x) for x in (adir / rundir.METRICS).read_text().splitlines()]
+        assert [r["rollouts"] for r in lines if r["type"] == "rollout"] == [1, 2, 3, 4]

@@ -34,6 +34,8 @@ DDPG_KEYS = (
     "preact_penalty",
     "epsilon",
     "random_action_scale",
+    "prioritized_alpha",
+    "heads",
 )
 
 
