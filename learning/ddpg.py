@@ -666,6 +666,11 @@ class DDPG:
         buffer: ReplayBuffer | None = None,
     ) -> None:
         self.config = c = config or DDPGConfig()
+        if c.heads != 1:
+            raise ValueError(
+                f"DDPG is one actor-critic; heads={c.heads} is learning.heads.HeadsDDPG "
+                "(learning.algorithms.build_algorithm picks it)"
+            )
         self.obs_dim, self.act_dim, self.act_limit = obs_dim, act_dim, float(act_limit)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.device = torch.device(c.device)
@@ -924,8 +929,8 @@ class DDPG:
 
     def _record_td(self, td_error: torch.Tensor) -> None:
         """Keep a minibatch's |TD error| for its new priorities (prioritised replay only)."""
-        if self.priorities is not None:
-            torch.abs(td_error.detach().reshape(-1), out=self._td_abs[: td_error.numel()])
+        if self.priorities is not None:  # copy_: the errors may be on the GPU, the priorities never are
+            self._td_abs[: td_error.numel()].copy_(td_error.detach().reshape(-1).abs())
 
     @torch.no_grad()
     def _gradient_step(

@@ -45,6 +45,8 @@ def test_heads_share_one_buffer_and_each_head_learns_from_every_rollout():
     for p, q in zip(a.heads[0].actor.parameters(), single.actor.parameters(), strict=True):
         assert torch.equal(p, q)
     assert not torch.equal(a.heads[0].actor.net.layers[0].weight, a.heads[1].actor.net.layers[0].weight)
+    with pytest.raises(ValueError, match="one actor-critic; heads=2 is learning.heads.HeadsDDPG"):
+        DDPG(3, 3, 0.1, DDPGConfig(heads=2))
     before = [[p.clone() for p in h.actor.parameters()] for h in a.heads]
     env = PointReachEnv()
     env.reset(seed=0)
