@@ -28,10 +28,13 @@ budget (SB3's 10^6, or fewer when the budget has fewer), so it never drops one, 
 from __future__ import annotations
 
 import logging
+import random
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -84,6 +87,14 @@ class RolloutLengthWrapper(gym.Wrapper):
         self._left -= 1
         return obs, reward, terminated, truncated or self._left <= 0, info
 
+    def state(self) -> dict[str, Any]:
+        """The generator's state, the lengths drawn and the steps left (for a checkpoint)."""
+        return {"rng": self._rng.bit_generator.state, "lengths": list(self.lengths), "left": self._left}
+
+    def load_state(self, st: dict[str, Any]) -> None:
+        self._rng.bit_generator.state = st["rng"]
+        self.lengths, self._left = [int(n) for n in st["lengths"]], int(st["left"])
+
 
 class ProtocolCallback(BaseCallback):
     """The paper's protocol as an SB3 callback: count rollouts, test, stop.
@@ -107,9 +118,12 @@ class ProtocolCallback(BaseCallback):
         train: TrainConfig,
         evaluation: EvalConfig,
         on_test: Callable[[EvalRecord], None] | None = None,
+        checkpoint: PeerCheckpoint | None = None,
     ) -> None:
         super().__init__()
         self.on_test = on_test
+        self.checkpoint = checkpoint
+        self._save_pending = False
         # A success distance left to the task is the task's of the test env's scene.
         self.test_env, self.train_config = test_env, train
         self.eval_config = evaluation.for_task(scene_task(test_env))
@@ -129,6 +143,13 @@ class ProtocolCallback(BaseCallback):
             # learn() cannot be stopped before its first step: _on_step stops it there.
             self._halt = self._test() and self.eval_config.halt_on_success
 
+    def _on_rollout_start(self) -> None:
+        # SB3 calls this before each step, after storing the previous one and training on it: the
+        # first point after a test at which the model, its buffer and the RNGs are consistent.
+        if self._save_pending and self.checkpoint is not None:
+            self.checkpoint.save(self.model, self)
+        self._save_pending = False
+
     def _on_step(self) -> bool:
         if self._halt:
             return False
@@ -141,9 +162,10 @@ class ProtocolCallback(BaseCallback):
         last = self.rollouts >= self.train_config.rollouts
         # SB3 stores and trains on a step after its callback has seen it, so a test here comes one
         # gradient step earlier than fvrs's agents' test after the same rollout.
-        if (self.rollouts % self.eval_config.every == 0 or last) and self._test():
-            if self.eval_config.halt_on_success:
+        if self.rollouts % self.eval_config.every == 0 or last:
+            if self._test() and self.eval_config.halt_on_success:
                 return False
+            self._save_pending = not last
         return not last
 
     def policy(self, obs: Any) -> np.ndarray:
@@ -163,6 +185,134 @@ class ProtocolCallback(BaseCallback):
             self.rollouts_to_success, self.transitions_to_success = self.rollouts, self.transitions
         logger.debug("rollout %d: d_a = %.3f", self.rollouts, d_a)
         return success
+
+
+class PeerCheckpoint:
+    """An SB3 peer's checkpoint in ``directory``, written after each test, so that a stopped agent continues.
+
+    A checkpoint is a folder ``ckpt-<rollouts>/`` with SB3's own files (``model.zip`` from
+    ``model.save``: networks, optimisers, counters, the last observation; ``replay.pkl`` from
+    ``save_replay_buffer``) and ``state.pt`` (:mod:`learning.checkpoint`: the protocol's tests and
+    counters and every random state the training draws from: numpy's and torch's global
+    generators, which SB3 samples minibatches, exploration noise and target noise from, Python's,
+    the action space's, the training env's and its rollout lengths', the test env's).
+    ``current.json`` names the complete one; it is replaced atomically after the folder is
+    written, so a kill leaves the previous checkpoint or the new one. The continued agent repeats
+    what the uninterrupted one does (``tests/test_peers.py``).
+    """
+
+    POINTER = "current.json"
+
+    def __init__(self, directory: str | Path, train_env: RolloutLengthWrapper, test_env: gym.Env) -> None:
+        self.directory = Path(directory)
+        self.train_env, self.test_env = train_env, test_env
+        self.wall_before = 0.0  # wall time of the sessions before this one (set by load)
+        self._t0 = time.perf_counter()
+
+    def _current(self) -> Path | None:
+        pointer = self.directory / self.POINTER
+        if not pointer.is_file():
+            return None
+        from learning import rundir
+
+        folder = self.directory / str(rundir.read_json(pointer)["folder"])
+        return folder if (folder / "state.pt").is_file() else None
+
+    def exists(self) -> bool:
+        return self._current() is not None
+
+    def save(self, model: Any, callback: ProtocolCallback) -> None:
+        import torch
+
+        from learning import checkpoint, rundir
+
+        folder = self.directory / f"ckpt-{callback.rollouts:06d}"
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        model.save(folder / "model.zip")
+        model.save_replay_buffer(folder / "replay.pkl")
+        # SB3 samples from numpy's legacy global generator: its state is what must be kept.
+        np_state = cast(tuple[Any, ...], np.random.get_state())  # noqa: NPY002
+        state = {
+            "algo": {
+                "num_timesteps": model.num_timesteps,
+                "episode_num": model._episode_num,
+                "n_updates": model._n_updates,
+            },
+            "loop": {
+                "history": [h.to_dict() for h in callback.history],
+                "rollouts": callback.rollouts,
+                "transitions": callback.transitions,
+                "rollouts_to_success": callback.rollouts_to_success,
+                "transitions_to_success": callback.transitions_to_success,
+                "wall_s": self.wall_before + time.perf_counter() - self._t0,
+                "numpy": [np_state[0], np.asarray(np_state[1]), *np_state[2:]],
+                "torch": torch.get_rng_state(),
+                "python": random.getstate(),
+                "action_space": model.action_space.np_random.bit_generator.state,
+                "train_env": self.train_env.unwrapped.np_random.bit_generator.state,
+                "lengths": self.train_env.state(),
+                "test_env": self.test_env.unwrapped.np_random.bit_generator.state,
+            },
+        }
+        checkpoint.save(folder / "state.pt", state)
+        old = self._current()
+        rundir.atomic_write_json(self.directory / self.POINTER, {"folder": folder.name})
+        if old is not None and old != folder:
+            shutil.rmtree(old, ignore_errors=True)
+        logger.debug("%s: checkpoint after %d rollouts", self.directory, callback.rollouts)
+
+    def load(self, model: Any, callback: ProtocolCallback) -> None:
+        """Restore ``model`` (built as the checkpointed one was), its buffer, ``callback`` and the RNGs."""
+        import torch
+
+        from learning import checkpoint
+
+        folder = self._current()
+        assert folder is not None
+        st = checkpoint.load(folder / "state.pt", agent=str(self.directory))
+        model.set_parameters(str(folder / "model.zip"), exact_match=True, device="cpu")
+        model.load_replay_buffer(folder / "replay.pkl", truncate_last_traj=False)
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        data, _, _ = load_from_zip_file(folder / "model.zip", device="cpu", load_data=True)
+        assert data is not None
+        model.env.reset()  # the wrappers need a reset before a step; the state is the saved one below
+        model._last_obs = data["_last_obs"]
+        model._last_episode_starts = data["_last_episode_starts"]
+        algo, loop = st["algo"], st["loop"]
+        model.num_timesteps = int(algo["num_timesteps"])
+        model._episode_num = int(algo["episode_num"])
+        model._n_updates = int(algo["n_updates"])
+        callback.history = [EvalRecord.from_dict(h) for h in loop["history"]]
+        callback.rollouts, callback.transitions = int(loop["rollouts"]), int(loop["transitions"])
+        callback.rollouts_to_success = loop["rollouts_to_success"]
+        callback.transitions_to_success = loop["transitions_to_success"]
+        self.wall_before = float(loop["wall_s"])
+        self._t0 = time.perf_counter()
+        numpy_state = loop["numpy"]
+        np.random.set_state(  # noqa: NPY002
+            (numpy_state[0], np.asarray(numpy_state[1], dtype=np.uint32), *numpy_state[2:])
+        )
+        torch.set_rng_state(loop["torch"])
+        random.setstate(_tuples(loop["python"]))
+        model.action_space.np_random.bit_generator.state = loop["action_space"]
+        self.train_env.unwrapped.np_random.bit_generator.state = loop["train_env"]
+        self.train_env.load_state(loop["lengths"])
+        self.test_env.unwrapped.np_random.bit_generator.state = loop["test_env"]
+        logger.info("%s: resumed after %d rollouts", self.directory, callback.rollouts)
+
+    def wall_s(self) -> float:
+        """Wall time of this agent's training over every session."""
+        return self.wall_before + time.perf_counter() - self._t0
+
+    def remove(self) -> None:
+        shutil.rmtree(self.directory, ignore_errors=True)
+
+
+def _tuples(x: Any) -> Any:
+    """``x`` with its lists turned back into tuples (Python's RNG state after a round trip)."""
+    return tuple(_tuples(v) for v in x) if isinstance(x, list | tuple) else x
 
 
 @dataclass
@@ -240,6 +390,7 @@ def train_peer(
     evaluation: EvalConfig | None = None,
     settings: PeerSettings | None = None,
     on_test: Callable[[EvalRecord], None] | None = None,
+    checkpoint_dir: str | Path | None = None,
 ) -> PeerOutcome:
     """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
 
@@ -247,6 +398,9 @@ def train_peer(
     tests (both as for fvrs's agents); one ``seed`` drives everything (:func:`peer_seeds`).
     The ``td3-fv``/``-pb``/``-none`` peers are shaped with ``plan``; ``td3-her`` uses only its
     scene. ``on_test`` is called with each test's :class:`EvalRecord`. Runs on the CPU.
+
+    ``checkpoint_dir``: where the agent keeps a :class:`PeerCheckpoint` after each test; if one is
+    there, training continues from it (and the folder is removed once the agent has finished).
     """
     import sim
     from shaping import PlanShapingWrapper
@@ -304,11 +458,18 @@ def train_peer(
         verbose=0,
         **kwargs,
     )
-    callback = ProtocolCallback(test_env, train, evaluation, on_test)
+    ckpt = PeerCheckpoint(checkpoint_dir, train_env, test_env) if checkpoint_dir is not None else None
+    callback = ProtocolCallback(test_env, train, evaluation, on_test, ckpt)
+    resumed = ckpt is not None and ckpt.exists()
+    if resumed:
+        assert ckpt is not None
+        ckpt.load(model, callback)
     t0 = time.perf_counter()
     # An upper bound: the callback stops learn() at the budget's last rollout, or at success.
-    model.learn(train.rollouts * train.max_rollout_steps + 1, callback=callback)
-    wall = time.perf_counter() - t0
+    model.learn(
+        train.rollouts * train.max_rollout_steps + 1, callback=callback, reset_num_timesteps=not resumed
+    )
+    wall = ckpt.wall_s() if ckpt is not None else time.perf_counter() - t0
     result = TrainResult(
         history=callback.history,
         rollouts=callback.rollouts,
@@ -320,6 +481,8 @@ def train_peer(
     out = PeerOutcome(method, index, result, td3_settings(model, settings, her, sigma), seeds)
     train_env.close()
     test_env.close()
+    if ckpt is not None:
+        ckpt.remove()
     return out
 
 

@@ -110,6 +110,69 @@ def test_one_seed_reproduces_a_peer_and_another_seed_differs(plan):
     assert run(1) != first
 
 
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("method", ["td3-fv", "td3-her"])
+def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
+    plan, method, tmp_path, monkeypatch
+):
+    import torch
+    from stable_baselines3 import TD3
+
+    from learning import peers
+
+    models = []
+
+    class Recorded(TD3):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            models.append(self)
+
+    monkeypatch.setattr(peers, "TD3", Recorded)
+    train, evaluation = TrainConfig(rollouts=8, max_rollout_steps=20), _eval(every=2, episodes=2)
+    whole = train_peer(method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL).result
+
+    ckpt = tmp_path / "ckpt"
+
+    def stop_at_6(record) -> None:
+        if record.rollouts == 6:
+            raise _Stop  # as a kill would, between the checkpoints after the tests at 4 and at 6
+
+    with pytest.raises(_Stop):
+        train_peer(
+            method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL, on_test=stop_at_6,
+            checkpoint_dir=ckpt,
+        )  # fmt: skip
+    pointer = json.loads((ckpt / "current.json").read_text())
+    assert pointer == {"folder": "ckpt-000004"} and sorted(p.name for p in ckpt.iterdir()) == [
+        "ckpt-000004",
+        "current.json",
+    ]
+    seen = []
+    resumed = train_peer(
+        method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL, checkpoint_dir=ckpt,
+        on_test=lambda r: seen.append(r.rollouts),
+    ).result  # fmt: skip
+    assert seen == [6, 8]  # the tests after the checkpoint's, not those before it
+    assert [h.rollouts for h in resumed.history] == [h.rollouts for h in whole.history] == [0, 2, 4, 6, 8]
+    assert resumed.transitions == whole.transitions
+    assert [h.distances for h in resumed.history] == [h.distances for h in whole.history]
+    assert not ckpt.exists()  # removed once the agent finished
+    # The same networks, optimiser steps and replay buffer as the uninterrupted agent's.
+    first, last = models[0], models[-1]
+    assert first.num_timesteps == last.num_timesteps and first._n_updates == last._n_updates > 0
+    for name, p in first.policy.state_dict().items():
+        assert torch.equal(p, last.policy.state_dict()[name]), name
+    buf_a, buf_b = first.replay_buffer, last.replay_buffer
+    assert buf_a.pos == buf_b.pos
+    obs_a, obs_b = buf_a.observations, buf_b.observations
+    if isinstance(obs_a, dict):
+        obs_a, obs_b = obs_a["observation"], obs_b["observation"]
+    np.testing.assert_array_equal(obs_a[: buf_a.pos], obs_b[: buf_b.pos])
+
+
 def _seed_with_a_short_first_rollout(plan) -> int:
     """A seed whose agent 0 first rolls out at most 100 steps: SB3 (learning_starts 100) then takes no
     gradient step with its 400 x 300 networks, which keeps the end-to-end test to seconds."""

@@ -12,7 +12,9 @@ agents from a finished run instead, with its plan and protocol.
 Writes into ``--out``: ``report.md`` (one table: rollouts to success quartiles, best d_a,
 transitions and wall time per method), ``top_quartile.png``, ``success_fraction.png``,
 ``summary.json``, ``plan.npz``, each peer agent's result under ``peers/`` and fvrs's run
-directory under ``fvrs/``. Not resumable: an interrupted comparison is run again.
+directory under ``fvrs/``. ``--resume`` continues an interrupted comparison: finished agents are
+kept, fvrs's agents and each unfinished SB3 agent continue from their checkpoints (an SB3 agent's,
+:class:`learning.peers.PeerCheckpoint`, is written after each of its tests).
 """
 
 from __future__ import annotations
@@ -98,7 +100,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--resume",
         action="store_true",
         help="continue the comparison in --out with the options it was started with: fvrs's agents resume "
-        "from their checkpoints, finished peer agents are kept, unfinished ones train again from the start",
+        "from their checkpoints, finished peer agents are kept, unfinished ones continue from their checkpoint "
+        "after their last test",
     )
 
 
@@ -436,6 +439,7 @@ def _train_peers(
             opts["seed"],
             dataclasses.asdict(train),
             dataclasses.asdict(evaluation),
+            str(out / "peers" / m / f"{i:03d}.ckpt"),  # its checkpoint after each test: a stop loses little
         )
         for i in range(opts["agents"])
         for m in methods
@@ -492,13 +496,15 @@ def _init_worker() -> None:
 
 def _peer_task(task: tuple) -> dict[str, Any]:
     from learning.evaluation import EvalConfig
-    from learning.peers import train_peer
+    from learning.peers import PeerCheckpoint, train_peer
     from learning.training import TrainConfig
     from planning.plan import Plan
 
-    method, index, plan_path, seed, train, evaluation = task
+    method, index, plan_path, seed, train, evaluation, ckpt = task
     budget = train["rollouts"]
     best = float("inf")
+    if (Path(ckpt) / PeerCheckpoint.POINTER).is_file():
+        print(f"  {PEER_LABELS[method]} #{index}: continues from its checkpoint", flush=True)
 
     def progress(record: Any) -> None:
         # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool
@@ -519,6 +525,7 @@ def _peer_task(task: tuple) -> dict[str, Any]:
         train=TrainConfig(**train),
         evaluation=EvalConfig(**evaluation),
         on_test=progress,
+        checkpoint_dir=ckpt,
     )
     return outcome.to_dict()
 
