@@ -645,6 +645,17 @@ def n_step_targets(
     return returns.astype(np.float32), np.asarray(next_obs)[last], discount.astype(np.float32)
 
 
+def rollout_rows(
+    rollout: dict[str, np.ndarray], gamma: float, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A finished rollout's replay rows as :meth:`DDPG.store` takes them: observations, actions and
+    the n-step targets' parts (:func:`n_step_targets`)."""
+    returns, next_obs, discount = n_step_targets(
+        rollout["rewards"], rollout["next_obs"], rollout["terminated"], gamma, n
+    )
+    return rollout["obs"], rollout["actions"], returns, next_obs, discount
+
+
 class DDPG:
     """A DDPG agent: networks, optimisers, replay buffer, exploration and updates.
 
@@ -824,14 +835,7 @@ class DDPG:
     # -- learning -----------------------------------------------------------
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout's transitions (arrays ``obs``, ``actions``, ``rewards``, ``next_obs``, ``terminated``)."""
-        returns, next_obs, discount = n_step_targets(
-            rollout["rewards"],
-            rollout["next_obs"],
-            rollout["terminated"],
-            self.config.gamma,
-            self.config.n_step,
-        )
-        self.store(rollout["obs"], rollout["actions"], returns, next_obs, discount)
+        self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
 
     def store(
         self,

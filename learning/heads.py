@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from learning.buffers import ReplayBuffer
-from learning.ddpg import DDPG, DDPGConfig, n_step_targets
+from learning.ddpg import DDPG, DDPGConfig, rollout_rows
 
 if TYPE_CHECKING:
     from learning.her import GoalColumns
@@ -92,20 +92,12 @@ class HeadsDDPG:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""
         if self._start_obs is None and len(rollout["obs"]):
             self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
-        returns, next_obs, discount = n_step_targets(
-            rollout["rewards"],
-            rollout["next_obs"],
-            rollout["terminated"],
-            self.config.gamma,
-            self.config.n_step,
-        )
-        self.store(rollout["obs"], rollout["actions"], returns, next_obs, discount)
-        if self.her is not None and self.her[1] > 0 and len(rollout["obs"]):
-            from learning.her import relabel_future
+        self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
+        if self.her is not None:
+            from learning.her import store_relabelled
 
             columns, k = self.her
-            rel = relabel_future(rollout, k, columns, self.rng, self.config.gamma, self.config.n_step)
-            self.store(rel["obs"], rel["actions"], rel["returns"], rel["next_obs"], rel["discount"])
+            store_relabelled(self.store, rollout, k, columns, self.rng, self.config)
 
     def store(
         self,

@@ -162,6 +162,22 @@ def relabel_future(
     }
 
 
+def store_relabelled(
+    store: Callable[..., None],
+    rollout: dict[str, np.ndarray],
+    k: int,
+    columns: GoalColumns,
+    rng: np.random.Generator,
+    config: DDPGConfig,
+) -> None:
+    """Pass a rollout's k future-goal copies of each step (:func:`relabel_future`) to ``store``
+    (:meth:`learning.ddpg.DDPG.store`'s arguments); nothing for k = 0 or an empty rollout."""
+    if k == 0 or len(rollout["obs"]) == 0:
+        return
+    rel = relabel_future(rollout, k, columns, rng, config.gamma, config.n_step)
+    store(rel["obs"], rel["actions"], rel["returns"], rel["next_obs"], rel["discount"])
+
+
 class HindsightDDPG(DDPG):
     """fvrs's DDPG whose replay buffer also gets each rollout relabelled with k future goals.
 
@@ -196,7 +212,4 @@ class HindsightDDPG(DDPG):
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store the rollout as it happened (DDPG's n-step targets), then k relabelled copies of each step."""
         super().observe_rollout(rollout)
-        if self.k == 0 or len(rollout["obs"]) == 0:
-            return
-        rel = relabel_future(rollout, self.k, self.columns, self.rng, self.config.gamma, self.config.n_step)
-        self.store(rel["obs"], rel["actions"], rel["returns"], rel["next_obs"], rel["discount"])
+        store_relabelled(self.store, rollout, self.k, self.columns, self.rng, self.config)

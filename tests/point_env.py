@@ -80,3 +80,17 @@ class PointReachGoalEnv(PointReachEnv):
     def step(self, action):
         p, _, terminated, truncated, info = super().step(action)
         return self._dict(p), float(info["sparse_reward"]), terminated, truncated, info
+
+
+def train_and_act(agent, env: PointReachEnv, rollouts: int, steps: int = 15) -> np.ndarray:
+    """Train ``agent`` on ``rollouts`` rollouts of ``steps`` steps (store, then update after each);
+    returns its deterministic action at the origin after each one."""
+    from learning.training import collect_rollout
+
+    acts = []
+    for _ in range(rollouts):
+        r = collect_rollout(env, agent, steps)
+        agent.observe_rollout(r)
+        agent.update(len(r["rewards"]))
+        acts.append(agent.act(np.zeros(3, np.float32)))
+    return np.array(acts)

@@ -7,7 +7,7 @@ import io
 import numpy as np
 import pytest
 import torch
-from point_env import PointReachEnv
+from point_env import PointReachEnv, train_and_act
 
 from learning.ddpg import AUTHORS_ACTOR, DDPG, DDPGConfig
 from learning.evaluation import EvalConfig
@@ -94,15 +94,6 @@ def _separate_tensors(obj):
     ],
 )
 def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate, td3, prioritized):
-    def run(agent, env, n):
-        out = []
-        for _ in range(n):
-            r = collect_rollout(env, agent, 15)
-            agent.observe_rollout(r)
-            agent.update(len(r["rewards"]))
-            out.append(agent.act(np.zeros(3, np.float32)))
-        return np.array(out)
-
     kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize)
     if td3:
         kw.update(twin_critics=True, target_noise=0.2, policy_delay=2)
@@ -110,16 +101,16 @@ def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separa
         kw.update(prioritized_alpha=0.6)
     a, env = _agent(1, **kw), PointReachEnv()
     env.reset(seed=3)
-    run(a, env, 2)
+    train_and_act(a, env, 2)
     state = a.state_dict()
     env_state = env.np_random.bit_generator.state
     torch.save(_separate_tensors(state) if separate else state, tmp_path / "ck.pt")
-    ref = run(a, env, 2)
+    ref = train_and_act(a, env, 2)
 
     b = _agent(99, **kw)  # other initial weights: everything must come from the checkpoint
     b.load_state_dict(torch.load(tmp_path / "ck.pt", weights_only=False))
     env.np_random.bit_generator.state = env_state
-    np.testing.assert_array_equal(run(b, env, 2), ref)
+    np.testing.assert_array_equal(train_and_act(b, env, 2), ref)
     for opt_a, opt_b in zip(a.optimizers, b.optimizers, strict=True):
         for sa, sb in zip(
             opt_a.state_dict()["state"].values(), opt_b.state_dict()["state"].values(), strict=True

@@ -9,7 +9,7 @@ import pytest
 import torch
 from cli_helpers import fvrs_in_process
 from learning_helpers import short_push_plan
-from point_env import PointReachEnv
+from point_env import PointReachEnv, train_and_act
 
 from learning import checkpoint, rundir
 from learning.ddpg import DDPG, DDPGConfig
@@ -27,16 +27,6 @@ def _heads(seed: int = 0, heads: int = 3, **kw) -> HeadsDDPG:
     return HeadsDDPG(3, 3, 0.1, cfg, rng=np.random.default_rng(seed))
 
 
-def _train(agent: HeadsDDPG, env: PointReachEnv, rollouts: int) -> np.ndarray:
-    acts = []
-    for _ in range(rollouts):
-        r = collect_rollout(env, agent, 15)
-        agent.observe_rollout(r)
-        agent.update(len(r["rewards"]))
-        acts.append(agent.act(np.zeros(3, np.float32)))
-    return np.array(acts)
-
-
 def test_heads_share_one_buffer_and_each_head_learns_from_every_rollout():
     a = _heads(7)
     torch.manual_seed(7)
@@ -50,7 +40,7 @@ def test_heads_share_one_buffer_and_each_head_learns_from_every_rollout():
     before = [[p.clone() for p in h.actor.parameters()] for h in a.heads]
     env = PointReachEnv()
     env.reset(seed=0)
-    _train(a, env, 4)
+    train_and_act(a, env, 4)
     assert all(h.buffer is a.buffer for h in a.heads) and len(a.buffer) == 60
     steps = [h.gradient_steps for h in a.heads]
     assert steps[0] > 0 and len(set(steps)) == 1 and a.gradient_steps == 3 * steps[0]
@@ -85,15 +75,15 @@ def test_heads_checkpoint_round_trip_continues_identically(tmp_path, prioritized
     kw = {"prioritized_alpha": 0.6} if prioritized else {}
     a, env = _heads(2, **kw), PointReachEnv()
     env.reset(seed=3)
-    _train(a, env, 3)
+    train_and_act(a, env, 3)
     checkpoint.save(tmp_path / "ck.pt", {"algo": a.state_dict(), "loop": {}})
     env_state = env.np_random.bit_generator.state
-    ref = _train(a, env, 3)
+    ref = train_and_act(a, env, 3)
 
     b = _heads(99, **kw)  # other initial weights: everything must come from the checkpoint
     b.load_state_dict(checkpoint.load(tmp_path / "ck.pt")["algo"])
     env.np_random.bit_generator.state = env_state
-    np.testing.assert_array_equal(_train(b, env, 3), ref)
+    np.testing.assert_array_equal(train_and_act(b, env, 3), ref)
     assert (b.explorer, b.tested) == (a.explorer, a.tested)
 
 
