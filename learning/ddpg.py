@@ -162,6 +162,14 @@ class DDPGConfig:
             "state highest; costs heads x the updates (1 = standard DDPG; paper/authors: 1)"
         },
     )
+    bootstrap_p: float = field(
+        default=1.0,
+        metadata={
+            "help": "with heads > 1: each head trains on each stored transition with this probability, its "
+            "own random mask fixed when the transition is stored (bootstrapped DQN's masks, which keep the "
+            "heads diverse; 1 = every head trains on every transition)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -246,6 +254,7 @@ class DDPGConfig:
                 "prioritized_alpha": NON_NEGATIVE,
                 "prioritized_beta": FRACTION,
                 "heads": at_least(1),
+                "bootstrap_p": DISCOUNT,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -254,6 +263,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "
                 f"not {self.actor_output!r}"
+            )
+        if self.bootstrap_p < 1 and self.heads == 1:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'bootstrap_p')}: masks are per head; "
+                f"bootstrap_p {self.bootstrap_p} needs heads > 1"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -767,6 +781,9 @@ class DDPG:
         self.priorities = np.zeros(c.buffer_size) if c.prioritized_alpha > 0 else None
         self._max_priority = 1.0
         self._td_abs = torch.zeros(c.batch_size)
+        # The rows this agent trains on (True), or None for all: a head's bootstrap mask, which
+        # learning.heads.HeadsDDPG owns and writes as it stores transitions.
+        self.sample_mask: np.ndarray | None = None
         self.normalizer = RunningNormalizer(obs_dim) if c.normalize_obs else None
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
@@ -872,6 +889,9 @@ class DDPG:
         self._np_actor = None
         if len(self.buffer) < max(c.learning_starts, 1):
             return {}
+        rows = None if self.sample_mask is None else np.flatnonzero(self.sample_mask[: len(self.buffer)])
+        if rows is not None and len(rows) == 0:
+            return {}
         critic_losses, actor_losses = [], []
         step = self._gradient_step if self._work is not None else self._gradient_step_autograd
         if c.td3:
@@ -880,7 +900,7 @@ class DDPG:
             passes_f = c.buffer_epochs
             passes = max(1, math.floor(passes_f))
             for _ in range(passes):
-                perm = self.rng.permutation(len(self.buffer))
+                perm = self.rng.permutation(len(self.buffer) if rows is None else rows)
                 for start in range(0, len(perm), c.batch_size):
                     cl, al = step(perm[start : start + c.batch_size], soft_update=False)
                     critic_losses.append(cl)
@@ -894,7 +914,10 @@ class DDPG:
                 self._prioritized_steps(step, n, critic_losses, actor_losses)
             else:
                 # One call for all indices: cheaper than drawing per step.
-                all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
+                if rows is None:
+                    all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
+                else:
+                    all_idx = rows[self.rng.integers(0, len(rows), size=(n, c.batch_size))]
                 for idx in all_idx:
                     cl, al = step(idx, soft_update=True)
                     critic_losses.append(cl)
@@ -918,11 +941,14 @@ class DDPG:
         c = self.config
         size = len(self.buffer)
         p = self.priorities[:size] ** c.prioritized_alpha
+        if self.sample_mask is not None:  # rows outside the mask are never drawn
+            p = np.where(self.sample_mask[:size], p, 0.0)
         cdf = np.cumsum(p)
         u = self.rng.random((n, c.batch_size)) * cdf[-1]
         all_idx = np.minimum(np.searchsorted(cdf, u, side="right"), size - 1)
         # Importance weights (min P / P(i))^beta: 1 for the least likely row, smaller for the others.
-        all_w = torch.from_numpy(((p.min() / p[all_idx]) ** c.prioritized_beta).astype(np.float32))
+        p_min = p[p > 0].min()
+        all_w = torch.from_numpy(((p_min / p[all_idx]) ** c.prioritized_beta).astype(np.float32))
         for idx, w in zip(all_idx, all_w, strict=True):
             cl, al = step(idx, soft_update=True, weights=w.to(self.device))
             td = self._td_abs[: len(idx)].numpy().astype(np.float64) + PRIORITY_FLOOR

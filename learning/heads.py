@@ -16,7 +16,9 @@ deep-exploration remedy that keeps the paper's exploration rule per rollout.
 
 The heads share the agent's generator (exploration, minibatches, the head draws), so one seed
 gives the same heads, rollouts and updates; head 0 is built first and so has the initial weights
-a single-head agent of the same seed has. Cost: K times the gradient steps of one head. With the
+a single-head agent of the same seed has. ``--ddpg.bootstrap-p p`` < 1 gives each head bootstrapped
+DQN's mask: a head trains on a stored transition with probability p, drawn once when it is stored,
+so that the heads see different data and stay diverse. Cost: K times the gradient steps of one head. With the
 strategy ``her`` the agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
@@ -66,11 +68,14 @@ class HeadsDDPG:
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
-        one = dataclasses.replace(config, heads=1)
+        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0)
         self.heads = [
             DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
             for _ in range(config.heads)
         ]
+        if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
+            for h in self.heads:
+                h.sample_mask = np.zeros(config.buffer_size, dtype=bool)
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
@@ -108,6 +113,11 @@ class HeadsDDPG:
         discount: np.ndarray,
     ) -> None:
         written = self.buffer.add(obs, actions, returns, next_obs, discount)
+        if self.config.bootstrap_p < 1:
+            keep = self.rng.random((len(self.heads), len(written))) < self.config.bootstrap_p
+            for h, k in zip(self.heads, keep, strict=True):
+                assert h.sample_mask is not None
+                h.sample_mask[written] = k
         for h in self.heads:
             h.stored(obs, written)
 
@@ -140,6 +150,7 @@ class HeadsDDPG:
             "explorer": self.explorer,
             "tested": self.tested,
             "start_obs": self._start_obs,
+            "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
@@ -150,5 +161,16 @@ class HeadsDDPG:
         for h, hs in zip(self.heads, st["heads"], strict=True):
             h.load_state_dict({**hs, "buffer": st["buffer"], "rng": st["rng"]})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
+        masks = st.get("masks")
+        if (masks is None) != (self.config.bootstrap_p == 1):
+            from sim.errors import ConfigError
+
+            raise ConfigError(
+                f"checkpoint {'has no' if masks is None else 'has'} bootstrap masks, this agent's "
+                f"bootstrap_p is {self.config.bootstrap_p}"
+            )
+        for h, m in zip(self.heads, masks or [], strict=False):  # no masks: nothing to load
+            assert h.sample_mask is not None
+            h.sample_mask[:] = m
         start = st["start_obs"]
         self._start_obs = None if start is None else np.asarray(start, dtype=np.float32)

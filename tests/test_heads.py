@@ -70,9 +70,49 @@ def test_each_rollout_explores_with_one_head_and_the_tests_use_the_highest_value
     assert set(explorers) == {0, 1, 2}  # drawn uniformly per rollout
 
 
-@pytest.mark.parametrize("prioritized", [False, True])
-def test_heads_checkpoint_round_trip_continues_identically(tmp_path, prioritized):
-    kw = {"prioritized_alpha": 0.6} if prioritized else {}
+@pytest.mark.parametrize(
+    "kw",
+    [{}, {"prioritized_alpha": 0.6}, {"buffer_epochs": 1.0}],
+    ids=["uniform", "prioritized", "buffer-passes"],
+)
+def test_bootstrap_masks_keep_each_head_to_its_own_rows(kw):
+    a = _heads(5, bootstrap_p=0.5, **kw)
+    drawn: list[set[int]] = [set() for _ in a.heads]
+    for h, seen in zip(a.heads, drawn, strict=True):
+        for name in ("_gradient_step", "_gradient_step_autograd"):
+            step = getattr(h, name)
+
+            def record(idx, *args, _step=step, _seen=seen, **kwargs):
+                _seen.update(int(i) for i in idx)
+                return _step(idx, *args, **kwargs)
+
+            setattr(h, name, record)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    train_and_act(a, env, 5)
+    n = len(a.buffer)
+    masks = [h.sample_mask[:n] for h in a.heads]
+    for m, seen in zip(masks, drawn, strict=True):
+        assert 0.3 < m.mean() < 0.7  # each transition kept with probability 0.5
+        assert seen and seen <= set(np.flatnonzero(m).tolist())  # only the head's own rows
+    assert not np.array_equal(masks[0], masks[1]) and not np.array_equal(masks[1], masks[2])
+    if "buffer_epochs" in kw:  # a pass covers exactly the head's rows
+        assert drawn[0] == set(np.flatnonzero(masks[0]).tolist())
+
+
+def test_bootstrap_masks_need_heads():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="bootstrap-p.*needs heads > 1"):
+        DDPGConfig(bootstrap_p=0.5).validate()
+    DDPGConfig(bootstrap_p=0.5, heads=2).validate()
+    assert all(h.sample_mask is None for h in _heads(0).heads)  # p = 1: every head trains on every row
+
+
+@pytest.mark.parametrize(
+    "kw", [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}], ids=["uniform", "prioritized", "bootstrap"]
+)
+def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
     a, env = _heads(2, **kw), PointReachEnv()
     env.reset(seed=3)
     train_and_act(a, env, 3)
@@ -85,6 +125,10 @@ def test_heads_checkpoint_round_trip_continues_identically(tmp_path, prioritized
     env.np_random.bit_generator.state = env_state
     np.testing.assert_array_equal(train_and_act(b, env, 3), ref)
     assert (b.explorer, b.tested) == (a.explorer, a.tested)
+    for ha, hb in zip(a.heads, b.heads, strict=True):
+        assert (ha.sample_mask is None) == (hb.sample_mask is None)
+        if ha.sample_mask is not None:
+            np.testing.assert_array_equal(ha.sample_mask, hb.sample_mask)
 
 
 def test_heads_learn_point_reaching_to_consistent_success():
