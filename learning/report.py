@@ -163,10 +163,6 @@ def top_quartile_figure(results: dict[str, list[AgentResult]], grid: np.ndarray,
         (line,) = ax.plot(grid, med, **_style(k, len(grid)), label=f"{s} (top {len(top)})")
         ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.15)
     ax.axhline(threshold, color="k", lw=0.8, ls="--", label=f"success threshold d_a = {threshold:g}")
-    ax.annotate(
-        f"d_a = {threshold:g}: consistently successful below", (0.01, threshold), xycoords=("axes fraction", "data"),
-        xytext=(0, 3), textcoords="offset points", fontsize=7, va="bottom",
-    )  # fmt: skip
     ax.set_xlabel("training rollouts")
     ax.set_ylabel("mean final distance d_a")
     ax.set_title("top quartile: median and range of d_a")
