@@ -1,7 +1,8 @@
 """Collect the learner study's runs into study.json and study.png (run: python collect.py RUN_DIR...).
 
 Reads each run directory's config.json and every agent's metrics.jsonl (evaluations only), so it
-works on finished and on still-running runs alike. Not part of the package: it documents how the
+works on finished and on still-running runs alike. A run already in study.json is replaced by the
+one given under its name; the others stay (their run directories need not exist any more). Not part of the package: it documents how the
 figure in learner-study.md was made.
 """
 
@@ -36,6 +37,8 @@ DDPG_KEYS = (
     "random_action_scale",
     "prioritized_alpha",
     "heads",
+    "bootstrap_p",
+    "actor_lr",
 )
 
 
@@ -65,7 +68,11 @@ def collect(run: Path) -> dict:
 
 
 def main(runs: list[str]) -> None:
-    study = [collect(Path(r)) for r in runs]
+    by_name = {r["name"]: r for r in json.loads((HERE / "study.json").read_text())}
+    for r in runs:
+        run = collect(Path(r))
+        by_name[run["name"]] = run  # new runs go last, replaced ones keep their place
+    study = list(by_name.values())
     (HERE / "study.json").write_text(json.dumps(study, indent=1) + "\n")
     cols = min(5, len(study))
     rows = -(-len(study) // cols)
