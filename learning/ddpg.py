@@ -7,8 +7,11 @@ every rollout takes a configurable number of gradient steps: critic towards the
 one-step TD target of the target networks, actor up the critic's gradient, soft
 target updates with rate tau.
 
-``DDPGConfig()`` holds the paper's values (and our documented choices where the
-paper gives none); ``DDPGConfig.authors()`` the values of the authors' code.
+``DDPGConfig()`` is standard DDPG with the paper's values (and our documented choices where the
+paper gives none): one actor-critic, 2 x 64 networks. ``DDPGConfig.paper()`` is fvrs's default
+learner, the one the learner study (``docs/results/learner-study.md``) found to make the paper's
+claim hold: three heads with bootstrap masks (:mod:`learning.heads`), a LayerNorm critic and the
+actor's pre-activation penalty. ``DDPGConfig.authors()`` holds the values of the authors' code.
 """
 
 from __future__ import annotations
@@ -274,6 +277,15 @@ class DDPGConfig:
                 f"{field_label(type(self), section, 'prioritized_alpha')}: prioritised replay draws "
                 f"minibatches, buffer_epochs passes over the whole buffer; set one of them to 0"
             )
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> DDPGConfig:
+        """fvrs's default learner (``--preset paper``): the paper's protocol values with the learner
+        study's choices: 3 heads on one buffer, each training on half the transitions (bootstrap
+        masks), a LayerNorm critic and a pre-activation penalty of 1e-3 on the actor."""
+        values: dict[str, Any] = dict(heads=3, bootstrap_p=0.5, critic_layernorm=True, preact_penalty=1e-3)
+        values.update(overrides)
+        return cls(**values)
 
     @classmethod
     def authors(cls, **overrides: Any) -> DDPGConfig:

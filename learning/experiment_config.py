@@ -103,7 +103,7 @@ class ExperimentConfig:
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
-    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig.paper)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
@@ -202,6 +202,10 @@ def read_run_config(run_dir: str | Path) -> ExperimentConfig:
     """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file).
 
     Its paths (``plan``, ``out``) are relative to the run directory, so a moved run still reads.
-    Settings left to the task (none in a ``config.json`` that fvrs wrote) are the task's.
+    Settings left to the task (none in a ``config.json`` that fvrs wrote) are the task's; DDPG
+    settings it lacks are standard DDPG's (``DDPGConfig()``).
     """
-    return config_from_file(Path(run_dir) / rundir.CONFIG).with_task_defaults()
+    # A field missing from a config.json that fvrs wrote is newer than the run: the run had the
+    # behaviour of standard DDPG's value for it (DDPGConfig()), not of today's default learner's.
+    base = ExperimentConfig(ddpg=DDPGConfig())
+    return config_from_file(Path(run_dir) / rundir.CONFIG, base=base).with_task_defaults()

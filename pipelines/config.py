@@ -40,13 +40,24 @@ def help_with_default(text: str, default: Any) -> str:
 
 
 def add_dataclass_arguments(
-    parser: argparse.ArgumentParser, cls: type, prefix: str = "", skip: tuple[str, ...] = ()
+    parser: argparse.ArgumentParser,
+    cls: type,
+    prefix: str = "",
+    skip: tuple[str, ...] = (),
+    defaults: Any = None,
 ) -> None:
     """Add one option per field of dataclass ``cls`` (recursively for nested dataclasses).
 
-    The help shows the dataclass default; an option the user does not give is absent
-    from the parsed namespace, so :func:`dataclass_from_args` leaves that field as its base has it.
+    The help shows the default: the field's in ``defaults`` (an instance of ``cls``, by default
+    ``cls()`` where it takes no arguments), so that a nested dataclass shows its parent's
+    default_factory's values; an option the user does not give is absent from the parsed
+    namespace, so :func:`dataclass_from_args` leaves that field as its base has it.
     """
+    if defaults is None:
+        try:
+            defaults = cls()
+        except TypeError:  # a dataclass with required fields: the fields' own defaults
+            defaults = None
     hints = field_types(cls)
     group = parser if not prefix else parser.add_argument_group(f"{prefix.rstrip('.')} options", cls.__doc__)
     nested = []
@@ -57,7 +68,10 @@ def add_dataclass_arguments(
         if is_dataclass_type(tp):
             nested.append((f, tp))
             continue
-        default = f.default_factory() if callable(f.default_factory) else f.default
+        if defaults is not None:
+            default = getattr(defaults, f.name)
+        else:
+            default = f.default_factory() if callable(f.default_factory) else f.default
         kwargs: dict[str, Any] = {
             "dest": _DEST + (prefix + f.name).replace(".", "__"),
             "default": argparse.SUPPRESS,
@@ -74,7 +88,8 @@ def add_dataclass_arguments(
         flag = option_name(cls, prefix.rstrip("."), f.name) or dotted
         group.add_argument(*dict.fromkeys([flag] if not prefix else [flag, dotted]), **kwargs)
     for f, tp in nested:
-        add_dataclass_arguments(parser, tp, prefix=f"{prefix}{f.name}.")
+        sub = getattr(defaults, f.name) if defaults is not None else None
+        add_dataclass_arguments(parser, tp, prefix=f"{prefix}{f.name}.", defaults=sub)
 
 
 def _converter(tp: Any) -> Any:

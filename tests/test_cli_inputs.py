@@ -147,7 +147,23 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
     assert c.agents == 3 and c.plan == str(tmp_path / "p.npz")  # a file's paths are relative to the file
     c = cfg("--preset", "authors", "--config", str(cfg_file), "--ddpg.epsilon", "0.5", "--agents", "2")
     assert c.ddpg.epsilon == 0.5 and c.agents == 2  # options beat the file
-    assert cfg().ddpg == DDPGConfig() and cfg("--preset", "paper").ddpg == DDPGConfig()
+    assert cfg().ddpg == DDPGConfig.paper() and cfg("--preset", "paper").ddpg == DDPGConfig.paper()
+    assert DDPGConfig.paper().heads == 3 and DDPGConfig.paper().bootstrap_p == 0.5
+    assert cfg("--preset", "ddpg").ddpg == DDPGConfig() and DDPGConfig().heads == 1  # standard DDPG
+    # A partial config file goes over the default learner; a run's config.json lacking a field is
+    # older than the field: it ran with standard DDPG's value.
+    assert cfg("--config", str(cfg_file)).ddpg == DDPGConfig.paper(epsilon=0.3)
+
+
+def test_a_run_config_without_newer_ddpg_fields_reads_them_as_standard_ddpg(tmp_path):
+    from learning.ddpg import DDPGConfig
+    from learning.experiment_config import ExperimentConfig, read_run_config
+
+    data = ExperimentConfig(ddpg=DDPGConfig(), out=".").to_dict()
+    for name in ("heads", "bootstrap_p", "critic_layernorm", "preact_penalty"):
+        del data["ddpg"][name]  # as in a config.json written before these fields existed
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert read_run_config(tmp_path).ddpg == DDPGConfig()
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 
 from pipelines.config import add_dataclass_arguments, dataclass_from_args
@@ -38,9 +39,11 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
     )
     p.add_argument(
         "--preset",
-        choices=["paper", "authors"],
+        choices=["paper", "ddpg", "authors"],
         default=None,
-        help="DDPG settings: the paper's (default) or the authors' code's (deep nets, epsilon 0.8, 10 buffer "
+        help="DDPG settings: paper (the default: the paper's protocol with the learner study's choices, 3 "
+        "heads with bootstrap masks, a LayerNorm critic, a pre-activation penalty), ddpg (standard DDPG: one "
+        "actor-critic, 2 x 64 networks) or authors (the authors' code: deep nets, epsilon 0.8, 10 buffer "
         "passes); a --config file and options override it",
     )
     p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
@@ -67,9 +70,12 @@ def config_from_args(args: argparse.Namespace):
 
     def layered(base: ExperimentConfig) -> ExperimentConfig:
         if args.preset:
-            base = dataclasses.replace(
-                base, ddpg=DDPGConfig.authors() if args.preset == "authors" else DDPGConfig()
-            )
+            presets: dict[str, Callable[[], DDPGConfig]] = {
+                "paper": DDPGConfig.paper,
+                "ddpg": DDPGConfig,
+                "authors": DDPGConfig.authors,
+            }
+            base = dataclasses.replace(base, ddpg=presets[args.preset]())
         if args.config:
             base = config_from_file(args.config, base=base)
         return dataclass_from_args(ExperimentConfig, args, base)
