@@ -10,6 +10,11 @@ Measured, each on one torch thread:
   gradient step per transition (``train_freq=1, gradient_steps=1``);
 - ``ratio``: fvrs / SB3 transitions per second.
 
+``--learner default`` measures fvrs's default learner instead (``DDPGConfig.paper()``: 3 heads,
+a LayerNorm critic, the actor's penalty, so 3 gradient steps per transition) against SB3's DDPG
+with ``gradient_steps=3``, the same work per transition; SB3's critic has no LayerNorm, which only
+fvrs pays for.
+
 Only the schedule differs: fvrs takes a rollout's gradient steps after the rollout
 (the paper's scheme), SB3 one after every step. Both exclude the first
 ``learning_starts`` transitions (no updates yet) from the timing. The losses and
@@ -41,6 +46,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--updates", type=int, default=2000, help="timed gradient steps for updates/s (default 2000)"
     )
+    p.add_argument(
+        "--learner",
+        choices=["ddpg", "default"],
+        default="ddpg",
+        help="ddpg: standard DDPG (one actor-critic) against SB3's DDPG, one gradient step per transition; "
+        "default: fvrs's default learner (3 heads, LayerNorm critic, penalty: 3 gradient steps per "
+        "transition) against SB3's DDPG with 3 gradient steps per transition (SB3 has no LayerNorm critic)",
+    )
     p.add_argument("--skip-sb3", action="store_true", help="measure fvrs only")
 
 
@@ -59,29 +72,44 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from learning.ddpg import DDPG, DDPGConfig
+    from learning.heads import HeadsDDPG
     from learning.training import collect_rollout
 
     torch.set_num_threads(1)
     hidden = tuple(int(h) for h in args.hidden.split(","))
-    cfg = DDPGConfig(
+    make_config = DDPGConfig.paper if args.learner == "default" else DDPGConfig
+    cfg = make_config(
         actor_hidden=hidden, critic_hidden=hidden, batch_size=args.batch_size, learning_starts=args.batch_size
     )
+    steps = cfg.heads  # gradient steps per collected transition, all heads together
+
+    def make_agent() -> DDPG | HeadsDDPG:
+        if cfg.heads > 1:
+            return HeadsDDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+        return DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+
+    learner = (
+        f"fvrs's default learner ({cfg.heads} heads, LayerNorm critic)"
+        if args.learner == "default"
+        else "DDPG"
+    )
     compared = (
-        f"DDPG training transitions/s, actor and critic {hidden}, batch {args.batch_size}, one gradient step "
-        "per transition, same env, lr, gamma, tau, one torch thread; fvrs: updates after each rollout, "
-        "hand-written backward pass; SB3: an update after every env step, autograd"
+        f"{learner} training transitions/s, actor and critic {hidden}, batch {args.batch_size}, {steps} "
+        "gradient step(s) per transition, same env, lr, gamma, tau, one torch thread; fvrs: updates after each "
+        f"rollout, hand-written backward pass; SB3: DDPG, {steps} update(s) after every env step, autograd"
     )
     print(f"compared: {compared}")
     out: dict[str, Any] = {
+        "learner": args.learner,
         "hidden": list(hidden),
         "batch_size": args.batch_size,
-        "updates_per_transition": 1.0,
+        "updates_per_transition": float(steps),
         "compared": compared,
     }
 
     # Gradient steps per second on a buffer of random transitions.
     torch.manual_seed(0)
-    agent = DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+    agent = make_agent()
     n = 5000
     rng = np.random.default_rng(1)
     agent.buffer.add(
@@ -93,13 +121,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     agent.update(50)
     t = time.perf_counter()
-    agent.update(args.updates)
-    out["fvrs_updates_per_s"] = args.updates / (time.perf_counter() - t)
+    agent.update(max(1, args.updates // steps))  # each head takes that many steps
+    out["fvrs_updates_per_s"] = max(1, args.updates // steps) * steps / (time.perf_counter() - t)
 
     # Training throughput: rollouts + one gradient step per collected transition.
     env = _env()
     env.reset(seed=0)
-    agent = DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
+    agent = make_agent()
     while len(agent.buffer) < cfg.learning_starts:
         agent.observe_rollout(collect_rollout(env, agent, 300))
     done, t = 0, time.perf_counter()
@@ -111,7 +139,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         done += len(r["rewards"])
     out["fvrs_transitions_per_s"] = done / (time.perf_counter() - t)
     print(
-        f"fvrs DDPG {hidden}: {out['fvrs_updates_per_s']:.0f} updates/s, {out['fvrs_transitions_per_s']:.0f} transitions/s"
+        f"fvrs {learner} {hidden}: {out['fvrs_updates_per_s']:.0f} updates/s, "
+        f"{out['fvrs_transitions_per_s']:.0f} transitions/s"
     )
 
     if not args.skip_sb3:
@@ -127,7 +156,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             tau=cfg.tau,
             gamma=cfg.gamma,
             train_freq=1,
-            gradient_steps=1,
+            gradient_steps=steps,
             policy_kwargs={"net_arch": list(hidden)},
             device="cpu",
             seed=0,
@@ -138,6 +167,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         out["sb3_transitions_per_s"] = args.transitions / (time.perf_counter() - t)
         out["ratio"] = out["fvrs_transitions_per_s"] / out["sb3_transitions_per_s"]
         print(
-            f"SB3 DDPG {hidden}: {out['sb3_transitions_per_s']:.0f} transitions/s; ratio {out['ratio']:.2f}"
+            f"SB3 DDPG {hidden}, {steps} step(s) per transition: {out['sb3_transitions_per_s']:.0f} "
+            f"transitions/s; ratio {out['ratio']:.2f}"
         )
     return out
