@@ -25,5 +25,6 @@ def test_bench_learn_times_both_libraries_at_the_same_steps_per_transition(learn
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["learner"] == learner and res["updates_per_transition"] == steps
     assert f"{steps} update(s) after every env step" in res["compared"]
-    assert res["fvrs_updates_per_s"] > 0 and res["sb3_transitions_per_s"] > 0
+    # An update is a real gradient step (bootstrap masks included): thousands per second at most here.
+    assert 0 < res["fvrs_updates_per_s"] < 1e5 and res["sb3_transitions_per_s"] > 0
     assert res["ratio"] == res["fvrs_transitions_per_s"] / res["sb3_transitions_per_s"]

@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     agent = make_agent()
     n = 5000
     rng = np.random.default_rng(1)
-    agent.buffer.add(
+    agent.store(  # store: a head of the default learner draws its bootstrap mask here
         rng.normal(size=(n, 10)),
         rng.uniform(-0.1, 0.1, (n, 3)),
         rng.random(n),
