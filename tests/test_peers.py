@@ -259,6 +259,45 @@ def test_fvrs_run_supplies_fvrs_agents_plan_and_protocol_and_contradicting_it_is
     assert code == 2 and "--eval-every 5 contradicts the eval.every 1" in err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
 
+    # --resume --fvrs-run: another finished run of the same plan and protocol takes the first's place,
+    # the SB3 agents stay.
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(out / "fvrs", other)
+    kept = (again / "peers" / "td3-her" / "000.json").read_bytes()
+    code, stdout, err = fvrs_in_process(
+        capsys, "bench", "peers", "--resume", "--out", str(again), "--fvrs-run", str(other), "--workers", "1"
+    )
+    assert code == 0, err
+    assert "1 peer agent(s) already finished, kept" in stdout
+    assert (again / "peers" / "td3-her" / "000.json").read_bytes() == kept
+    assert json.loads((again / "peers" / "options.json").read_text())["fvrs_run"] == str(other)
+    # ... but not one of another protocol, nor in a comparison that trained its own fvrs agents.
+    config = json.loads((other / "config.json").read_text())
+    config["eval"]["every"] = 5
+    (other / "config.json").write_text(json.dumps(config))
+    code, _, err = fvrs_in_process(
+        capsys, "bench", "peers", "--resume", "--out", str(again), "--fvrs-run", str(other)
+    )
+    assert code == 2 and "contradicts the eval.every 5" in err and len(err.strip().splitlines()) == 1
+    from planning.plan import Plan
+
+    config["eval"]["every"] = 1
+    (other / "config.json").write_text(json.dumps(config))
+    moved = Plan.load(other / "plan.npz")
+    states = moved.states.copy()
+    states[1:] += 0.01  # the same start, another path
+    Plan(states, moved.scene).save(other / "plan.npz")
+    code, _, err = fvrs_in_process(
+        capsys, "bench", "peers", "--resume", "--out", str(again), "--fvrs-run", str(other)
+    )
+    assert code == 2 and "its plan differs from the one the peers" in err
+    code, _, err = fvrs_in_process(
+        capsys, "bench", "peers", "--resume", "--out", str(out), "--fvrs-run", str(out / "fvrs")
+    )
+    assert code == 2 and "trained its own fvrs agents" in err
+
 
 @pytest.mark.parametrize(
     "options, message",

@@ -14,7 +14,9 @@ transitions and wall time per method), ``top_quartile.png``, ``success_fraction.
 ``summary.json``, ``plan.npz``, each peer agent's result under ``peers/`` and fvrs's run
 directory under ``fvrs/``. ``--resume`` continues an interrupted comparison: finished agents are
 kept, fvrs's agents and each unfinished SB3 agent continue from their checkpoints (an SB3 agent's,
-:class:`learning.peers.PeerCheckpoint`, is written after each of its tests).
+:class:`learning.peers.PeerCheckpoint`, is written after each of its tests). ``--resume --fvrs-run
+DIR`` puts another finished fvrs run of the same plan and protocol (another learner, say) in the
+place of the one a comparison was started with, keeping its SB3 agents.
 """
 
 from __future__ import annotations
@@ -101,7 +103,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue the comparison in --out with the options it was started with: fvrs's agents resume "
         "from their checkpoints, finished peer agents are kept, unfinished ones continue from their checkpoint "
-        "after their last test",
+        "after their last test; with --fvrs-run DIR a comparison started with --fvrs-run takes fvrs's agents "
+        "from another finished run of the same plan and protocol (e.g. another learner) and keeps its peers",
     )
 
 
@@ -121,6 +124,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise MissingDependencyError(
             f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
         ) from None
+    import numpy as np
     import torch
 
     from learning import rundir
@@ -153,9 +157,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
         evaluation = fvrs_cfg.eval
         plan = Plan.load(Path(args.fvrs_run) / rundir.PLAN)
+        if resuming and not np.array_equal(Plan.load(out / rundir.PLAN).states, plan.states):
+            raise ConfigError(
+                f"--fvrs-run {args.fvrs_run}: its plan differs from the one the peers in {out} trained on"
+            )
         with rundir.writing(out):
             rundir.atomic_write(out / rundir.PLAN, (Path(args.fvrs_run) / rundir.PLAN).read_bytes())
-    if not args.resume:  # written once every option has been checked
+    if not args.resume or getattr(args, "replaced_fvrs_run", False):  # once every option has been checked
         with rundir.writing(out):
             rundir.atomic_write_json(
                 out / OPTIONS, {"options": opts, "peers": peers, "fvrs_run": args.fvrs_run}
@@ -239,16 +247,32 @@ def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
     path = Path(args.out) / OPTIONS
     if not path.is_file():
         raise ConfigError(f"--out {args.out}: no comparison to resume there (no {OPTIONS})")
-    given = [k for k in (*DEFAULTS, "fvrs_run") if getattr(args, k, None) is not None]
+    given = [k for k in DEFAULTS if getattr(args, k, None) is not None]
     if args.peers != PEERS_DEFAULT:
         given.append("peers")
     if given:
         names = ", ".join("task" if k == "task" else "--" + k.replace("_", "-") for k in given)
-        raise ConfigError(f"--resume takes every option from {path}; leave out {names}")
+        raise ConfigError(
+            f"--resume takes every option from {path} (but --fvrs-run, --workers); leave out {names}"
+        )
     stored = rundir.read_json(path)
+    fvrs_run = stored["fvrs_run"]
+    if args.fvrs_run is not None:
+        if fvrs_run is None:
+            raise ConfigError(
+                f"--fvrs-run with --resume: the comparison in {args.out} trained its own fvrs agents (fvrs/); "
+                "it takes no other run's"
+            )
+        fvrs_run = args.fvrs_run  # checked against the comparison's protocol and plan in run()
     values = {k: ",".join(v) if isinstance(v, list) else v for k, v in stored["options"].items()}
     return argparse.Namespace(
-        **{**vars(args), **values, "peers": ",".join(stored["peers"]), "fvrs_run": stored["fvrs_run"]}
+        **{
+            **vars(args),
+            **values,
+            "peers": ",".join(stored["peers"]),
+            "fvrs_run": fvrs_run,
+            "replaced_fvrs_run": fvrs_run != stored["fvrs_run"],
+        }
     )
 
 
