@@ -89,9 +89,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
 
     learner = (
-        f"fvrs's default learner ({cfg.heads} heads, LayerNorm critic)"
-        if args.learner == "default"
-        else "DDPG"
+        f"default learner ({cfg.heads} heads, LayerNorm critic)" if args.learner == "default" else "DDPG"
     )
     compared = (
         f"{learner} training transitions/s, actor and critic {hidden}, batch {args.batch_size}, {steps} "
