@@ -10,7 +10,7 @@ Measured, each on one torch thread:
   gradient step per transition (``train_freq=1, gradient_steps=1``);
 - ``ratio``: fvrs / SB3 transitions per second.
 
-``--learner default`` measures fvrs's default learner instead (``DDPGConfig.paper()``: 3 heads,
+``--learner paper`` measures fvrs's default learner instead (``DDPGConfig.paper()``: 3 heads,
 a LayerNorm critic, the actor's penalty, so 3 gradient steps per transition) against SB3's DDPG
 with ``gradient_steps=3``, the same work per transition; SB3's critic has no LayerNorm, which only
 fvrs pays for.
@@ -48,10 +48,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--learner",
-        choices=["ddpg", "default"],
+        choices=["ddpg", "paper"],
         default="ddpg",
         help="ddpg: standard DDPG (one actor-critic) against SB3's DDPG, one gradient step per transition; "
-        "default: fvrs's default learner (3 heads, LayerNorm critic, penalty: 3 gradient steps per "
+        "paper: fvrs's default learner (`--preset paper`: 3 heads, LayerNorm critic, penalty: 3 gradient steps per "
         "transition) against SB3's DDPG with 3 gradient steps per transition (SB3 has no LayerNorm critic)",
     )
     p.add_argument("--skip-sb3", action="store_true", help="measure fvrs only")
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     hidden = tuple(int(h) for h in args.hidden.split(","))
-    make_config = DDPGConfig.paper if args.learner == "default" else DDPGConfig
+    make_config = DDPGConfig.paper if args.learner == "paper" else DDPGConfig
     cfg = make_config(
         actor_hidden=hidden, critic_hidden=hidden, batch_size=args.batch_size, learning_starts=args.batch_size
     )
@@ -88,9 +88,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             return HeadsDDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
         return DDPG(10, 3, 0.1, cfg, rng=np.random.default_rng(0))
 
-    learner = (
-        f"default learner ({cfg.heads} heads, LayerNorm critic)" if args.learner == "default" else "DDPG"
-    )
+    learner = f"default learner ({cfg.heads} heads, LayerNorm critic)" if args.learner == "paper" else "DDPG"
     compared = (
         f"{learner} training transitions/s, actor and critic {hidden}, batch {args.batch_size}, {steps} "
         "gradient step(s) per transition, same env, lr, gamma, tau, one torch thread; fvrs: updates after each "
