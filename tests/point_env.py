@@ -94,3 +94,19 @@ def train_and_act(agent, env: PointReachEnv, rollouts: int, steps: int = 15) -> 
         agent.update(len(r["rewards"]))
         acts.append(agent.act(np.zeros(3, np.float32)))
     return np.array(acts)
+
+
+def train_point_reaching(agent):
+    """``learning.training.train_agent`` on point reaching with the learning tests' budget: 80
+    rollouts of up to 60 steps, 10 test episodes every 5 rollouts, seed 0."""
+    from learning.evaluation import EvalConfig
+    from learning.training import TrainConfig, train_agent
+
+    return train_agent(
+        agent,
+        PointReachEnv(),
+        PointReachEnv(terminate_on_success=True),
+        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
+        EvalConfig(every=5, episodes=10, max_steps=60),
+        seed=0,
+    )

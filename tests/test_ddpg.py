@@ -7,11 +7,10 @@ import io
 import numpy as np
 import pytest
 import torch
-from point_env import PointReachEnv, train_and_act
+from point_env import PointReachEnv, train_and_act, train_point_reaching
 
 from learning.ddpg import AUTHORS_ACTOR, DDPG, DDPGConfig
-from learning.evaluation import EvalConfig
-from learning.training import TrainConfig, collect_rollout, train_agent
+from learning.training import collect_rollout
 
 torch.set_num_threads(1)
 
@@ -22,14 +21,7 @@ def _agent(seed: int = 0, **kw) -> DDPG:
 
 
 def test_ddpg_learns_point_reaching_to_consistent_success():
-    result = train_agent(
-        _agent(0),
-        PointReachEnv(),
-        PointReachEnv(terminate_on_success=True),
-        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
-        EvalConfig(every=5, episodes=10, max_steps=60),
-        seed=0,
-    )
+    result = train_point_reaching(_agent(0))
     assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
     assert result.history[-1].d_a < 0.1
     assert result.rollouts == result.rollouts_to_success  # training halted at success
@@ -179,14 +171,7 @@ TD3 = dict(twin_critics=True, target_noise=0.2, policy_delay=2)
 
 
 def test_td3_learns_point_reaching_to_consistent_success():
-    result = train_agent(
-        _agent(0, **TD3),
-        PointReachEnv(),
-        PointReachEnv(terminate_on_success=True),
-        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
-        EvalConfig(every=5, episodes=10, max_steps=60),
-        seed=0,
-    )
+    result = train_point_reaching(_agent(0, **TD3))
     assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
 
 

@@ -9,14 +9,13 @@ import pytest
 import torch
 from cli_helpers import fvrs_in_process
 from learning_helpers import short_push_plan
-from point_env import PointReachEnv, train_and_act
+from point_env import PointReachEnv, train_and_act, train_point_reaching
 
 from learning import checkpoint, rundir
 from learning.ddpg import DDPG, DDPGConfig
-from learning.evaluation import EvalConfig
 from learning.heads import HeadsDDPG
 from learning.her import HindsightDDPG, make_goal_env
-from learning.training import TrainConfig, collect_rollout, train_agent
+from learning.training import collect_rollout
 
 torch.set_num_threads(1)
 
@@ -132,14 +131,7 @@ def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
 
 
 def test_heads_learn_point_reaching_to_consistent_success():
-    result = train_agent(
-        _heads(0, heads=2, batch_size=256, learning_starts=256),
-        PointReachEnv(),
-        PointReachEnv(terminate_on_success=True),
-        TrainConfig(rollouts=80, max_rollout_steps=60, tensorboard=False),
-        EvalConfig(every=5, episodes=10, max_steps=60),
-        seed=0,
-    )
+    result = train_point_reaching(_heads(0, heads=2, batch_size=256, learning_starts=256))
     assert result.rollouts_to_success is not None, [h.d_a for h in result.history]
     assert result.history[0].d_a > 0.3
 
