@@ -173,6 +173,14 @@ class DDPGConfig:
             "heads diverse; 1 = every head trains on every transition)"
         },
     )
+    ucb: float = field(
+        default=0.0,
+        metadata={
+            "help": "with heads > 1: optimistic exploration (after SUNRISE, Lee et al. 2021): a rollout's "
+            "non-random action is the one of the heads' actors' actions with the highest mean + ucb x "
+            "standard deviation of the heads' critics, rather than the exploring head's own (0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -258,6 +266,7 @@ class DDPGConfig:
                 "prioritized_beta": FRACTION,
                 "heads": at_least(1),
                 "bootstrap_p": DISCOUNT,
+                "ucb": NON_NEGATIVE,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -271,6 +280,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'bootstrap_p')}: masks are per head; "
                 f"bootstrap_p {self.bootstrap_p} needs heads > 1"
+            )
+        if self.ucb > 0 and self.heads == 1:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'ucb')}: optimism is over the heads' critics; "
+                f"ucb {self.ucb} needs heads > 1"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -850,13 +864,24 @@ class DDPG:
         x = self._norm(torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)[None])
         return float(self.critic(x, self.actor(x)))
 
-    def explore(self, obs: np.ndarray) -> np.ndarray:
-        """The exploring action: uniform random with probability epsilon, else the actor's (plus noise)."""
+    @torch.no_grad()
+    def action_values(self, obs: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+        """The critic's Q(s, a) of one observation for each row of ``actions``."""
+        a = torch.as_tensor(np.asarray(actions, dtype=np.float32), device=self.device)
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)[None]
+        return self.critic(self._norm(x).expand(len(a), -1), a)
+
+    def explore(
+        self, obs: np.ndarray, policy: Callable[[np.ndarray], np.ndarray] | None = None
+    ) -> np.ndarray:
+        """The exploring action: uniform random with probability epsilon, else the actor's (plus noise).
+
+        ``policy`` replaces the actor in the second case (learning.heads' optimistic choice)."""
         c = self.config
         if self.rng.random() < c.epsilon:
             bound = c.random_action_scale * self.act_limit
             return self.rng.uniform(-bound, bound, size=self.act_dim).astype(np.float32)
-        a = self.act(obs)
+        a = (policy or self.act)(obs)
         if c.action_noise_std > 0:
             a = a + self.rng.normal(0.0, c.action_noise_std * self.act_limit, size=self.act_dim)
         return np.clip(a, -self.act_limit, self.act_limit).astype(np.float32)

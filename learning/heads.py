@@ -18,7 +18,10 @@ The heads share the agent's generator (exploration, minibatches, the head draws)
 gives the same heads, rollouts and updates; head 0 is built first and so has the initial weights
 a single-head agent of the same seed has. ``--ddpg.bootstrap-p p`` < 1 gives each head bootstrapped
 DQN's mask: a head trains on a stored transition with probability p, drawn once when it is stored,
-so that the heads see different data and stay diverse. Cost: K times the gradient steps of one head. With the
+so that the heads see different data and stay diverse. ``--ddpg.ucb c`` > 0 explores optimistically
+(after SUNRISE, Lee et al. 2021): the rollout's non-random actions are, of the K actors' actions, the
+one with the highest mean + c x standard deviation of the K critics' values, so that the rollouts go
+where the heads disagree; the random actions (probability epsilon) stay. Cost: K times the gradient steps of one head. With the
 strategy ``her`` the agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
@@ -29,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
 
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, rollout_rows
@@ -68,7 +72,7 @@ class HeadsDDPG:
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
-        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0)
+        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0)
         self.heads = [
             DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
             for _ in range(config.heads)
@@ -90,8 +94,16 @@ class HeadsDDPG:
         return self.heads[self.tested].act(obs)
 
     def explore(self, obs: np.ndarray) -> np.ndarray:
-        """The exploring head's epsilon-greedy action."""
-        return self.heads[self.explorer].explore(obs)
+        """The exploring head's epsilon-greedy action (with ``ucb`` > 0, around the optimistic action)."""
+        return self.heads[self.explorer].explore(obs, self.optimistic_action if self.config.ucb > 0 else None)
+
+    def optimistic_action(self, obs: np.ndarray) -> np.ndarray:
+        """Of the heads' actors' actions at ``obs``, the one whose value under the heads' critics has the
+        highest mean + ``ucb`` x standard deviation (SUNRISE's UCB exploration)."""
+        actions = np.stack([h.act(obs) for h in self.heads])
+        q = torch.stack([h.action_values(obs, actions) for h in self.heads])  # critic x action
+        score = q.mean(0) + self.config.ucb * q.std(0, correction=0)
+        return actions[int(torch.argmax(score))]
 
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""

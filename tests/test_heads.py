@@ -108,8 +108,39 @@ def test_bootstrap_masks_need_heads():
     assert all(h.sample_mask is None for h in _heads(0).heads)  # p = 1: every head trains on every row
 
 
+def test_optimistic_exploration_takes_the_heads_action_with_the_highest_mean_plus_spread():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="ucb.*needs heads > 1"):
+        DDPGConfig(ucb=1.0).validate()
+    a = _heads(4, epsilon=0.0, ucb=2.0)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    train_and_act(a, env, 3)  # trained critics, so that they disagree
+    chosen = set()
+    for o in np.random.default_rng(0).uniform(-0.3, 0.3, size=(40, 3)).astype(np.float32):
+        actions = np.stack([h.act(o) for h in a.heads])
+        x = torch.as_tensor(o)[None]
+        q = np.array([[float(h.critic(x, torch.as_tensor(act)[None])) for act in actions] for h in a.heads])
+        best = int(np.argmax(q.mean(0) + 2.0 * q.std(0)))
+        for explorer in range(3):  # whichever head explores the rollout
+            a.explorer = explorer
+            np.testing.assert_array_equal(a.explore(o), actions[best])
+        chosen.add(tuple(actions[best]))
+    assert len(chosen) > 1
+    a.config = DDPGConfig(heads=3, epsilon=1.0, ucb=2.0)
+    a.heads[a.explorer].config = a.config
+    o = np.zeros(3, np.float32)
+    actions = [h.act(o) for h in a.heads]
+    for _ in range(5):  # epsilon 1: the random branch, never a head's action
+        e = a.explore(o)
+        assert np.abs(e).max() <= 0.1 and not any(np.array_equal(e, act) for act in actions)
+
+
 @pytest.mark.parametrize(
-    "kw", [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}], ids=["uniform", "prioritized", "bootstrap"]
+    "kw",
+    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}],
+    ids=["uniform", "prioritized", "bootstrap", "ucb"],
 )
 def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
     a, env = _heads(2, **kw), PointReachEnv()
