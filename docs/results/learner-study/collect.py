@@ -39,6 +39,7 @@ DDPG_KEYS = (
     "heads",
     "bootstrap_p",
     "actor_lr",
+    "ucb",
 )
 
 
