@@ -21,8 +21,10 @@ DQN's mask: a head trains on a stored transition with probability p, drawn once 
 so that the heads see different data and stay diverse. ``--ddpg.ucb c`` > 0 explores optimistically
 (after SUNRISE, Lee et al. 2021): the rollout's non-random actions are, of the K actors' actions, the
 one with the highest mean + c x standard deviation of the K critics' values, so that the rollouts go
-where the heads disagree; the random actions (probability epsilon) stay. Cost: K times the gradient steps of one head. With the
-strategy ``her`` the agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
+where the heads disagree; the random actions (probability epsilon) stay (the learner study's run AH:
+no better than one head per rollout). Cost: K times the gradient steps of one head (and with ucb,
+K actors and K x K critic values per exploring step). With the strategy ``her`` the agent stores
+each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
 from __future__ import annotations
