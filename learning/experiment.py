@@ -71,7 +71,7 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
             check_checkpoints(run, cfg, pending)
         session = provenance.start_session(run, cfg.device)
         try:
-            _train(run, cfg, pending, progress, poll_s)
+            _train(run, cfg, pending, progress, poll_s, lambda: provenance.heartbeat(run, session))
         except KeyboardInterrupt:
             provenance.end_session(run, session, interrupted=True)
             raise ExperimentInterrupted(
@@ -92,14 +92,25 @@ def _train(
     pending: list[tuple[str, int]],
     progress: ProgressFn | None,
     poll_s: float,
+    heartbeat: Callable[[], None] | None = None,
 ) -> None:
-    """Train the ``pending`` agents on the configured executor; raise AgentFailedError if any failed."""
+    """Train the ``pending`` agents on the configured executor; raise AgentFailedError if any failed.
+
+    ``heartbeat`` is called at the first poll and then about every
+    :data:`learning.provenance.HEARTBEAT_S` seconds."""
+    from learning.provenance import HEARTBEAT_S
+
     workers = cfg.workers or os.cpu_count() or 1
     logger.info("%s: %d agents to train on %d workers (%s)", run, len(pending), workers, cfg.executor)
+    last_beat = -HEARTBEAT_S  # the first poll beats: a session killed soon after still has one
 
     def poll() -> None:
+        nonlocal last_beat
         if progress is not None:
             progress(read_progress(run))
+        if heartbeat is not None and time.monotonic() - last_beat >= HEARTBEAT_S:
+            heartbeat()
+            last_beat = time.monotonic()
 
     t0 = time.perf_counter()
     if pending:

@@ -8,7 +8,9 @@ machine); each appends one record when it starts and completes it when it ends::
      "machine": {"system": "Linux", "arch": "x86_64", "cpu": "AMD EPYC", "cores": 2, "python": "3.11.9"},
      "versions": {"fvrs": "0.1.0", "torch": "2.13.0+cpu", "sapien": "3.0.3", ...}}
 
-A killed session keeps ``ended: null``. The report names each distinct machine and
+While it trains a session records ``seen_unix`` about every :data:`HEARTBEAT_S` seconds
+(:func:`heartbeat`), so that a killed session, which keeps ``ended: null`` and ``wall_s:
+null``, still counts its time up to then. The report names each distinct machine and
 the versions, and sums the sessions' wall time.
 """
 
@@ -25,6 +27,7 @@ from typing import Any
 from learning import rundir
 
 SESSIONS = "sessions.json"
+HEARTBEAT_S = 30.0  # how often a training session records that it is alive
 # The libraries whose versions change what an experiment computes (the plan file records the planners').
 VERSIONED = ("fvrs", "torch", "sapien", "ompl", "toppra", "numpy", "gymnasium")
 
@@ -106,6 +109,22 @@ def end_session(run_dir: str | Path, index: int, interrupted: bool = False) -> N
     rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
 
 
+def heartbeat(run_dir: str | Path, index: int) -> None:
+    """Record that session ``index`` is still running (its wall time if it is killed before it ends)."""
+    sessions = read_sessions(run_dir)
+    if 0 <= index < len(sessions):
+        sessions[index]["seen_unix"] = round(time.time(), 3)
+        rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
+
+
+def session_wall_s(session: dict[str, Any]) -> float:
+    """A session's wall time: to its end, or for a killed one to its last :func:`heartbeat` (0 without)."""
+    if session.get("wall_s") is not None:
+        return float(session["wall_s"])
+    seen, started = session.get("seen_unix"), session.get("started_unix")
+    return max(0.0, float(seen) - float(started)) if seen is not None and started is not None else 0.0
+
+
 def wall_time_s(sessions: list[dict[str, Any]]) -> float:
-    """The summed wall time of the sessions that ended (a killed one's is unknown)."""
-    return float(sum(s.get("wall_s") or 0.0 for s in sessions))
+    """The summed wall time of the sessions (a killed one's up to its last heartbeat)."""
+    return float(sum(session_wall_s(s) for s in sessions))

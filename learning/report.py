@@ -411,10 +411,16 @@ def _session_lines(sessions: list[dict[str, Any]], results: dict[str, list[Agent
             f"Agents' training time summed: {agent_s:.0f} s (no session records in this run).",
             "",
         ]
-    ended = [s for s in sessions if s.get("wall_s") is not None]
+    killed = [s for s in sessions if s.get("wall_s") is None]
+    unknown = sum(1 for s in killed if s.get("seen_unix") is None)
+    note = ""
+    if killed:
+        note = f" ({len(killed)} killed, counted to its last heartbeat" + (
+            f"; {unknown} without one, its time unknown)" if unknown else ")"
+        )
     lines += [
         f"Wall time {wall_time_s(sessions):.0f} s over {len(sessions)} session(s)"
-        + (f" ({len(sessions) - len(ended)} killed, its time unknown)" if len(ended) < len(sessions) else "")
+        + note
         + f"; the agents' training time summed over workers: {agent_s:.0f} s.",
         "",
     ]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from learning_helpers import short_push_plan, tiny_config
 
-from learning import rundir
+from learning import provenance, rundir
 from learning.agent_task import agent_seed
 from learning.experiment import run_experiment
 from learning.progress import read_progress
@@ -61,6 +61,30 @@ def test_run_directory_holds_config_plan_metrics_checkpoints_and_done_markers(pl
     assert (adir / "done.json").read_bytes() == before
 
 
+def test_a_killed_sessions_wall_time_runs_to_its_last_heartbeat_and_the_report_says_so(tmp_path, monkeypatch):
+    from learning.report import _session_lines
+
+    clock = [1000.0]
+    monkeypatch.setattr(provenance.time, "time", lambda: clock[0])
+    killed = provenance.start_session(tmp_path)
+    clock[0] = 1100.0
+    provenance.heartbeat(tmp_path, killed)
+    clock[0] = 1500.0  # killed here: no end_session
+    ended = provenance.start_session(tmp_path)
+    clock[0] = 1560.0
+    provenance.end_session(tmp_path, ended)
+    sessions = provenance.read_sessions(tmp_path)
+    assert [provenance.session_wall_s(s) for s in sessions] == [100.0, 60.0]
+    assert provenance.wall_time_s(sessions) == 160.0
+    line = _session_lines(sessions, {})[2]
+    assert line.startswith("Wall time 160 s over 2 session(s) (1 killed, counted to its last heartbeat)"), (
+        line
+    )
+    del sessions[0]["seen_unix"]  # a run from before heartbeats
+    assert provenance.wall_time_s(sessions) == 60.0
+    assert "1 without one, its time unknown" in _session_lines(sessions, {})[2]
+
+
 def test_agent_seeds_derive_from_the_experiment_seed():
     a, b = agent_seed(0, 0).generate_state(2), agent_seed(0, 1).generate_state(2)
     assert not np.array_equal(a, b)
@@ -99,8 +123,17 @@ def test_resume_after_kill_9_loses_no_finished_agent_and_matches_an_uninterrupte
     assert first.exists() and not (rundir.agent_dir(killed, "fv", 1) / rundir.DONE).exists()
     first_bytes = first.read_bytes()
 
+    (session,) = provenance.read_sessions(killed)  # killed: no end, but its time to the last heartbeat
+    assert session["ended"] is None and session["wall_s"] is None
+    assert 0 < provenance.wall_time_s([session]) <= time.time() - session["started_unix"]
+
     subprocess.run([*FVRS, "train", "--resume", "--out", str(killed), "--no-progress"], cwd=ROOT, check=True)
     subprocess.run(_train_cmd(plan_file, ref), cwd=ROOT, check=True)
+    sessions = provenance.read_sessions(killed)
+    assert len(sessions) == 2 and sessions[1]["wall_s"] > 0
+    assert provenance.wall_time_s(sessions) == pytest.approx(
+        provenance.session_wall_s(session) + sessions[1]["wall_s"]
+    )
     assert first.read_bytes() == first_bytes  # the finished agent was not touched
     for i in range(2):
         a = rundir.read_json(rundir.agent_dir(killed, "fv", i) / rundir.DONE)

@@ -84,6 +84,7 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
     from learning import rundir
     from learning.evaluation import EvalConfig
     from learning.experiment import ExperimentConfig, run_experiment
+    from learning.provenance import read_sessions, wall_time_s
     from learning.report import outcome_line, write_report
     from learning.results import load_results, success_table
     from learning.training import TrainConfig
@@ -103,9 +104,12 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
         train=TrainConfig(rollouts=args.rollouts),
         eval=EvalConfig(every=args.eval_every, episodes=args.test_episodes),
     )
-    before = (
-        float(rundir.read_json(out / WALL_FILE)["wall_s"]) if resume and (out / WALL_FILE).exists() else 0.0
-    )
+    # Earlier calls' time: bench_wall.json holds the completed calls' (planning included), the run's
+    # sessions.json counts a killed call's training up to its last heartbeat; the larger of the two.
+    before = 0.0
+    if resume:
+        written = float(rundir.read_json(out / WALL_FILE)["wall_s"]) if (out / WALL_FILE).exists() else 0.0
+        before = max(written, wall_time_s(read_sessions(out)))
     t0 = time.perf_counter()
     run_dir = run_experiment(cfg)
     wall = before + time.perf_counter() - t0
