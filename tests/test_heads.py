@@ -121,7 +121,10 @@ def test_optimistic_exploration_takes_the_heads_action_with_the_highest_mean_plu
     for o in np.random.default_rng(0).uniform(-0.3, 0.3, size=(40, 3)).astype(np.float32):
         actions = np.stack([h.act(o) for h in a.heads])
         x = torch.as_tensor(o)[None]
-        q = np.array([[float(h.critic(x, torch.as_tensor(act)[None])) for act in actions] for h in a.heads])
+        with torch.no_grad():
+            q = np.array(
+                [[float(h.critic(x, torch.as_tensor(act)[None])) for act in actions] for h in a.heads]
+            )
         best = int(np.argmax(q.mean(0) + 2.0 * q.std(0)))
         for explorer in range(3):  # whichever head explores the rollout
             a.explorer = explorer
