@@ -210,13 +210,7 @@ class PeerCheckpoint:
         self._t0 = time.perf_counter()
 
     def _current(self) -> Path | None:
-        pointer = self.directory / self.POINTER
-        if not pointer.is_file():
-            return None
-        from learning import rundir
-
-        folder = self.directory / str(rundir.read_json(pointer)["folder"])
-        return folder if (folder / "state.pt").is_file() else None
+        return _current_checkpoint(self.directory)
 
     def exists(self) -> bool:
         return self._current() is not None
@@ -308,6 +302,28 @@ class PeerCheckpoint:
 
     def remove(self) -> None:
         shutil.rmtree(self.directory, ignore_errors=True)
+
+
+def _current_checkpoint(directory: Path) -> Path | None:
+    """The complete checkpoint folder ``current.json`` in ``directory`` names, if any."""
+    pointer = directory / PeerCheckpoint.POINTER
+    if not pointer.is_file():
+        return None
+    from learning import rundir
+
+    folder = directory / str(rundir.read_json(pointer)["folder"])
+    return folder if (folder / "state.pt").is_file() else None
+
+
+def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
+    """The tests a stopped peer's checkpoint in ``directory`` holds (empty without a checkpoint)."""
+    from learning import checkpoint
+
+    folder = _current_checkpoint(Path(directory))
+    if folder is None:
+        return []
+    st = checkpoint.load(folder / "state.pt", agent=str(directory))
+    return [EvalRecord.from_dict(h) for h in st["loop"]["history"]]
 
 
 def _tuples(x: Any) -> Any:

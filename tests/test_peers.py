@@ -150,6 +150,8 @@ def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
         "ckpt-000004",
         "current.json",
     ]
+    assert [r.rollouts for r in peers.checkpointed_tests(ckpt)] == [0, 2, 4]  # what resuming shows
+    assert peers.checkpointed_tests(tmp_path / "none") == []
     seen = []
     resumed = train_peer(
         method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL, checkpoint_dir=ckpt,

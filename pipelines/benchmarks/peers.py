@@ -520,7 +520,7 @@ def _init_worker() -> None:
 
 def _peer_task(task: tuple) -> dict[str, Any]:
     from learning.evaluation import EvalConfig
-    from learning.peers import PeerCheckpoint, train_peer
+    from learning.peers import PeerCheckpoint, checkpointed_tests, train_peer
     from learning.training import TrainConfig
     from planning.plan import Plan
 
@@ -528,7 +528,13 @@ def _peer_task(task: tuple) -> dict[str, Any]:
     budget = train["rollouts"]
     best = float("inf")
     if (Path(ckpt) / PeerCheckpoint.POINTER).is_file():
-        print(f"  {PEER_LABELS[method]} #{index}: continues from its checkpoint", flush=True)
+        done = checkpointed_tests(ckpt)  # the best so far includes the tests before the stop
+        best = min((r.d_a for r in done), default=best)
+        print(
+            f"  {PEER_LABELS[method]} #{index}: continues from its checkpoint after "
+            f"{done[-1].rollouts if done else 0} rollouts (best d_a {best:.3f})",
+            flush=True,
+        )
 
     def progress(record: Any) -> None:
         # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool
