@@ -131,8 +131,7 @@ def test_optimistic_exploration_takes_the_heads_action_with_the_highest_mean_plu
             np.testing.assert_array_equal(a.explore(o), actions[best])
         chosen.add(tuple(actions[best]))
     assert len(chosen) > 1
-    a.config = DDPGConfig(heads=3, epsilon=1.0, ucb=2.0)
-    a.heads[a.explorer].config = a.config
+    a = _heads(4, epsilon=1.0, ucb=2.0)
     o = np.zeros(3, np.float32)
     actions = [h.act(o) for h in a.heads]
     for _ in range(5):  # epsilon 1: the random branch, never a head's action

@@ -520,19 +520,19 @@ def _init_worker() -> None:
 
 def _peer_task(task: tuple) -> dict[str, Any]:
     from learning.evaluation import EvalConfig
-    from learning.peers import PeerCheckpoint, checkpointed_tests, train_peer
+    from learning.peers import checkpointed_tests, train_peer
     from learning.training import TrainConfig
     from planning.plan import Plan
 
     method, index, plan_path, seed, train, evaluation, ckpt = task
     budget = train["rollouts"]
     best = float("inf")
-    if (Path(ckpt) / PeerCheckpoint.POINTER).is_file():
-        done = checkpointed_tests(ckpt)  # the best so far includes the tests before the stop
-        best = min((r.d_a for r in done), default=best)
+    done = checkpointed_tests(ckpt)  # a complete checkpoint's tests: the best so far includes them
+    if done:
+        best = min(r.d_a for r in done)
         print(
             f"  {PEER_LABELS[method]} #{index}: continues from its checkpoint after "
-            f"{done[-1].rollouts if done else 0} rollouts (best d_a {best:.3f})",
+            f"{done[-1].rollouts} rollouts (best d_a {best:.3f})",
             flush=True,
         )
 
