@@ -131,7 +131,14 @@ def _markdown(
     lines = [
         f"# fvrs bench peers: {about['task']} {about['example']}",
         "",
-        f"`{about.get('command', '')}`: {about.get('wall_s', 0):.0f} s wall time.",
+        f"`{about.get('command', '')}`: {about.get('wall_s', 0):.0f} s wall time"
+        + (f" {about['sessions']}" if about.get("sessions") else "")
+        + (
+            f"; the SB3 agents' training time summed over workers: {about['peers_train_s']:.0f} s"
+            if about.get("peers_train_s") is not None
+            else ""
+        )
+        + ".",
         "",
         about.get("scene", ""),
         "",

@@ -16,10 +16,13 @@ the versions, and sums the sessions' wall time.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import os
 import platform
+import threading
 import time
+from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -128,3 +131,41 @@ def session_wall_s(session: dict[str, Any]) -> float:
 def wall_time_s(sessions: list[dict[str, Any]]) -> float:
     """The summed wall time of the sessions (a killed one's up to its last heartbeat)."""
     return float(sum(session_wall_s(s) for s in sessions))
+
+
+def sessions_note(sessions: list[dict[str, Any]]) -> str:
+    """How the sessions' wall time was counted, e.g. ``over 3 session(s) (1 killed, counted to its last heartbeat)``."""
+    killed = [s for s in sessions if s.get("wall_s") is None]
+    unknown = sum(1 for s in killed if s.get("seen_unix") is None)
+    note = f"over {len(sessions)} session(s)"
+    if killed:
+        note += f" ({len(killed)} killed, counted to its last heartbeat" + (
+            f"; {unknown} without one, its time unknown)" if unknown else ")"
+        )
+    return note
+
+
+@contextlib.contextmanager
+def recorded_session(run_dir: str | Path, device: str = "cpu") -> Iterator[int]:
+    """Record the enclosed work as one session of ``run_dir``: started now, a :func:`heartbeat` every
+    :data:`HEARTBEAT_S` seconds from a background thread (for work without a polling loop of its
+    own), ended on exit however the work ends (as interrupted after Ctrl-C)."""
+    index = start_session(run_dir, device)
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(HEARTBEAT_S):
+            heartbeat(run_dir, index)
+
+    thread = threading.Thread(target=beat, name="fvrs-heartbeat", daemon=True)
+    thread.start()
+    interrupted = False
+    try:
+        yield index
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        stop.set()
+        thread.join()
+        end_session(run_dir, index, interrupted=interrupted)

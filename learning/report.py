@@ -30,7 +30,7 @@ import numpy as np
 from learning import rundir
 from learning.config_file import read_config_file
 from learning.experiment_config import ExperimentConfig
-from learning.provenance import read_sessions, wall_time_s
+from learning.provenance import read_sessions, sessions_note, wall_time_s
 from learning.results import (
     AgentResult,
     load_results,
@@ -411,16 +411,8 @@ def _session_lines(sessions: list[dict[str, Any]], results: dict[str, list[Agent
             f"Agents' training time summed: {agent_s:.0f} s (no session records in this run).",
             "",
         ]
-    killed = [s for s in sessions if s.get("wall_s") is None]
-    unknown = sum(1 for s in killed if s.get("seen_unix") is None)
-    note = ""
-    if killed:
-        note = f" ({len(killed)} killed, counted to its last heartbeat" + (
-            f"; {unknown} without one, its time unknown)" if unknown else ")"
-        )
     lines += [
-        f"Wall time {wall_time_s(sessions):.0f} s over {len(sessions)} session(s)"
-        + note
+        f"Wall time {wall_time_s(sessions):.0f} s {sessions_note(sessions)}"
         + f"; the agents' training time summed over workers: {agent_s:.0f} s.",
         "",
     ]

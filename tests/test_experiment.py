@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -83,6 +84,28 @@ def test_a_killed_sessions_wall_time_runs_to_its_last_heartbeat_and_the_report_s
     del sessions[0]["seen_unix"]  # a run from before heartbeats
     assert provenance.wall_time_s(sessions) == 60.0
     assert "1 without one, its time unknown" in _session_lines(sessions, {})[2]
+
+
+@pytest.mark.parametrize("end", ["clean", "error", "ctrl-c"])
+def test_a_recorded_session_beats_from_a_thread_and_ends_however_the_work_ends(tmp_path, monkeypatch, end):
+    monkeypatch.setattr(provenance, "HEARTBEAT_S", 0.01)
+    try:
+        with provenance.recorded_session(tmp_path) as index:
+            deadline = time.monotonic() + 10
+            while "seen_unix" not in provenance.read_sessions(tmp_path)[index]:  # the thread's heartbeat
+                assert time.monotonic() < deadline, "no heartbeat within 10 s"
+                time.sleep(0.01)
+            if end == "error":
+                raise ValueError("boom")
+            if end == "ctrl-c":
+                raise KeyboardInterrupt
+    except (ValueError, KeyboardInterrupt):
+        assert end != "clean"
+    (session,) = provenance.read_sessions(tmp_path)
+    assert session["ended"] is not None and session["wall_s"] >= 0
+    assert session["interrupted"] is (end == "ctrl-c")
+    assert provenance.sessions_note([session]) == "over 1 session(s)"
+    assert not [t for t in threading.enumerate() if t.name == "fvrs-heartbeat"]
 
 
 def test_agent_seeds_derive_from_the_experiment_seed():

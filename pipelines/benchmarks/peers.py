@@ -169,18 +169,27 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 out / OPTIONS, {"options": opts, "peers": peers, "fvrs_run": args.fvrs_run}
             )
 
+    from learning.provenance import SESSIONS, read_sessions, recorded_session, sessions_note, wall_time_s
+
+    # a comparison resumed from before fvrs recorded the calls' sessions: their time is unknown
+    unrecorded = resuming and not (out / "peers" / SESSIONS).is_file()
+
     methods = {}
     try:
-        if fvrs_cfg is None:
-            print(
-                f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
-                f"{opts['rollouts']} rollouts",
-                flush=True,
-            )
-            methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
-        else:
-            methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
-        methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
+        # each call of the comparison is one session of peers/sessions.json: its wall time is theirs summed
+        with rundir.writing(out):
+            (out / "peers").mkdir(parents=True, exist_ok=True)
+        with recorded_session(out / "peers"):
+            if fvrs_cfg is None:
+                print(
+                    f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
+                    f"{opts['rollouts']} rollouts",
+                    flush=True,
+                )
+                methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
+            else:
+                methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
+            methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
     except (KeyboardInterrupt, AgentFailedError) as e:
         # fvrs train's own hint (--resume --out DIR/fvrs) would continue only fvrs's part
         hint = f"fvrs bench peers --resume --out {out} continues the comparison"
@@ -192,13 +201,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from learning.provenance import library_versions, machine
     from learning.report import outcome_line
 
-    wall = time.perf_counter() - t0
+    sessions = read_sessions(out / "peers")
+    # this call's planning (before its session) added to the sessions'
+    wall = wall_time_s(sessions[:-1]) + time.perf_counter() - t0
+    when = sessions_note(sessions) + ("; earlier calls not recorded, not counted" if unrecorded else "")
+    agent_s = sum(r.wall_s for name, m in methods.items() if name in PEER_LABELS.values() for r in m.agents)
     about = {
         "task": plan.task,
         "example": plan.scene.example.name,
         "scene": _scene_line(plan),
         "command": _command(opts, peers, args.fvrs_run, out),
         "wall_s": round(wall, 1),
+        "sessions": when,
+        "peers_train_s": round(agent_s, 1),
         "protocol": {
             "every": evaluation.every,
             "episodes": evaluation.episodes,
@@ -216,7 +231,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
     paths = write_comparison(out, methods, about)
     rows = {name: method_row(m) for name, m in methods.items()}
-    print(f"{plan.task} {plan.scene.example.name}: {wall:.0f} s")
+    print(
+        f"{plan.task} {plan.scene.example.name}: {wall:.0f} s {when}; SB3 agents' training summed: {agent_s:.0f} s"
+    )
     for name, row in rows.items():
         print(outcome_line(name, row) + f", {row['median_transitions']:.0f} transitions per agent (median)")
     print(f"report: {paths['report']}")
