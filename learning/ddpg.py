@@ -181,6 +181,15 @@ class DDPGConfig:
             "standard deviation of the heads' critics, rather than the exploring head's own (0 = off)"
         },
     )
+    actor_ucb: float = field(
+        default=0.0,
+        metadata={
+            "help": "with heads > 1: an optimistic actor (after OAC, Ciosek et al. 2019, and SUNRISE): each "
+            "head's actor ascends the mean + actor_ucb x standard deviation of all heads' critics at its "
+            "action rather than its own critic's value, so the actors go where the heads disagree; costs "
+            "the autograd update and K critic passes per actor step (0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -267,6 +276,7 @@ class DDPGConfig:
                 "heads": at_least(1),
                 "bootstrap_p": DISCOUNT,
                 "ucb": NON_NEGATIVE,
+                "actor_ucb": NON_NEGATIVE,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -285,6 +295,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'ucb')}: optimism is over the heads' critics; "
                 f"ucb {self.ucb} needs heads > 1"
+            )
+        if self.actor_ucb > 0 and self.heads == 1:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'actor_ucb')}: optimism is over the heads' critics; "
+                f"actor_ucb {self.actor_ucb} needs heads > 1"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -335,6 +350,10 @@ class MLP(nn.Module):
     def flat_params(self) -> list[torch.Tensor]:
         linears = [cast(nn.Linear, layer) for layer in self.layers]
         return [p for layer in linears for p in (layer.weight, layer.bias)]
+
+    def frozen_params(self) -> list[torch.Tensor]:
+        """The weights detached: the net as a function whose gradients reach only its input."""
+        return [p.detach() for p in self.flat_params()]
 
     def forward(self, x: torch.Tensor, params: list[torch.Tensor] | None = None) -> torch.Tensor:
         ps = params if params is not None else self.flat_params()
@@ -818,6 +837,10 @@ class DDPG:
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
         # LayerNorm actor goes through autograd.
         self._work = _UpdateBuffers(self) if c.actor_output == "tanh" and not c.td3 else None
+        # What the actor ascends, Q(s, a) of normalised observations and actions with gradients to
+        # the actions only; None: its own critic. learning.heads sets it (actor_ucb), and the update
+        # then goes through autograd.
+        self.actor_value: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None
         self._actor_loss = torch.zeros((), device=self.device)  # the last actor step's (TD3 delays it)
 
     # -- acting -------------------------------------------------------------
@@ -930,7 +953,8 @@ class DDPG:
         if rows is not None and len(rows) == 0:
             return {}
         critic_losses, actor_losses = [], []
-        step = self._gradient_step if self._work is not None else self._gradient_step_autograd
+        fast = self._work is not None and self.actor_value is None
+        step = self._gradient_step if fast else self._gradient_step_autograd
         if c.td3:
             step = self._gradient_step_td3
         if c.buffer_epochs > 0:
@@ -1104,10 +1128,14 @@ class DDPG:
         return (weights * td_error.square()).mean()
 
     def _actor_loss_autograd(self, obs: torch.Tensor) -> torch.Tensor:
-        """-mean Q(s, actor(s)) through detached critic weights, plus the pre-activation penalty."""
-        frozen = [p.detach() for p in self.critic.net.flat_params()]
+        """-mean Q(s, actor(s)) through detached critic weights (or of :attr:`actor_value`), plus the
+        pre-activation penalty."""
         z = self.actor.net(obs)
-        loss = -self.critic(obs, self.actor.squash(z), frozen).mean()
+        pi = self.actor.squash(z)
+        if self.actor_value is not None:
+            loss = -self.actor_value(obs, pi).mean()
+        else:
+            loss = -self.critic(obs, pi, self.critic.net.frozen_params()).mean()
         if self.config.preact_penalty > 0:
             loss = loss + self.config.preact_penalty * z.square().mean()
         return loss

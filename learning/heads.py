@@ -22,7 +22,10 @@ so that the heads see different data and stay diverse. ``--ddpg.ucb c`` > 0 expl
 (after SUNRISE, Lee et al. 2021): the rollout's non-random actions are, of the K actors' actions, the
 one with the highest mean + c x standard deviation of the K critics' values, so that the rollouts go
 where the heads disagree; the random actions (probability epsilon) stay (the learner study's run AH:
-no better than one head per rollout). Cost: K times the gradient steps of one head (and with ucb,
+no better than one head per rollout). ``--ddpg.actor-ucb c`` > 0 makes the actors optimistic instead
+(after OAC, Ciosek et al. 2019): each head's actor ascends mean + c x standard deviation of all heads'
+critics at its action, so that every policy, tested ones included, leans towards where the heads
+disagree (it updates through autograd, and each actor step evaluates K critics). Cost: K times the gradient steps of one head (and with ucb,
 K actors and K x K critic values per exploring step). With the strategy ``her`` the agent stores
 each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
@@ -74,7 +77,7 @@ class HeadsDDPG:
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
-        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0)
+        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0)
         self.heads = [
             DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
             for _ in range(config.heads)
@@ -82,6 +85,9 @@ class HeadsDDPG:
         if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
             for h in self.heads:
                 h.sample_mask = np.zeros(config.buffer_size, dtype=bool)
+        if config.actor_ucb > 0:
+            for h in self.heads:
+                h.actor_value = self.optimistic_value
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
@@ -106,6 +112,15 @@ class HeadsDDPG:
         q = torch.stack([h.action_values(obs, actions) for h in self.heads])  # critic x action
         score = q.mean(0) + self.config.ucb * q.std(0, correction=0)
         return actions[int(torch.argmax(score))]
+
+    def optimistic_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Mean + ``actor_ucb`` x standard deviation of the heads' critics at (obs, act), through
+        detached critic weights: what each head's actor ascends with ``actor_ucb`` > 0. (The heads'
+        observation normalisers agree: every head sees every stored observation.)"""
+        q = torch.stack([h.critic(obs, act, h.critic.net.frozen_params()) for h in self.heads])
+        # sqrt(var + tiny): the gradient of a zero spread (identical critics) stays finite.
+        spread = (q.var(0, correction=0) + 1e-12).sqrt()
+        return q.mean(0) + self.config.actor_ucb * spread
 
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""

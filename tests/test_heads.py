@@ -139,10 +139,48 @@ def test_optimistic_exploration_takes_the_heads_action_with_the_highest_mean_plu
         assert np.abs(e).max() <= 0.1 and not any(np.array_equal(e, act) for act in actions)
 
 
+def test_optimistic_actor_ascends_the_heads_mean_plus_spread_and_leaves_the_critics_alone():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="actor-ucb.*needs heads > 1"):
+        DDPGConfig(actor_ucb=1.0).validate()
+    with pytest.raises(ConfigError, match="actor-ucb"):
+        DDPGConfig(heads=3, actor_ucb=-1.0).validate()
+    a = _heads(5, actor_ucb=2.0, preact_penalty=1e-3)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    train_and_act(a, env, 3)  # trained critics, so that they disagree
+    obs = torch.as_tensor(np.random.default_rng(1).uniform(-0.3, 0.3, size=(32, 3)).astype(np.float32))
+    h = a.heads[1]
+    loss = h._actor_loss_autograd(obs)
+    # The same objective written out: -(mean + 2 std) over the three critics, plus the penalty.
+    z = h.actor.net(obs)
+    q = torch.stack([g.critic(obs, h.actor.squash(z)) for g in a.heads])
+    expected = -(q.mean(0) + 2.0 * q.std(0, correction=0)).mean() + 1e-3 * z.square().mean()
+    own = -h.critic(obs, h.actor.squash(z)).mean() + 1e-3 * z.square().mean()
+    assert float(loss.detach()) == pytest.approx(float(expected.detach()), rel=1e-5)
+    assert abs(float(loss.detach()) - float(own.detach())) > 1e-4  # not the head's own critic
+    grads = torch.autograd.grad(loss, list(h.actor.parameters()), retain_graph=True)
+    want = torch.autograd.grad(expected, list(h.actor.parameters()))
+    for g, w in zip(grads, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-7)
+    for g in a.heads:
+        g._grads.zero_()  # the parameters' .grad are views of it
+    loss.backward()
+    assert all(not p.grad.any() for g in a.heads for p in g.critic.parameters())  # detached critics
+    assert any(p.grad.any() for p in h.actor.parameters())
+    # The optimistic actor trains through autograd, with finite losses, and changes every actor.
+    before = [[p.clone() for p in g.actor.parameters()] for g in a.heads]
+    train_and_act(a, env, 2)
+    for g, b in zip(a.heads, before, strict=True):
+        assert any(not torch.equal(p, q) for p, q in zip(g.actor.parameters(), b, strict=True))
+        assert all(torch.isfinite(p).all() for p in g.actor.parameters())
+
+
 @pytest.mark.parametrize(
     "kw",
-    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}],
-    ids=["uniform", "prioritized", "bootstrap", "ucb"],
+    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}, {"actor_ucb": 1.0}],
+    ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb"],
 )
 def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
     a, env = _heads(2, **kw), PointReachEnv()
