@@ -69,15 +69,13 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
         pending = [(s, i) for s in cfg.strategies for i in range(cfg.agents) if _pending(run, cfg, s, i)]
         if cfg.resume:
             check_checkpoints(run, cfg, pending)
-        session = provenance.start_session(run, cfg.device)
         try:
-            _train(run, cfg, pending, progress, poll_s, lambda: provenance.heartbeat(run, session))
+            with provenance.recorded_session(run, cfg.device):
+                _train(run, cfg, pending, progress, poll_s)
         except KeyboardInterrupt:
-            provenance.end_session(run, session, interrupted=True)
             raise ExperimentInterrupted(
                 f"every agent stopped at its last checkpoint; --resume --out {run} continues the run"
             ) from None
-        provenance.end_session(run, session)
     return run
 
 
@@ -92,25 +90,14 @@ def _train(
     pending: list[tuple[str, int]],
     progress: ProgressFn | None,
     poll_s: float,
-    heartbeat: Callable[[], None] | None = None,
 ) -> None:
-    """Train the ``pending`` agents on the configured executor; raise AgentFailedError if any failed.
-
-    ``heartbeat`` is called at the first poll and then about every
-    :data:`learning.provenance.HEARTBEAT_S` seconds."""
-    from learning.provenance import HEARTBEAT_S
-
+    """Train the ``pending`` agents on the configured executor; raise AgentFailedError if any failed."""
     workers = cfg.workers or os.cpu_count() or 1
     logger.info("%s: %d agents to train on %d workers (%s)", run, len(pending), workers, cfg.executor)
-    last_beat = -HEARTBEAT_S  # the first poll beats: a session killed soon after still has one
 
     def poll() -> None:
-        nonlocal last_beat
         if progress is not None:
             progress(read_progress(run))
-        if heartbeat is not None and time.monotonic() - last_beat >= HEARTBEAT_S:
-            heartbeat()
-            last_beat = time.monotonic()
 
     t0 = time.perf_counter()
     if pending:

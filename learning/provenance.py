@@ -8,7 +8,7 @@ machine); each appends one record when it starts and completes it when it ends::
      "machine": {"system": "Linux", "arch": "x86_64", "cpu": "AMD EPYC", "cores": 2, "python": "3.11.9"},
      "versions": {"fvrs": "0.1.0", "torch": "2.13.0+cpu", "sapien": "3.0.3", ...}}
 
-While it trains a session records ``seen_unix`` about every :data:`HEARTBEAT_S` seconds
+While it trains a session records ``seen_unix`` (after 1, 2, 4, ... s, then every :data:`HEARTBEAT_S` s)
 (:func:`heartbeat`), so that a killed session, which keeps ``ended: null`` and ``wall_s:
 null``, still counts its time up to then. The report names each distinct machine and
 the versions, and sums the sessions' wall time.
@@ -147,15 +147,18 @@ def sessions_note(sessions: list[dict[str, Any]]) -> str:
 
 @contextlib.contextmanager
 def recorded_session(run_dir: str | Path, device: str = "cpu") -> Iterator[int]:
-    """Record the enclosed work as one session of ``run_dir``: started now, a :func:`heartbeat` every
-    :data:`HEARTBEAT_S` seconds from a background thread (for work without a polling loop of its
-    own), ended on exit however the work ends (as interrupted after Ctrl-C)."""
+    """Record the enclosed work as one session of ``run_dir``: started now, ended on exit however the
+    work ends (as interrupted after Ctrl-C, as ended after an error), and meanwhile a :func:`heartbeat`
+    from a background thread after 1, 2, 4, ... seconds, then every :data:`HEARTBEAT_S` seconds, so
+    that a session killed early still has a heartbeat near its end and a long one writes rarely."""
     index = start_session(run_dir, device)
     stop = threading.Event()
 
     def beat() -> None:
-        while not stop.wait(HEARTBEAT_S):
+        delay = min(1.0, HEARTBEAT_S)
+        while not stop.wait(delay):
             heartbeat(run_dir, index)
+            delay = min(2 * delay, HEARTBEAT_S)
 
     thread = threading.Thread(target=beat, name="fvrs-heartbeat", daemon=True)
     thread.start()

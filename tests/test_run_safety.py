@@ -214,6 +214,10 @@ def test_an_agent_error_is_reported_even_when_its_error_file_cannot_be_written(f
     with pytest.raises(AgentFailedError, match="PlanError") as e:
         run_experiment(cfg)
     assert "error.txt" not in str(e.value) and "IsADirectoryError" not in str(e.value)
+    from learning import provenance
+
+    last = provenance.read_sessions(run)[-1]  # the failed call still ended its session
+    assert last["ended"] is not None and last["wall_s"] >= 0 and last["interrupted"] is False
 
 
 def test_train_config_is_checked_by_train_agent_too():
