@@ -190,6 +190,14 @@ class DDPGConfig:
             "the autograd update and K critic passes per actor step (0 = off)"
         },
     )
+    prior_scale: float = field(
+        default=0.0,
+        metadata={
+            "help": "randomized prior functions (Osband et al. 2018): each critic is its trained network plus "
+            "prior_scale x a fixed randomly initialised one, so that heads disagree, and explore apart, "
+            "where there is no data; costs the autograd update (0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -277,6 +285,7 @@ class DDPGConfig:
                 "bootstrap_p": DISCOUNT,
                 "ucb": NON_NEGATIVE,
                 "actor_ucb": NON_NEGATIVE,
+                "prior_scale": NON_NEGATIVE,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -656,7 +665,13 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones)."""
+    """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones).
+
+    With ``prior_scale`` > 0, Q is the trained network plus ``prior_scale`` x a fixed network of the
+    same shape with random initial weights (Osband et al. 2018's randomized prior function), which
+    sees the action divided by ``act_limit`` so that it varies with the action as much as with the
+    state. The prior's weights are buffers: in ``state_dict()``, not in ``parameters()``, so no
+    optimiser or target update touches them (a target critic loads its online critic's)."""
 
     def __init__(
         self,
@@ -665,15 +680,29 @@ class Critic(nn.Module):
         hidden: tuple[int, ...],
         layernorm: bool = False,
         action_scale: float = 1.0,
+        prior_scale: float = 0.0,
+        act_limit: float = 1.0,
     ) -> None:
         super().__init__()
         self.net = MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm)
         self.action_scale = action_scale  # the network sees action * action_scale
+        self.prior_scale = prior_scale
+        self.prior_action_scale = 1.0 / act_limit
+        self._prior_names: list[str] = []
+        if prior_scale > 0:  # built after the trained net: a seed gives the same trained net either way
+            for k, w in enumerate(MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm).frozen_params()):
+                self.register_buffer(f"prior_{k}", w.clone())
+                self._prior_names.append(f"prior_{k}")
 
     def forward(
         self, obs: torch.Tensor, act: torch.Tensor, params: list[torch.Tensor] | None = None
     ) -> torch.Tensor:
-        return self.net(torch.cat([obs, act * self.action_scale], dim=-1), params).squeeze(-1)
+        q = self.net(torch.cat([obs, act * self.action_scale], dim=-1), params).squeeze(-1)
+        if self._prior_names:
+            prior = [getattr(self, n) for n in self._prior_names]
+            x = torch.cat([obs, act * self.prior_action_scale], dim=-1)
+            q = q + self.prior_scale * self.net(x, prior).squeeze(-1)
+        return q
 
 
 def n_step_targets(
@@ -750,14 +779,15 @@ class DDPG:
         # The critic's action input per metre of action (1 / bound when scaled to [-1, 1]).
         self.critic_action_scale = 1.0 / self.act_limit if c.scale_critic_action else 1.0
         self.critic_act_factor = self.act_limit * self.critic_action_scale  # critic input per tanh unit
+        prior = {"prior_scale": c.prior_scale, "act_limit": self.act_limit}
         self.critic = Critic(
-            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale, **prior
         ).to(self.device)
         self.actor_target = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
             self.device
         )
         self.critic_target = Critic(
-            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale, **prior
         ).to(self.device)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -768,7 +798,12 @@ class DDPG:
         if c.twin_critics:
             self.critic2, self.critic2_target = (
                 Critic(
-                    obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale
+                    obs_dim,
+                    act_dim,
+                    tuple(c.critic_hidden),
+                    c.critic_layernorm,
+                    self.critic_action_scale,
+                    **prior,
                 ).to(self.device)
                 for _ in range(2)
             )
@@ -835,8 +870,9 @@ class DDPG:
         self.gradient_steps = 0
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
-        # LayerNorm actor goes through autograd.
-        self._work = _UpdateBuffers(self) if c.actor_output == "tanh" and not c.td3 else None
+        # LayerNorm actor, TD3 and a prior critic go through autograd.
+        fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0
+        self._work = _UpdateBuffers(self) if fast else None
         # What the actor ascends, Q(s, a) of normalised observations and actions with gradients to
         # the actions only; None: its own critic. learning.heads sets it (actor_ucb), and the update
         # then goes through autograd.

@@ -177,10 +177,46 @@ def test_optimistic_actor_ascends_the_heads_mean_plus_spread_and_leaves_the_crit
         assert all(torch.isfinite(p).all() for p in g.actor.parameters())
 
 
+def test_randomized_priors_are_fixed_per_head_and_added_to_every_critic_value():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="prior-scale"):
+        DDPGConfig(prior_scale=-1.0).validate()
+    a = _heads(6, prior_scale=2.0)
+    c = a.heads[0].critic
+    names = [n for n, _ in c.named_buffers()]
+    assert names == [f"prior_{k}" for k in range(6)]  # 3 layers: weight and bias each
+    assert not any(n.startswith("prior") for n, _ in c.named_parameters())
+    assert all(k in c.state_dict() for k in names)  # checkpointed
+    priors = [[b.clone() for b in h.critic.buffers()] for h in a.heads]
+    assert not torch.equal(priors[0][0], priors[1][0])  # each head its own prior
+    for h in a.heads:  # the target critic starts from, and keeps, its online critic's prior
+        for x, y in zip(h.critic.buffers(), h.critic_target.buffers(), strict=True):
+            assert torch.equal(x, y)
+    obs = torch.as_tensor(np.random.default_rng(2).uniform(-0.3, 0.3, size=(8, 3)).astype(np.float32))
+    act = torch.as_tensor(np.random.default_rng(3).uniform(-0.1, 0.1, size=(8, 3)).astype(np.float32))
+    with torch.no_grad():
+        trained = c.net(torch.cat([obs, act], -1)).squeeze(-1)
+        prior = c.net(torch.cat([obs, act / 0.1], -1), list(c.buffers())).squeeze(-1)
+        torch.testing.assert_close(c(obs, act), trained + 2.0 * prior)
+        assert float(prior.std()) > 0.01
+    env = PointReachEnv()
+    env.reset(seed=0)
+    before = [p.clone() for p in c.parameters()]
+    train_and_act(a, env, 3)  # the autograd update: the trained nets learn, the priors stay
+    assert any(not torch.equal(p, q) for p, q in zip(c.parameters(), before, strict=True))
+    for h, ps in zip(a.heads, priors, strict=True):
+        assert all(torch.equal(b, p) for b, p in zip(h.critic.buffers(), ps, strict=True))
+        assert all(torch.equal(b, p) for b, p in zip(h.critic_target.buffers(), ps, strict=True))
+    torch.manual_seed(6)
+    single = DDPG(3, 3, 0.1, DDPGConfig(prior_scale=1.0, learning_starts=10, batch_size=16))
+    assert single._work is None and len(list(single.critic.buffers())) == 6  # one head may have a prior too
+
+
 @pytest.mark.parametrize(
     "kw",
-    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}, {"actor_ucb": 1.0}],
-    ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb"],
+    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}, {"actor_ucb": 1.0}, {"prior_scale": 1.0}],
+    ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb", "prior"],
 )
 def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
     a, env = _heads(2, **kw), PointReachEnv()
