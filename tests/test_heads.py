@@ -215,7 +215,14 @@ def test_randomized_priors_are_fixed_per_head_and_added_to_every_critic_value():
 
 @pytest.mark.parametrize(
     "kw",
-    [{}, {"prioritized_alpha": 0.6}, {"bootstrap_p": 0.5}, {"ucb": 1.0}, {"actor_ucb": 1.0}, {"prior_scale": 1.0}],
+    [
+        {},
+        {"prioritized_alpha": 0.6},
+        {"bootstrap_p": 0.5},
+        {"ucb": 1.0},
+        {"actor_ucb": 1.0},
+        {"prior_scale": 1.0},
+    ],
     ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb", "prior"],
 )
 def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
