@@ -40,6 +40,8 @@ DDPG_KEYS = (
     "bootstrap_p",
     "actor_lr",
     "ucb",
+    "actor_ucb",
+    "prior_scale",
 )
 
 
