@@ -22,11 +22,12 @@ so that the heads see different data and stay diverse. ``--ddpg.ucb c`` > 0 expl
 (after SUNRISE, Lee et al. 2021): the rollout's non-random actions are, of the K actors' actions, the
 one with the highest mean + c x standard deviation of the K critics' values, so that the rollouts go
 where the heads disagree; the random actions (probability epsilon) stay (the learner study's run AH:
-no better than one head per rollout). ``--ddpg.actor-ucb c`` > 0 makes the actors optimistic instead
-(after OAC, Ciosek et al. 2019): each head's actor ascends mean + c x standard deviation of all heads'
-critics at its action, so that every policy, tested ones included, leans towards where the heads
-disagree (it updates through autograd, and each actor step evaluates K critics). Cost: K times the gradient steps of one head (and with ucb,
-K actors and K x K critic values per exploring step). With the strategy ``her`` the agent stores
+no better than one head per rollout). ``--ddpg.actor-ucb c`` > 0 makes the actors optimistic
+instead (after OAC, Ciosek et al. 2019): each head's actor ascends mean + c x standard deviation of
+all heads' critics at its action, so that every policy, tested ones included, leans towards where
+the heads disagree (its update goes through autograd, and each actor step evaluates K critics).
+Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
+exploring step). With the strategy ``her`` the agent stores
 each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
