@@ -4,8 +4,8 @@ Reads study.json, takes the finished runs of SEED (with HEADS heads, default 3: 
 and its one-change variants), and prints each run's count of consistently successful agents, the
 pooled rate, a permutation test of the hypothesis that every run has the pooled rate (the p-value of
 a spread of counts at least as large as the observed, 20,000 shuffles of the agents between runs)
-and the chance that an 8-agent run makes 3 or more at the pooled rate. Not part of the package: it
-documents the conclusion in learner-study.md.
+and the chances that an 8-agent run makes 3 or more, and 4 or more, at the pooled rate and at 0.5.
+Not part of the package: it documents the conclusion in learner-study.md.
 """
 
 from __future__ import annotations
@@ -44,10 +44,14 @@ def main(seed: int, heads: int) -> None:
     for _ in range(shuffles):
         rng.shuffle(pool)
         larger += spread(np.array([p.sum() for p in np.split(pool, bounds)])) >= observed - 1e-12
-    at_least_3 = 1 - sum(comb(8, k) * rate**k * (1 - rate) ** (8 - k) for k in range(3))
+
+    def at_least(m: int, p: float) -> float:  # P(an 8-agent run makes m or more) at rate p
+        return sum(comb(8, k) * p**k * (1 - p) ** (8 - k) for k in range(m, 9))
+
     print(
         f"pooled: {counts.sum()} of {sizes.sum()} ({rate:.3f}); permutation p = {larger / shuffles:.2f} "
-        f"(a common rate); P(>= 3 of 8 at the pooled rate) = {at_least_3:.2f}"
+        f"(a common rate); P(>= 3 of 8) = {at_least(3, rate):.2f} at the pooled rate, "
+        f"{at_least(3, 0.5):.2f} at 0.5; P(>= 4 of 8) = {at_least(4, rate):.2f} and {at_least(4, 0.5):.2f}"
     )
 
 
