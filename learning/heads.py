@@ -111,17 +111,14 @@ class HeadsDDPG:
         highest mean + ``ucb`` x standard deviation (SUNRISE's UCB exploration)."""
         actions = np.stack([h.act(obs) for h in self.heads])
         q = torch.stack([h.action_values(obs, actions) for h in self.heads])  # critic x action
-        score = q.mean(0) + self.config.ucb * q.std(0, correction=0)
-        return actions[int(torch.argmax(score))]
+        return actions[int(torch.argmax(_mean_plus_spread(q, self.config.ucb)))]
 
     def optimistic_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Mean + ``actor_ucb`` x standard deviation of the heads' critics at (obs, act), through
         detached critic weights: what each head's actor ascends with ``actor_ucb`` > 0. (The heads'
         observation normalisers agree: every head sees every stored observation.)"""
         q = torch.stack([h.critic(obs, act, h.critic.net.frozen_params()) for h in self.heads])
-        # sqrt(var + tiny): the gradient of a zero spread (identical critics) stays finite.
-        spread = (q.var(0, correction=0) + 1e-12).sqrt()
-        return q.mean(0) + self.config.actor_ucb * spread
+        return _mean_plus_spread(q, self.config.actor_ucb)
 
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""
@@ -204,3 +201,10 @@ class HeadsDDPG:
             h.sample_mask[:] = m
         start = st["start_obs"]
         self._start_obs = None if start is None else np.asarray(start, dtype=np.float32)
+
+
+def _mean_plus_spread(q: torch.Tensor, c: float) -> torch.Tensor:
+    """Mean + ``c`` x (population) standard deviation over the heads' values ``q`` (heads first), the
+    optimism of ``ucb`` and ``actor_ucb``; sqrt(var + 1e-12) so that the gradient of a zero spread
+    (identical critics) stays finite."""
+    return q.mean(0) + c * (q.var(0, correction=0) + 1e-12).sqrt()

@@ -1,4 +1,4 @@
-"""A trained agent's deterministic policy, loaded from its checkpoint in a run directory (for videos).
+"""A trained agent, or its deterministic policy, loaded from its checkpoint in a run directory (for videos).
 
 The policy maps the task env's own observation to an action for every strategy: a ``her``
 agent's, which acts on ``[observation | goal]``, gets the scene's goal appended.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,14 +20,27 @@ from learning.strategies import parse_strategy
 from sim.errors import ConfigError
 
 
+def load_agent(run_dir: str | Path, strategy: str, index: int) -> Any:
+    """Agent ``index`` of ``strategy`` (its algorithm: DDPG, heads, HER or PPO) restored on the CPU from
+    its last checkpoint in ``run_dir``."""
+    return _restore(Path(run_dir), strategy, index)[0]
+
+
 def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.ndarray], np.ndarray]:
     """The deterministic policy of agent ``index`` of ``strategy`` from its last checkpoint in ``run_dir``."""
+    from learning.her import task_policy
+
+    algo, shaped, goal = _restore(Path(run_dir), strategy, index)
+    return algo.act if shaped else task_policy(algo.act, goal)
+
+
+def _restore(run: Path, strategy: str, index: int) -> tuple[Any, bool, tuple[float, float, float]]:
+    """The restored agent, whether its strategy is shaped (else it acts on [state | goal]) and the goal."""
     import sim
     from learning import checkpoint
-    from learning.her import make_goal_env, task_policy
+    from learning.her import make_goal_env
     from planning.plan import Plan
 
-    run = Path(run_dir)
     cfg = read_run_config(run)
     ckpt = rundir.agent_dir(run, strategy, index) / rundir.CHECKPOINT
     if not ckpt.is_file():
@@ -41,4 +55,4 @@ def load_policy(run_dir: str | Path, strategy: str, index: int) -> Callable[[np.
     env.close()
     state = checkpoint.load(ckpt, "cpu", agent=f"agent {strategy} #{index}")
     algo.load_state_dict(state["algo"])
-    return algo.act if strat.shaped else task_policy(algo.act, scene.goal_position)
+    return algo, strat.shaped, scene.goal_position

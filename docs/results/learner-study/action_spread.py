@@ -9,33 +9,20 @@ run AR's reading in learner-study.md.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-import sim
-from learning import checkpoint, rundir
-from learning.algorithms import build_algorithm
-from learning.experiment_config import read_run_config
-from learning.strategies import parse_strategy
-from planning.plan import Plan
+from learning.policy import load_agent
 
 
 def main(run: Path, agents: int) -> None:
     torch.set_num_threads(1)
-    cfg = dataclasses.replace(read_run_config(run), device="cpu")
-    env = sim.make_env(Plan.load(run / rundir.PLAN).scene)
     rows = []
     for i in range(agents):
-        algo = build_algorithm(
-            cfg, env, rng=np.random.default_rng(0), strategy=parse_strategy("fv", cfg.shaping)
-        )
-        ckpt = rundir.agent_dir(run, "fv", i) / rundir.CHECKPOINT
-        algo.load_state_dict(checkpoint.load(ckpt, "cpu", agent=f"fv #{i}")["algo"])
-        head = algo.heads[0]
+        head = load_agent(run, "fv", i).heads[0]
         idx = np.random.default_rng(1).integers(0, len(head.buffer), 64)
         obs = head.buffer.split(torch.from_numpy(head.buffer.sample_rows(idx)))[0]
         acts = torch.as_tensor(
@@ -45,20 +32,13 @@ def main(run: Path, agents: int) -> None:
         with torch.no_grad():
             for o, a in zip(obs, acts * head.act_limit, strict=True):
                 o = o.expand(len(a), -1)
-                trained.append(float(critic.net(torch.cat([o, a * critic.action_scale], -1)).std()))
-                if critic.prior_scale > 0:
-                    prior.append(
-                        float(
-                            (
-                                critic(o, a)
-                                - critic.net(torch.cat([o, a * critic.action_scale], -1)).squeeze(-1)
-                            ).std()
-                        )
-                    )
+                q = critic.net(torch.cat([o, a * critic.action_scale], -1)).squeeze(-1)
+                trained.append(float(q.std()))
+                if critic.prior_scale > 0:  # the scaled prior: the whole critic less its trained net
+                    prior.append(float((critic(o, a) - q).std()))
         rows.append(
             f"{i:03d}: trained {np.mean(trained):.3f}" + (f", prior {np.mean(prior):.3f}" if prior else "")
         )
-    env.close()
     print(f"{run.name}: " + "; ".join(rows))
 
 

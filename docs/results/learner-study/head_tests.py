@@ -9,34 +9,25 @@ what stops the unsuccessful agents.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import sim
-from learning import checkpoint, rundir
-from learning.algorithms import build_algorithm
+from learning import rundir
 from learning.evaluation import evaluate
-from learning.experiment_config import read_run_config
-from learning.strategies import parse_strategy
+from learning.policy import load_agent
 from planning.plan import Plan
 
 
 def main(run: Path, episodes: int) -> None:
     torch.set_num_threads(1)
-    cfg = dataclasses.replace(read_run_config(run), device="cpu")
     scene = Plan.load(run / rundir.PLAN).scene
-    strategy = parse_strategy("fv", cfg.shaping)
     for adir in sorted((run / "agents" / "fv").iterdir()):
-        env = sim.make_env(scene)
-        algo = build_algorithm(cfg, env, rng=np.random.default_rng(0), strategy=strategy)
-        algo.load_state_dict(
-            checkpoint.load(adir / rundir.CHECKPOINT, "cpu", agent=f"fv #{adir.name}")["algo"]
-        )
+        algo = load_agent(run, "fv", int(adir.name))
         values = [h.value(algo._start_obs) for h in algo.heads]
+        env = sim.make_env(scene)
         rows = []
         for k, head in enumerate(algo.heads):
             env.reset(seed=1000 + int(adir.name))
