@@ -53,6 +53,11 @@ AUTHORS_CRITIC = (100, 100, 100, 100, 100, 100, 50, 20, 10)
 AUTHORS_ACTOR = (100, 100, 100, 100, 100, 100, 100, 100, 100, 50, 30, 20, 10)
 LAYERNORM_EPS = 1e-5
 PRIORITY_FLOOR = 1e-6  # added to |TD error| so that no stored transition's priority is 0
+# Parameter noise: the first search's starting sigma (Plappert et al.'s initial 0.1), the range sigma is
+# searched in, and the log-scale bisections after bracketing it within a factor of 2 (2^(1/64) after 6).
+PARAM_NOISE_SIGMA0 = 0.1
+PARAM_NOISE_SIGMA_RANGE = (1e-4, 10.0)
+PARAM_NOISE_BISECTIONS = 6
 
 
 @dataclass
@@ -110,6 +115,15 @@ class DDPGConfig:
         default=0.0,
         metadata={
             "help": "std of Gaussian noise added to the actor's exploring action, as a fraction of the bound"
+        },
+    )
+    param_noise: float = field(
+        default=0.0,
+        metadata={
+            "help": "parameter-space noise (Plappert et al. 2018): each rollout's non-random actions come from "
+            "the actor with Gaussian noise on every weight, drawn once per rollout and scaled so that its "
+            "actions differ from the actor's by this RMS fraction of the bound on replayed states; the "
+            "rollout then follows one consistent perturbed policy (0 = off; paper/authors: off)"
         },
     )
     buffer_size: int = field(
@@ -272,6 +286,7 @@ class DDPGConfig:
                 "epsilon": FRACTION,
                 "random_action_scale": FRACTION,
                 "action_noise_std": NON_NEGATIVE,
+                "param_noise": NON_NEGATIVE,
                 "preact_penalty": NON_NEGATIVE,
                 "buffer_size": at_least(1),
                 "batch_size": at_least(1),
@@ -293,6 +308,11 @@ class DDPGConfig:
         if self.preact_penalty > 0 and self.actor_output != "tanh":
             raise ConfigError(
                 f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "
+                f"not {self.actor_output!r}"
+            )
+        if self.param_noise > 0 and self.actor_output != "tanh":
+            raise ConfigError(
+                f"{field_label(type(self), section, 'param_noise')}: needs actor_output tanh, "
                 f"not {self.actor_output!r}"
             )
         if self.bootstrap_p < 1 and self.heads == 1:
@@ -869,6 +889,10 @@ class DDPG:
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
         self.gradient_steps = 0
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
+        # Parameter noise: the perturbed actor of the coming rollout (drawn at its first exploring step
+        # after an update) and the noise scale found for the last one (where the next search starts).
+        self._np_explorer: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self.param_sigma = PARAM_NOISE_SIGMA0
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
         # LayerNorm actor, TD3 and a prior critic go through autograd.
         fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0
@@ -902,20 +926,79 @@ class DDPG:
     def _act_numpy(self, obs: np.ndarray) -> np.ndarray:
         # One env step at a time, numpy is ~4x cheaper than a torch call; the weights are copied
         # once per update (the actor changes only in update()).
+        return self._np_forward(self._numpy_actor(), obs)
+
+    def _numpy_actor(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The actor's layers as numpy (W^T, b) pairs, copied once per update."""
         if self._np_actor is None:
             ws = [p.detach().cpu().numpy().copy() for p in self.actor.net.flat_params()]
             self._np_actor = [(ws[i].T.copy(), ws[i + 1]) for i in range(0, len(ws), 2)]
             self._np_norm = (self._obs_mean.cpu().numpy(), self._obs_inv_std.cpu().numpy())
+        return self._np_actor
+
+    def _np_forward(self, layers: list[tuple[np.ndarray, np.ndarray]], obs: np.ndarray) -> np.ndarray:
+        """The tanh actor with weights ``layers`` at ``obs`` (one row or a batch), in numpy."""
         x = obs
         if self.normalizer is not None:
             mean, inv_std = self._np_norm
             x = np.clip((x - mean) * inv_std, -10.0, 10.0)
-        last = len(self._np_actor) - 1
-        for i, (w, b) in enumerate(self._np_actor):
+        last = len(layers) - 1
+        for i, (w, b) in enumerate(layers):
             x = x @ w + b
             if i < last:
                 np.maximum(x, 0.0, out=x)
         return (np.tanh(x) * self.act_limit).astype(np.float32)
+
+    def _perturbed_actor(self, obs: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The coming rollout's perturbed actor (``param_noise``): the actor's weights plus sigma x one
+        standard normal draw per weight, with sigma searched (bracketed by doubling or halving from the
+        last rollout's, then bisected in log scale) so that the RMS distance of its actions from the
+        actor's, as a fraction of the bound, is ``param_noise`` on a minibatch of stored states (``obs``
+        alone before the buffer holds one). Plappert et al. adapt sigma by 1 % per check instead; a
+        search per rollout holds the distance from the first rollout on, also where tanh saturates."""
+        if self._np_explorer is not None:
+            return self._np_explorer
+        layers = self._numpy_actor()
+        n = len(self.buffer)
+        states = (
+            self.buffer.split(
+                self.buffer.sample_rows(self.rng.integers(0, n, size=min(n, self.config.batch_size)))
+            )[0]
+            if n > 0
+            else np.asarray(obs, dtype=np.float32)[None]
+        )
+        noise = [(self.rng.standard_normal(w.shape), self.rng.standard_normal(b.shape)) for w, b in layers]
+        base = self._np_forward(layers, states)
+        target = self.config.param_noise
+
+        def perturbed(sigma: float) -> list[tuple[np.ndarray, np.ndarray]]:
+            return [
+                ((w + sigma * nw).astype(np.float32), (b + sigma * nb).astype(np.float32))
+                for (w, b), (nw, nb) in zip(layers, noise, strict=True)
+            ]
+
+        def too_far(sigma: float) -> bool:
+            moved = self._np_forward(perturbed(sigma), states) - base
+            return float(np.sqrt(np.mean(np.square(moved)))) / self.act_limit > target
+
+        low, high = PARAM_NOISE_SIGMA_RANGE
+        sigma = float(np.clip(self.param_sigma, low, high))
+        if too_far(sigma):
+            high = sigma
+            while high > low and too_far(high / 2):
+                high /= 2
+            low = max(low, high / 2)
+        else:
+            low = sigma
+            while low < high and not too_far(low * 2):
+                low *= 2
+            high = min(high, low * 2)
+        for _ in range(PARAM_NOISE_BISECTIONS):
+            mid = float(np.sqrt(low * high))
+            low, high = (low, mid) if too_far(mid) else (mid, high)
+        self.param_sigma = float(np.sqrt(low * high))
+        self._np_explorer = perturbed(self.param_sigma)
+        return self._np_explorer
 
     @torch.no_grad()
     def value(self, obs: np.ndarray) -> float:
@@ -940,7 +1023,12 @@ class DDPG:
         if self.rng.random() < c.epsilon:
             bound = c.random_action_scale * self.act_limit
             return self.rng.uniform(-bound, bound, size=self.act_dim).astype(np.float32)
-        a = (policy or self.act)(obs)
+        if policy is not None:
+            a = policy(obs)
+        elif c.param_noise > 0:
+            a = self._np_forward(self._perturbed_actor(obs), np.asarray(obs, dtype=np.float32))
+        else:
+            a = self.act(obs)
         if c.action_noise_std > 0:
             a = a + self.rng.normal(0.0, c.action_noise_std * self.act_limit, size=self.act_dim)
         return np.clip(a, -self.act_limit, self.act_limit).astype(np.float32)
@@ -982,7 +1070,7 @@ class DDPG:
     def update(self, new_transitions: int) -> dict[str, float]:
         """The gradient steps after a rollout that collected ``new_transitions``; returns mean losses."""
         c = self.config
-        self._np_actor = None
+        self._np_actor = self._np_explorer = None
         if len(self.buffer) < max(c.learning_starts, 1):
             return {}
         rows = None if self.sample_mask is None else np.flatnonzero(self.sample_mask[: len(self.buffer)])
@@ -1243,6 +1331,7 @@ class DDPG:
             "normalizer": self.normalizer.state() if self.normalizer is not None else None,
             "rng": self.rng.bit_generator.state,
             "gradient_steps": self.gradient_steps,
+            "param_sigma": self.param_sigma,
             **(
                 {"priorities": self.priorities.copy(), "max_priority": self._max_priority}
                 if self.priorities is not None
@@ -1268,12 +1357,13 @@ class DDPG:
             self._sync_normalizer()
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
+        self.param_sigma = float(st.get("param_sigma", PARAM_NOISE_SIGMA0))
         if self.priorities is not None:
             if "priorities" not in st:
                 raise ConfigError("this checkpoint was saved without prioritised replay; resume it without")
             self.priorities[:] = st["priorities"]
             self._max_priority = float(st["max_priority"])
-        self._np_actor = None
+        self._np_actor = self._np_explorer = None
 
 
 class _UpdateBuffers:

@@ -75,18 +75,21 @@ def _separate_tensors(obj):
 
 
 @pytest.mark.parametrize(
-    "normalize, separate, td3, prioritized",
+    "normalize, separate, td3, prioritized, param_noise",
     [
-        (False, False, False, False),
-        (True, False, False, False),
-        (False, True, False, False),
-        (False, False, True, False),
-        (False, False, False, True),
-        (False, False, True, True),
+        (False, False, False, False, 0.0),
+        (True, False, False, False, 0.0),
+        (False, True, False, False, 0.0),
+        (False, False, True, False, 0.0),
+        (False, False, False, True, 0.0),
+        (False, False, True, True, 0.0),
+        (True, False, False, False, 0.3),
     ],
 )
-def test_checkpoint_round_trip_continues_identically(tmp_path, normalize, separate, td3, prioritized):
-    kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize)
+def test_checkpoint_round_trip_continues_identically(
+    tmp_path, normalize, separate, td3, prioritized, param_noise
+):
+    kw = dict(learning_starts=8, batch_size=8, normalize_obs=normalize, param_noise=param_noise)
     if td3:
         kw.update(twin_critics=True, target_noise=0.2, policy_delay=2)
     if prioritized:
@@ -255,6 +258,51 @@ def test_preact_penalty_needs_the_tanh_actor():
 
     with pytest.raises(ConfigError, match="preact-penalty.*needs actor_output tanh"):
         DDPGConfig(preact_penalty=0.1, actor_output="layernorm").validate()
+
+
+def _rms_action_distance(a: DDPG, obs: np.ndarray) -> float:
+    """RMS distance, as a fraction of the bound, of the coming rollout's perturbed actor from the actor."""
+    assert a._np_explorer is not None
+    return float(
+        np.sqrt(np.mean(np.square(a._np_forward(a._np_explorer, obs) - a._np_forward(a._numpy_actor(), obs))))
+        / a.act_limit
+    )
+
+
+@pytest.mark.parametrize("target", [0.05, 0.3])
+def test_param_noise_explores_with_one_perturbed_actor_per_rollout_at_the_target_distance(target):
+    a = _agent(3, epsilon=0.0, param_noise=target, learning_starts=8, batch_size=64)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    for _ in range(3):  # a buffer of states to measure the distance on, and a trained actor
+        r = collect_rollout(env, a, 30)
+        a.observe_rollout(r)
+        a.update(len(r["rewards"]))
+    states = a.buffer.split(a.buffer.sample_rows(np.arange(len(a.buffer))))[0]
+    o = states[0]
+    first = a.explore(o)
+    np.testing.assert_array_equal(a.explore(o), first)  # one perturbed policy for the whole rollout
+    assert np.abs(first - a.act(o)).max() > 1e-4  # not the actor's own action
+    np.testing.assert_allclose(a.explore(states[:5]), a._np_forward(a._np_explorer, states[:5]))
+    assert _rms_action_distance(a, states) == pytest.approx(target, rel=0.35)
+    a.update(0)  # the actor may change in an update: the next rollout draws a new perturbation
+    assert a._np_explorer is None
+    assert np.abs(a.explore(o) - first).max() > 1e-4
+    assert _rms_action_distance(a, states) == pytest.approx(target, rel=0.35)
+
+
+def test_param_noise_keeps_the_random_actions_of_epsilon():
+    a = _agent(4, epsilon=1.0, param_noise=0.2, random_action_scale=0.5)
+    acts = np.array([a.explore(np.zeros(3, np.float32)) for _ in range(300)])
+    assert np.abs(acts).max() <= 0.05 + 1e-7 and acts.std(axis=0).min() > 0.02
+    assert a._np_explorer is None  # every action was random: no perturbation drawn
+
+
+def test_param_noise_needs_the_tanh_actor():
+    from sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="param-noise.*needs actor_output tanh"):
+        DDPGConfig(param_noise=0.2, actor_output="layernorm").validate()
 
 
 def test_prioritized_replay_draws_by_td_error_and_weights_the_critic_loss():

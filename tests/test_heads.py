@@ -222,8 +222,9 @@ def test_randomized_priors_are_fixed_per_head_and_added_to_every_critic_value():
         {"ucb": 1.0},
         {"actor_ucb": 1.0},
         {"prior_scale": 1.0},
+        {"param_noise": 0.2, "bootstrap_p": 0.5},
     ],
-    ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb", "prior"],
+    ids=["uniform", "prioritized", "bootstrap", "ucb", "actor_ucb", "prior", "param_noise"],
 )
 def test_heads_checkpoint_round_trip_continues_identically(tmp_path, kw):
     a, env = _heads(2, **kw), PointReachEnv()
