@@ -58,6 +58,12 @@ PRIORITY_FLOOR = 1e-6  # added to |TD error| so that no stored transition's prio
 PARAM_NOISE_SIGMA0 = 0.1
 PARAM_NOISE_SIGMA_RANGE = (1e-4, 10.0)
 PARAM_NOISE_BISECTIONS = 6
+# Self-imitation: a transition's Monte-Carlo return counts when its rollout terminated or went on for at
+# least this many steps after it (the rewards left out then weigh gamma^50 = 0.005 at gamma 0.9), and its
+# minibatch is this fraction of batch_size.
+SIL_HORIZON = 50
+SIL_BATCH_FRACTION = 0.25
+SIL_SCORING_CHUNK = 8192  # rows per critic pass when scoring the buffer's returns
 
 
 @dataclass
@@ -212,6 +218,16 @@ class DDPGConfig:
             "where there is no data; costs the autograd update (0 = off)"
         },
     )
+    self_imitation: float = field(
+        default=0.0,
+        metadata={
+            "help": "self-imitation (after Oh et al. 2018's SIL): each gradient step adds a second minibatch "
+            "of stored transitions whose observed discounted return R beat the critic (drawn in proportion "
+            "to R - Q(s, a)), with this weight x mean((R - Q)+^2) in the critic's loss and x the squared "
+            "distance of the actor's action from the stored one where R > Q(s, actor(s)) in the actor's, so "
+            "that the few rollouts that reached far are learnt from; costs the autograd update (0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -301,6 +317,7 @@ class DDPGConfig:
                 "ucb": NON_NEGATIVE,
                 "actor_ucb": NON_NEGATIVE,
                 "prior_scale": NON_NEGATIVE,
+                "self_imitation": NON_NEGATIVE,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -329,6 +346,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'actor_ucb')}: optimism is over the heads' critics; "
                 f"actor_ucb {self.actor_ucb} needs heads > 1"
+            )
+        if self.self_imitation > 0 and (self.buffer_epochs > 0 or self.prioritized_alpha > 0 or self.td3):
+            raise ConfigError(
+                f"{field_label(type(self), section, 'self_imitation')}: works with uniform minibatches "
+                f"of DDPG's update; set buffer_epochs, prioritized_alpha and TD3's options off"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -753,6 +775,29 @@ def n_step_targets(
     return returns.astype(np.float32), np.asarray(next_obs)[last], discount.astype(np.float32)
 
 
+def monte_carlo_returns(
+    rewards: np.ndarray, terminated: np.ndarray, gamma: float, horizon: int = SIL_HORIZON
+) -> np.ndarray:
+    """Each step's discounted return to the end of its rollout, or -inf where the rollout was cut
+    (not terminated) fewer than ``horizon`` steps after it: there the return is not known."""
+    rew = np.asarray(rewards, dtype=np.float64)
+    steps = len(rew)
+    out = np.empty(steps)
+    acc = 0.0
+    for t in range(steps - 1, -1, -1):
+        if terminated[t]:
+            acc = 0.0
+        acc = rew[t] + gamma * acc
+        out[t] = acc
+    known = np.zeros(steps, dtype=bool)
+    ends = np.flatnonzero(np.asarray(terminated, dtype=bool))
+    last_end = ends[-1] if len(ends) else -1
+    known[: last_end + 1] = True  # a terminal step follows
+    known[: max(0, steps - horizon)] = True
+    out[~known] = -np.inf
+    return out.astype(np.float32)
+
+
 def rollout_rows(
     rollout: dict[str, np.ndarray], gamma: float, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -884,6 +929,9 @@ class DDPG:
         # The rows this agent trains on (True), or None for all: a head's bootstrap mask, which
         # learning.heads.HeadsDDPG owns and writes as it stores transitions.
         self.sample_mask: np.ndarray | None = None
+        # Self-imitation: each row's Monte-Carlo return (monte_carlo_returns; -inf: unknown, e.g. HER's
+        # relabelled rows), shared by heads (learning.heads.HeadsDDPG sets one array for all).
+        self.mc_returns = np.full(c.buffer_size, -np.inf, dtype=np.float32) if c.self_imitation > 0 else None
         self.normalizer = RunningNormalizer(obs_dim) if c.normalize_obs else None
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
@@ -895,7 +943,7 @@ class DDPG:
         self.param_sigma = PARAM_NOISE_SIGMA0
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
         # LayerNorm actor, TD3 and a prior critic go through autograd.
-        fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0
+        fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0 and c.self_imitation == 0
         self._work = _UpdateBuffers(self) if fast else None
         # What the actor ascends, Q(s, a) of normalised observations and actions with gradients to
         # the actions only; None: its own critic. learning.heads sets it (actor_ucb), and the update
@@ -1036,7 +1084,14 @@ class DDPG:
     # -- learning -----------------------------------------------------------
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout's transitions (arrays ``obs``, ``actions``, ``rewards``, ``next_obs``, ``terminated``)."""
-        self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
+        written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
+        self.stored_returns(rollout, written)
+
+    def stored_returns(self, rollout: dict[str, np.ndarray], written: np.ndarray) -> None:
+        """Self-imitation: the Monte-Carlo returns of ``rollout``'s steps, stored at rows ``written``."""
+        if self.mc_returns is not None:
+            mc = monte_carlo_returns(rollout["rewards"], rollout["terminated"], self.config.gamma)
+            self.mc_returns[written] = mc[len(mc) - len(written) :]
 
     def store(
         self,
@@ -1045,16 +1100,21 @@ class DDPG:
         returns: np.ndarray,
         next_obs: np.ndarray,
         discount: np.ndarray,
-    ) -> None:
+    ) -> np.ndarray:
         """Store transitions whose TD target parts are already computed (e.g. HER's relabelled ones):
-        the return before bootstrapping, the state to bootstrap from and its discount."""
-        self.stored(obs, self.buffer.add(obs, actions, returns, next_obs, discount))
+        the return before bootstrapping, the state to bootstrap from and its discount. Returns the
+        rows written."""
+        written = self.buffer.add(obs, actions, returns, next_obs, discount)
+        self.stored(obs, written)
+        return written
 
     def stored(self, obs: np.ndarray, written: np.ndarray) -> None:
         """Take note of transitions with observations ``obs`` just written to the buffer at ``written``:
         their priority (prioritised replay) and the observation normaliser."""
         if self.priorities is not None:
             self.priorities[written] = self._max_priority
+        if self.mc_returns is not None:
+            self.mc_returns[written] = -np.inf  # until stored_returns knows them
         if self.normalizer is not None:
             self.normalizer.update(obs)
             self._sync_normalizer()
@@ -1103,14 +1163,41 @@ class DDPG:
                     all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
                 else:
                     all_idx = rows[self.rng.integers(0, len(rows), size=(n, c.batch_size))]
-                for idx in all_idx:
-                    cl, al = step(idx, soft_update=True)
+                sil_idx = self._self_imitation_rows(rows, n) if c.self_imitation > 0 else None
+                for k, idx in enumerate(all_idx):
+                    if sil_idx is not None:
+                        cl, al = self._gradient_step_autograd(idx, soft_update=True, sil=sil_idx[k])
+                    else:
+                        cl, al = step(idx, soft_update=True)
                     critic_losses.append(cl)
                     actor_losses.append(al)
         return {
             "critic_loss": float(torch.stack(critic_losses).mean()),
             "actor_loss": float(torch.stack(actor_losses).mean()),
         }
+
+    @torch.no_grad()
+    def _self_imitation_rows(self, rows: np.ndarray | None, n: int) -> np.ndarray | None:
+        """``n`` self-imitation minibatches: rows (of this agent's, ``rows``; None: all) with a known
+        return R above the critic's Q(s, a), drawn in proportion to R - Q(s, a), as SIL's prioritised
+        buffer does; None when no row beats the critic."""
+        assert self.mc_returns is not None
+        candidates = np.arange(len(self.buffer)) if rows is None else rows
+        candidates = candidates[np.isfinite(self.mc_returns[candidates])]
+        if len(candidates) == 0:
+            return None
+        advantage = np.empty(len(candidates), dtype=np.float32)
+        for start in range(0, len(candidates), SIL_SCORING_CHUNK):
+            chunk = candidates[start : start + SIL_SCORING_CHUNK]
+            obs, act, *_ = self.buffer.split(torch.from_numpy(self.buffer.sample_rows(chunk)).to(self.device))
+            q = self.critic(self._norm(obs), act).cpu().numpy()
+            advantage[start : start + len(chunk)] = self.mc_returns[chunk] - q
+        better = advantage > 0
+        if not better.any():
+            return None
+        p = advantage[better].astype(np.float64)
+        size = (n, max(1, int(round(SIL_BATCH_FRACTION * self.config.batch_size))))
+        return candidates[better][self.rng.choice(int(better.sum()), size=size, p=p / p.sum())]
 
     def _prioritized_steps(
         self,
@@ -1215,9 +1302,14 @@ class DDPG:
         return critic_loss, actor_loss
 
     def _gradient_step_autograd(
-        self, idx: np.ndarray, soft_update: bool, weights: torch.Tensor | None = None
+        self,
+        idx: np.ndarray,
+        soft_update: bool,
+        weights: torch.Tensor | None = None,
+        sil: np.ndarray | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One DDPG step through autograd (any actor output; the reference for :meth:`_gradient_step`)."""
+        """One DDPG step through autograd (any actor output; the reference for :meth:`_gradient_step`),
+        with self-imitation's losses on the rows ``sil`` if given."""
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
         obs, act, rew, next_obs, discount = self.buffer.split(rows)
         obs, next_obs = self._norm(obs), self._norm(next_obs)
@@ -1230,6 +1322,9 @@ class DDPG:
         # actor's loss are never computed). The actor thus uses the critic from before this step's
         # critic update: the simultaneous variant of DDPG's update.
         actor_loss = self._actor_loss_autograd(obs)
+        if sil is not None:
+            sil_critic, sil_actor = self._self_imitation_losses(sil)
+            critic_loss, actor_loss = critic_loss + sil_critic, actor_loss + sil_actor
         self._grads.zero_()  # backward() adds into the parameters' .grad, views of this tensor
         (critic_loss + actor_loss).backward()
         for opt in self.optimizers:
@@ -1238,6 +1333,23 @@ class DDPG:
             self._soft_update()
         self.gradient_steps += 1
         return critic_loss.detach(), actor_loss.detach()
+
+    def _self_imitation_losses(self, sil: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Self-imitation's critic and actor losses on rows ``sil`` (weighted by ``self_imitation``): the
+        critic's Q(s, a) is pulled up to the observed return R where below it, and the actor towards the
+        stored action where R beats Q(s, actor(s))."""
+        assert self.mc_returns is not None
+        rows = torch.from_numpy(self.buffer.sample_rows(sil)).to(self.device)
+        obs, act, *_ = self.buffer.split(rows)
+        obs = self._norm(obs)
+        ret = torch.from_numpy(self.mc_returns[sil]).to(self.device)
+        w = self.config.self_imitation
+        critic_loss = w * (ret - self.critic(obs, act)).clamp_min(0.0).square().mean()
+        pi = self.actor(obs)
+        with torch.no_grad():
+            better = (ret > self.critic(obs, pi)).float()
+        distance = ((pi - act) / self.act_limit).square().sum(-1)
+        return critic_loss, w * (better * distance).mean()
 
     def _critic_loss(
         self, q: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None, record: bool = True
@@ -1332,6 +1444,7 @@ class DDPG:
             "rng": self.rng.bit_generator.state,
             "gradient_steps": self.gradient_steps,
             "param_sigma": self.param_sigma,
+            **({"mc_returns": self.mc_returns.copy()} if self.mc_returns is not None else {}),
             **(
                 {"priorities": self.priorities.copy(), "max_priority": self._max_priority}
                 if self.priorities is not None
@@ -1358,6 +1471,10 @@ class DDPG:
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
         self.param_sigma = float(st.get("param_sigma", PARAM_NOISE_SIGMA0))
+        if self.mc_returns is not None:
+            if "mc_returns" not in st:
+                raise ConfigError("this checkpoint was saved without self-imitation; resume it without")
+            self.mc_returns[:] = st["mc_returns"]
         if self.priorities is not None:
             if "priorities" not in st:
                 raise ConfigError("this checkpoint was saved without prioritised replay; resume it without")

@@ -86,6 +86,9 @@ class HeadsDDPG:
         if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
             for h in self.heads:
                 h.sample_mask = np.zeros(config.buffer_size, dtype=bool)
+        if config.self_imitation > 0:  # one table of Monte-Carlo returns for the shared buffer
+            for h in self.heads[1:]:
+                h.mc_returns = self.heads[0].mc_returns
         if config.actor_ucb > 0:
             for h in self.heads:
                 h.actor_value = self.optimistic_value
@@ -124,7 +127,8 @@ class HeadsDDPG:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""
         if self._start_obs is None and len(rollout["obs"]):
             self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
-        self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
+        written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
+        self.heads[0].stored_returns(rollout, written)  # the heads share the returns' table
         if self.her is not None:
             from learning.her import store_relabelled
 
@@ -138,7 +142,7 @@ class HeadsDDPG:
         returns: np.ndarray,
         next_obs: np.ndarray,
         discount: np.ndarray,
-    ) -> None:
+    ) -> np.ndarray:
         written = self.buffer.add(obs, actions, returns, next_obs, discount)
         if self.config.bootstrap_p < 1:
             keep = self.rng.random((len(self.heads), len(written))) < self.config.bootstrap_p
@@ -147,6 +151,7 @@ class HeadsDDPG:
                 h.sample_mask[written] = k
         for h in self.heads:
             h.stored(obs, written)
+        return written
 
     def update(self, new_transitions: int) -> dict[str, float]:
         """Every head's gradient steps; then the next rollout's head (uniform) and the tested head.

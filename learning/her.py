@@ -163,7 +163,7 @@ def relabel_future(
 
 
 def store_relabelled(
-    store: Callable[..., None],
+    store: Callable[..., object],
     rollout: dict[str, np.ndarray],
     k: int,
     columns: GoalColumns,
