@@ -942,7 +942,7 @@ class DDPG:
         self._np_explorer: list[tuple[np.ndarray, np.ndarray]] | None = None
         self.param_sigma = PARAM_NOISE_SIGMA0
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
-        # LayerNorm actor, TD3 and a prior critic go through autograd.
+        # LayerNorm actor, TD3, a prior critic and self-imitation go through autograd.
         fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0 and c.self_imitation == 0
         self._work = _UpdateBuffers(self) if fast else None
         # What the actor ascends, Q(s, a) of normalised observations and actions with gradients to
@@ -1110,7 +1110,8 @@ class DDPG:
 
     def stored(self, obs: np.ndarray, written: np.ndarray) -> None:
         """Take note of transitions with observations ``obs`` just written to the buffer at ``written``:
-        their priority (prioritised replay) and the observation normaliser."""
+        their priority (prioritised replay), their returns unknown yet (self-imitation) and the
+        observation normaliser."""
         if self.priorities is not None:
             self.priorities[written] = self._max_priority
         if self.mc_returns is not None:

@@ -26,7 +26,9 @@ no better than one head per rollout). ``--ddpg.actor-ucb c`` > 0 makes the actor
 instead (after OAC, Ciosek et al. 2019): each head's actor ascends mean + c x standard deviation of
 all heads' critics at its action, so that every policy, tested ones included, leans towards where
 the heads disagree (its update goes through autograd, and each actor step evaluates K critics).
-Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
+With ``--ddpg.param-noise`` the exploring head perturbs its own actor for the rollout; with
+``--ddpg.self-imitation`` the heads share one table of the stored rows' returns, and each head draws
+its self-imitation rows from its own (masked) rows. Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
 exploring step). With the strategy ``her`` the agent stores
 each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """

@@ -42,6 +42,8 @@ DDPG_KEYS = (
     "ucb",
     "actor_ucb",
     "prior_scale",
+    "param_noise",
+    "self_imitation",
 )
 
 
