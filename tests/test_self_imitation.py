@@ -89,7 +89,9 @@ def test_self_imitation_losses_pull_q_up_to_the_return_and_the_actor_to_better_a
     a.mc_returns[:3] = torch.stack([q[0] + 2.0, q[1] - 1.0, q_pi[2] - 1e-3]).numpy()
     ret = torch.from_numpy(a.mc_returns[:3])
     critic_loss, actor_loss = a._self_imitation_losses(np.arange(3))
-    assert float(critic_loss.detach()) == pytest.approx(float((ret - q).clamp_min(0).square().mean()), rel=1e-5)
+    assert float(critic_loss.detach()) == pytest.approx(
+        float((ret - q).clamp_min(0).square().mean()), rel=1e-5
+    )
     pi = a.actor(obs).detach()
     want = ((ret > q_pi).float() * ((pi - act) / 0.1).square().sum(-1)).mean()
     assert float(actor_loss.detach()) == pytest.approx(float(want), rel=1e-5)
