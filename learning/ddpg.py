@@ -789,12 +789,9 @@ def monte_carlo_returns(
             acc = 0.0
         acc = rew[t] + gamma * acc
         out[t] = acc
-    known = np.zeros(steps, dtype=bool)
     ends = np.flatnonzero(np.asarray(terminated, dtype=bool))
-    last_end = ends[-1] if len(ends) else -1
-    known[: last_end + 1] = True  # a terminal step follows
-    known[: max(0, steps - horizon)] = True
-    out[~known] = -np.inf
+    # Known: up to the last terminal step, or at least ``horizon`` steps before the cut.
+    out[max(steps - horizon, ends[-1] + 1 if len(ends) else 0) :] = -np.inf
     return out.astype(np.float32)
 
 

@@ -28,9 +28,9 @@ all heads' critics at its action, so that every policy, tested ones included, le
 the heads disagree (its update goes through autograd, and each actor step evaluates K critics).
 With ``--ddpg.param-noise`` the exploring head perturbs its own actor for the rollout; with
 ``--ddpg.self-imitation`` the heads share one table of the stored rows' returns, and each head draws
-its self-imitation rows from its own (masked) rows. Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
-exploring step). With the strategy ``her`` the agent stores
-each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
+its self-imitation rows from its own (masked) rows. Cost: K times the gradient steps of one head
+(and with ucb, K actors and K x K critic values per exploring step). With the strategy ``her`` the
+agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
 """
 
 from __future__ import annotations
@@ -47,6 +47,11 @@ from learning.ddpg import DDPG, DDPGConfig, rollout_rows
 
 if TYPE_CHECKING:
     from learning.her import GoalColumns
+
+
+# What a head's DDPG.state_dict() holds that every head shares (one buffer, one generator, one table of
+# self-imitation returns): a heads checkpoint keeps each once.
+SHARED_STATE = ("buffer", "rng", "mc_returns")
 
 
 class HeadsDDPG:
@@ -171,14 +176,18 @@ class HeadsDDPG:
         return {**out, "explorer": float(explored), "head": float(self.tested)} if out else {}
 
     def state_dict(self) -> dict[str, Any]:
-        """Each head's state (without the shared buffer's, kept once), the head choices and the start state."""
+        """Each head's state (without what the heads share, kept once: the buffer, the generator and
+        self-imitation's returns), the head choices and the start state."""
         heads = []
         for h in self.heads:
             st = h.state_dict()
-            del st["buffer"], st["rng"]
+            for shared in SHARED_STATE:
+                st.pop(shared, None)
             heads.append(st)
+        shared_returns = self.heads[0].mc_returns
         return {
             "heads": heads,
+            **({"mc_returns": shared_returns.copy()} if shared_returns is not None else {}),
             "buffer": self.buffer.state(),
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
@@ -193,7 +202,7 @@ class HeadsDDPG:
 
             raise ConfigError(f"checkpoint has {len(st['heads'])} heads, this agent {len(self.heads)}")
         for h, hs in zip(self.heads, st["heads"], strict=True):
-            h.load_state_dict({**hs, "buffer": st["buffer"], "rng": st["rng"]})
+            h.load_state_dict({**hs, **{k: st[k] for k in SHARED_STATE if k in st}})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
         masks = st.get("masks")
         if (masks is None) != (self.config.bootstrap_p == 1):
