@@ -228,6 +228,28 @@ class DDPGConfig:
             "that the few rollouts that reached far are learnt from; costs the autograd update (0 = off)"
         },
     )
+    reset_every: int = field(
+        default=0,
+        metadata={
+            "help": "resets (after Nikishin et al. 2022; with heads > 1, one head at a time as Kim et al. "
+            "2023's reset ensembles): every this many rollouts the actor-critic gets fresh initial weights "
+            "and optimiser state and takes reset_updates gradient steps on the kept buffer; with heads, one "
+            "head in turn, never the tested one, so that the heads keep re-learning the data afresh "
+            "(0 = off)"
+        },
+    )
+    reset_updates: int = field(
+        default=5000,
+        metadata={"help": "with reset_every > 0: the gradient steps a reset actor-critic takes at once"},
+    )
+    reset_shrink: float = field(
+        default=0.0,
+        metadata={
+            "help": "with reset_every > 0: shrink and perturb (Ash and Adams 2020) instead of a full reset: "
+            "the new weights are reset_shrink x the old plus (1 - reset_shrink) x fresh initial ones "
+            "(0 = a full reset)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -318,6 +340,9 @@ class DDPGConfig:
                 "actor_ucb": NON_NEGATIVE,
                 "prior_scale": NON_NEGATIVE,
                 "self_imitation": NON_NEGATIVE,
+                "reset_every": at_least(0),
+                "reset_updates": at_least(0),
+                "reset_shrink": FRACTION,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -351,6 +376,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'self_imitation')}: works with uniform minibatches "
                 f"of DDPG's update; set buffer_epochs, prioritized_alpha and TD3's options off"
+            )
+        if self.reset_every > 0 and self.buffer_epochs > 0:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'reset_every')}: a reset's gradient steps are minibatch "
+                f"steps; set buffer_epochs 0"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -933,6 +963,7 @@ class DDPG:
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
         self.gradient_steps = 0
+        self.updates = 0  # rollouts updated after (what reset_every counts)
         self._np_actor: list[tuple[np.ndarray, np.ndarray]] | None = None
         # Parameter noise: the perturbed actor of the coming rollout (drawn at its first exploring step
         # after an update) and the noise scale found for the last one (where the next search starts).
@@ -1126,7 +1157,62 @@ class DDPG:
         )
 
     def update(self, new_transitions: int) -> dict[str, float]:
-        """The gradient steps after a rollout that collected ``new_transitions``; returns mean losses."""
+        """The gradient steps after a rollout that collected ``new_transitions``; returns mean losses.
+
+        With ``reset_every`` > 0 (one actor-critic; :class:`learning.heads.HeadsDDPG` resets its heads
+        itself), every ``reset_every``-th update ends with :meth:`reset` and ``reset_updates`` steps.
+        """
+        c = self.config
+        self.updates += 1
+        stats = self._train(
+            None if c.buffer_epochs > 0 else int(round(c.updates_per_transition * new_transitions))
+        )
+        if c.reset_every > 0 and self.updates % c.reset_every == 0:
+            self.reset()
+            self.train_steps(c.reset_updates)
+            if stats:
+                stats["reset"] = 1.0
+        return stats
+
+    def train_steps(self, n: int) -> dict[str, float]:
+        """``n`` gradient steps on minibatches of the buffer (as an update's), outside any rollout; e.g.
+        to re-learn the buffer after :meth:`reset`. Returns the mean losses ({} with no data)."""
+        return self._train(n)
+
+    @torch.no_grad()
+    def reset(self, shrink: float | None = None) -> None:
+        """Fresh initial weights for the actor and critic(s), targets equal to them, and fresh optimiser
+        state: a reset (Nikishin et al. 2022); with ``shrink`` (default: ``reset_shrink``) > 0 the new
+        weights are ``shrink`` x the old + (1 - ``shrink``) x fresh ones (shrink and perturb). The
+        buffer, its masks and returns, the observation normaliser and a prior critic's fixed network
+        stay. The weights come from a seed drawn from the agent's generator, so one seed gives the same
+        resets."""
+        shrink = self.config.reset_shrink if shrink is None else shrink
+        old = self._params.clone() if shrink > 0 else None
+        seed = int(self.rng.integers(2**63))
+        devices = [self.device] if self.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            torch.manual_seed(seed)
+            for net in (self.actor, self.critic, self.critic2):
+                for module in net.modules() if net is not None else ():
+                    if isinstance(module, (nn.Linear, nn.LayerNorm)):
+                        module.reset_parameters()  # in place: the flat tensors' views stay
+        if old is not None:
+            self._params.lerp_(old, shrink)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        if self.critic2 is not None and self.critic2_target is not None:
+            self.critic2_target.load_state_dict(self.critic2.state_dict())
+        for opt in self.optimizers:
+            opt.state.clear()
+        for flat_adam in self._flat_adams:
+            flat_adam.adopt_state()  # no state: the flat moments and steps start from zeros
+        self._np_actor = self._np_explorer = None
+        self.param_sigma = PARAM_NOISE_SIGMA0
+
+    def _train(self, n: int | None) -> dict[str, float]:
+        """``n`` minibatch steps, or None: ``buffer_epochs`` passes over the buffer; returns the mean
+        losses."""
         c = self.config
         self._np_actor = self._np_explorer = None
         if len(self.buffer) < max(c.learning_starts, 1):
@@ -1139,7 +1225,7 @@ class DDPG:
         step = self._gradient_step if fast else self._gradient_step_autograd
         if c.td3:
             step = self._gradient_step_td3
-        if c.buffer_epochs > 0:
+        if n is None:
             passes_f = c.buffer_epochs
             passes = max(1, math.floor(passes_f))
             for _ in range(passes):
@@ -1150,7 +1236,6 @@ class DDPG:
                     actor_losses.append(al)
                 self._soft_update()
         else:
-            n = int(round(c.updates_per_transition * new_transitions))
             if n <= 0:
                 return {}
             if self.priorities is not None:
@@ -1441,6 +1526,7 @@ class DDPG:
             "normalizer": self.normalizer.state() if self.normalizer is not None else None,
             "rng": self.rng.bit_generator.state,
             "gradient_steps": self.gradient_steps,
+            "updates": self.updates,
             "param_sigma": self.param_sigma,
             **({"mc_returns": self.mc_returns.copy()} if self.mc_returns is not None else {}),
             **(
@@ -1468,6 +1554,7 @@ class DDPG:
             self._sync_normalizer()
         self.rng.bit_generator.state = st["rng"]
         self.gradient_steps = int(st["gradient_steps"])
+        self.updates = int(st.get("updates", 0))  # checkpoints before resets existed: resets were off
         self.param_sigma = float(st.get("param_sigma", PARAM_NOISE_SIGMA0))
         if self.mc_returns is not None:
             if "mc_returns" not in st:

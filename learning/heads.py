@@ -85,7 +85,8 @@ class HeadsDDPG:
         self.config = config
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
-        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0)
+        # Each head is one DDPG; the heads' resets (reset_every) are this class's, one head at a time.
+        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0, reset_every=0)
         self.heads = [
             DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
             for _ in range(config.heads)
@@ -102,6 +103,7 @@ class HeadsDDPG:
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
+        self.updates = 0  # rollouts updated after (what reset_every counts)
         self._start_obs: np.ndarray | None = None
 
     @property
@@ -161,19 +163,41 @@ class HeadsDDPG:
         return written
 
     def update(self, new_transitions: int) -> dict[str, float]:
-        """Every head's gradient steps; then the next rollout's head (uniform) and the tested head.
+        """Every head's gradient steps (and every ``reset_every``-th time a reset of one head, see
+        :meth:`reset_next`); then the next rollout's head (uniform) and the tested head.
 
         Returns the heads' mean losses, ``explorer`` (the head the rollout just stored explored
-        with) and ``head`` (the head the tests use from now on).
+        with), ``head`` (the head the tests use from now on) and, after a reset, ``reset`` (the head).
         """
         stats = [h.update(new_transitions) for h in self.heads]
+        self.updates += 1
+        reset = None
+        if self.config.reset_every > 0 and self.updates % self.config.reset_every == 0:
+            reset = self.reset_next()
         explored = self.explorer
         self.explorer = int(self.rng.integers(len(self.heads)))
         if self._start_obs is not None and all(stats):
             values = [h.value(self._start_obs) for h in self.heads]
             self.tested = int(np.argmax(values))
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
-        return {**out, "explorer": float(explored), "head": float(self.tested)} if out else {}
+        if not out:
+            return {}
+        return {**out, "explorer": float(explored), "head": float(self.tested)} | (
+            {"reset": float(reset)} if reset is not None else {}
+        )
+
+    def reset_next(self) -> int:
+        """Reset one head (:meth:`DDPG.reset`) and let it take ``reset_updates`` gradient steps on its
+        rows; returns its index. The heads take turns (the k-th reset takes head k mod K), skipping the
+        tested head, whose policy the tests use: so the heads keep re-learning the buffer from fresh
+        weights, each differently, while the best-valued one is kept (Kim et al. 2023's reset
+        ensembles, which keep acting through the members not just reset)."""
+        k = len(self.heads)
+        turn = (self.updates // self.config.reset_every - 1) % k
+        head = turn if turn != self.tested else (turn + 1) % k
+        self.heads[head].reset()
+        self.heads[head].train_steps(self.config.reset_updates)
+        return head
 
     def state_dict(self) -> dict[str, Any]:
         """Each head's state (without what the heads share, kept once: the buffer, the generator and
@@ -192,6 +216,7 @@ class HeadsDDPG:
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
             "tested": self.tested,
+            "updates": self.updates,
             "start_obs": self._start_obs,
             "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
         }
@@ -204,6 +229,7 @@ class HeadsDDPG:
         for h, hs in zip(self.heads, st["heads"], strict=True):
             h.load_state_dict({**hs, **{k: st[k] for k in SHARED_STATE if k in st}})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
+        self.updates = int(st.get("updates", 0))  # checkpoints before resets existed: resets were off
         masks = st.get("masks")
         if (masks is None) != (self.config.bootstrap_p == 1):
             from sim.errors import ConfigError

@@ -44,6 +44,11 @@ DDPG_KEYS = (
     "prior_scale",
     "param_noise",
     "self_imitation",
+    "critic_lr",
+    "actor_hidden",
+    "reset_every",
+    "reset_updates",
+    "reset_shrink",
 )
 
 
