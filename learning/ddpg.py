@@ -239,8 +239,11 @@ class DDPGConfig:
         },
     )
     reset_updates: int = field(
-        default=5000,
-        metadata={"help": "with reset_every > 0: the gradient steps a reset actor-critic takes at once"},
+        default=10_000,
+        metadata={
+            "help": "with reset_every > 0: the gradient steps a reset actor-critic takes at once (on push "
+            "paper a fresh head re-learns the first push from a 45,000-row buffer in about 12,000)"
+        },
     )
     reset_shrink: float = field(
         default=0.0,

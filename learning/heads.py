@@ -28,9 +28,11 @@ all heads' critics at its action, so that every policy, tested ones included, le
 the heads disagree (its update goes through autograd, and each actor step evaluates K critics).
 With ``--ddpg.param-noise`` the exploring head perturbs its own actor for the rollout; with
 ``--ddpg.self-imitation`` the heads share one table of the stored rows' returns, and each head draws
-its self-imitation rows from its own (masked) rows. Cost: K times the gradient steps of one head
-(and with ucb, K actors and K x K critic values per exploring step). With the strategy ``her`` the
-agent stores each rollout relabelled as :class:`learning.her.HindsightDDPG` does.
+its self-imitation rows from its own (masked) rows; with ``--ddpg.reset-every N`` one head at a time,
+never the tested one, is reset every N rollouts and re-learns the buffer (:meth:`HeadsDDPG.reset_next`).
+Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
+exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
+:class:`learning.her.HindsightDDPG` does.
 """
 
 from __future__ import annotations
