@@ -62,6 +62,12 @@ def test_a_reset_gives_fresh_weights_fresh_optimiser_state_and_keeps_the_buffer(
     state = torch.get_rng_state()
     a.reset()
     assert torch.equal(torch.get_rng_state(), state)
+    # The fast update still trains the reset networks: they remain views of its flat tensors.
+    assert a._work is not None
+    w = a.actor.net.layers[0].weight
+    assert w.untyped_storage().data_ptr() == a._params.untyped_storage().data_ptr()
+    before = w.detach().clone()
+    assert a.train_steps(20) and not torch.equal(w.detach(), before)
 
 
 def test_reset_every_resets_on_schedule_and_retrains_on_the_buffer():
