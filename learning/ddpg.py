@@ -1202,10 +1202,7 @@ class DDPG:
                         module.reset_parameters()  # in place: the flat tensors' views stay
         if old is not None:
             self._params.lerp_(old, shrink)
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        if self.critic2 is not None and self.critic2_target is not None:
-            self.critic2_target.load_state_dict(self.critic2.state_dict())
+        self._target_params.copy_(self._params)  # the soft update's flat layout, at tau = 1
         for opt in self.optimizers:
             opt.state.clear()
         for flat_adam in self._flat_adams:

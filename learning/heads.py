@@ -105,8 +105,12 @@ class HeadsDDPG:
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
-        self.updates = 0  # rollouts updated after (what reset_every counts)
         self._start_obs: np.ndarray | None = None
+
+    @property
+    def updates(self) -> int:
+        """Rollouts updated after (what reset_every counts): each head's update runs once per rollout."""
+        return self.heads[0].updates
 
     @property
     def gradient_steps(self) -> int:
@@ -172,7 +176,6 @@ class HeadsDDPG:
         with), ``head`` (the head the tests use from now on) and, after a reset, ``reset`` (the head).
         """
         stats = [h.update(new_transitions) for h in self.heads]
-        self.updates += 1
         reset = None
         if self.config.reset_every > 0 and self.updates % self.config.reset_every == 0:
             reset = self.reset_next()
@@ -184,9 +187,10 @@ class HeadsDDPG:
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
         if not out:
             return {}
-        return {**out, "explorer": float(explored), "head": float(self.tested)} | (
-            {"reset": float(reset)} if reset is not None else {}
-        )
+        out.update(explorer=float(explored), head=float(self.tested))
+        if reset is not None:
+            out["reset"] = float(reset)
+        return out
 
     def reset_next(self) -> int:
         """Reset one head (:meth:`DDPG.reset`) and let it take ``reset_updates`` gradient steps on its
@@ -218,7 +222,6 @@ class HeadsDDPG:
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
             "tested": self.tested,
-            "updates": self.updates,
             "start_obs": self._start_obs,
             "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
         }
@@ -231,7 +234,6 @@ class HeadsDDPG:
         for h, hs in zip(self.heads, st["heads"], strict=True):
             h.load_state_dict({**hs, **{k: st[k] for k in SHARED_STATE if k in st}})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
-        self.updates = int(st.get("updates", 0))  # checkpoints before resets existed: resets were off
         masks = st.get("masks")
         if (masks is None) != (self.config.bootstrap_p == 1):
             from sim.errors import ConfigError
