@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from learning.buffers import ReplayBuffer, RunningNormalizer
+from learning.novelty import VisitCounts
 from learning.validation import (
     DISCOUNT,
     FRACTION,
@@ -253,6 +254,34 @@ class DDPGConfig:
             "(0 = a full reset)"
         },
     )
+    novelty: float = field(
+        default=0.0,
+        metadata={
+            "help": "with heads > 1: count-based exploration (after Tang et al. 2017 and Badia et al. 2020): "
+            "the last novelty_heads heads train on the reward plus novelty / sqrt(n), n the stored "
+            "transitions whose next state lies in the same novelty_cell grid cell, so that they go where "
+            "the buffer has few states; they only explore, the tests use the other heads (0 = off)"
+        },
+    )
+    novelty_heads: int = field(
+        default=1,
+        metadata={"help": "with novelty > 0: how many heads (the last ones) train on the novelty bonus"},
+    )
+    novelty_of: Literal["object", "state"] = field(
+        default="object",
+        metadata={
+            "help": "with novelty > 0: the coordinates novelty counts cells of: the object's position (where "
+            "every task's goal lies, as the Go-Explore and count-based manipulation work do) or the whole "
+            "observation"
+        },
+    )
+    novelty_cell: float = field(
+        default=0.1,
+        metadata={
+            "help": "with novelty > 0: side of the grid cells over the observation that novelty counts "
+            "visits in (0.1: the goal region's radius on the sphere tasks)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -346,6 +375,9 @@ class DDPGConfig:
                 "reset_every": at_least(0),
                 "reset_updates": at_least(0),
                 "reset_shrink": FRACTION,
+                "novelty": NON_NEGATIVE,
+                "novelty_heads": at_least(1),
+                "novelty_cell": POSITIVE,
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -384,6 +416,12 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'reset_every')}: a reset's gradient steps are minibatch "
                 f"steps; set buffer_epochs 0"
+            )
+        if self.novelty > 0 and self.novelty_heads >= self.heads:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'novelty')}: the novelty heads only explore and the "
+                f"tests need another head; novelty_heads {self.novelty_heads} needs heads > "
+                f"{self.novelty_heads}, got {self.heads}"
             )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -962,6 +1000,11 @@ class DDPG:
         # Self-imitation: each row's Monte-Carlo return (monte_carlo_returns; -inf: unknown, e.g. HER's
         # relabelled rows), shared by heads (learning.heads.HeadsDDPG sets one array for all).
         self.mc_returns = np.full(c.buffer_size, -np.inf, dtype=np.float32) if c.self_imitation > 0 else None
+        # Count-based novelty: the visit counts of the stored next states and the weight of this agent's
+        # bonus novelty_scale / sqrt(n) on the reward (0: none), which learning.heads.HeadsDDPG sets
+        # for its exploring heads.
+        self.novelty: VisitCounts | None = None
+        self.novelty_scale = 0.0
         self.normalizer = RunningNormalizer(obs_dim) if c.normalize_obs else None
         self._obs_mean = torch.zeros(obs_dim, device=self.device)
         self._obs_inv_std = torch.ones(obs_dim, device=self.device)
@@ -1312,6 +1355,14 @@ class DDPG:
             critic_losses.append(cl)
             actor_losses.append(al)
 
+    def _novelty_bonus(self, idx: np.ndarray) -> torch.Tensor | None:
+        """The rows' novelty bonus novelty_scale / sqrt(visits of the next state's cell), or None when
+        this agent has none."""
+        if self.novelty is None or self.novelty_scale == 0:
+            return None
+        bonus = torch.from_numpy(self.novelty.bonus(idx)).to(self.device, non_blocking=True)
+        return bonus.mul_(self.novelty_scale)
+
     def _record_td(self, td_error: torch.Tensor) -> None:
         """Keep a minibatch's |TD error| for its new priorities (prioritised replay only)."""
         if self.priorities is not None:  # copy_: the errors may be on the GPU, the priorities never are
@@ -1330,6 +1381,9 @@ class DDPG:
         self.buffer.sample_into(torch.from_numpy(idx), v.sampled)
         if v.rows is not v.sampled:
             v.rows.copy_(v.sampled, non_blocking=True)
+        bonus = self._novelty_bonus(idx)
+        if bonus is not None:
+            v.rew.add_(bonus)
 
         # TD target of the target networks on [s' | actor_target(s')].
         self._norm_into(v.next_obs, v.next_obs_in)
@@ -1395,6 +1449,9 @@ class DDPG:
         with self-imitation's losses on the rows ``sil`` if given."""
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
         obs, act, rew, next_obs, discount = self.buffer.split(rows)
+        bonus = self._novelty_bonus(idx)
+        if bonus is not None:
+            rew = rew + bonus
         obs, next_obs = self._norm(obs), self._norm(next_obs)
         with torch.no_grad():
             q_next = self.critic_target(next_obs, self.actor_target(next_obs))
@@ -1469,6 +1526,9 @@ class DDPG:
         c = self.config
         rows = torch.from_numpy(self.buffer.sample_rows(idx)).to(self.device, non_blocking=True)
         obs, act, rew, next_obs, discount = self.buffer.split(rows)
+        bonus = self._novelty_bonus(idx)
+        if bonus is not None:
+            rew = rew + bonus
         obs, next_obs = self._norm(obs), self._norm(next_obs)
         with torch.no_grad():
             next_act = self.actor_target(next_obs)

@@ -29,7 +29,9 @@ the heads disagree (its update goes through autograd, and each actor step evalua
 With ``--ddpg.param-noise`` the exploring head perturbs its own actor for the rollout; with
 ``--ddpg.self-imitation`` the heads share one table of the stored rows' returns, and each head draws
 its self-imitation rows from its own (masked) rows; with ``--ddpg.reset-every N`` one head at a time,
-never the tested one, is reset every N rollouts and re-learns the buffer (:meth:`HeadsDDPG.reset_next`).
+never the tested one, is reset every N rollouts and re-learns the buffer (:meth:`HeadsDDPG.reset_next`);
+with ``--ddpg.novelty b`` the last ``--ddpg.novelty-heads`` heads train on the reward plus a count-based
+bonus for new states and only explore, the tests choose among the others (:mod:`learning.novelty`).
 Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
 exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
 :class:`learning.her.HindsightDDPG` does.
@@ -46,6 +48,8 @@ import torch
 
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, rollout_rows
+from learning.novelty import VisitCounts
+from sim.layout import OBJ_POS
 
 if TYPE_CHECKING:
     from learning.her import GoalColumns
@@ -88,7 +92,9 @@ class HeadsDDPG:
         self.rng = rng if rng is not None else np.random.default_rng()
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
         # Each head is one DDPG; the heads' resets (reset_every) are this class's, one head at a time.
-        one = dataclasses.replace(config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0, reset_every=0)
+        one = dataclasses.replace(
+            config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0, reset_every=0, novelty=0.0
+        )
         self.heads = [
             DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
             for _ in range(config.heads)
@@ -102,6 +108,25 @@ class HeadsDDPG:
         if config.actor_ucb > 0:
             for h in self.heads:
                 h.actor_value = self.optimistic_value
+        # Count-based novelty: one table of visit counts; the last novelty_heads heads earn the bonus.
+        if config.novelty > 0 and config.novelty_of == "object" and obs_dim < OBJ_POS.stop:
+            from sim.errors import ConfigError
+
+            raise ConfigError(
+                f"ddpg.novelty_of object counts the object's position, columns {OBJ_POS.start}-"
+                f"{OBJ_POS.stop - 1} of fvrs's state layout; this observation has {obs_dim} columns "
+                "(use novelty_of state)"
+            )
+        self.novelty = (
+            VisitCounts(
+                config.buffer_size, config.novelty_cell, OBJ_POS if config.novelty_of == "object" else None
+            )
+            if config.novelty > 0
+            else None
+        )
+        self.exploiting = len(self.heads) - (config.novelty_heads if self.novelty is not None else 0)
+        for h in self.heads[self.exploiting :]:
+            h.novelty, h.novelty_scale = self.novelty, config.novelty
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
@@ -164,6 +189,8 @@ class HeadsDDPG:
             for h, k in zip(self.heads, keep, strict=True):
                 assert h.sample_mask is not None
                 h.sample_mask[written] = k
+        if self.novelty is not None:
+            self.novelty.add(next_obs, written)
         for h in self.heads:
             h.stored(obs, written)
         return written
@@ -173,7 +200,8 @@ class HeadsDDPG:
         :meth:`reset_next`); then the next rollout's head (uniform) and the tested head.
 
         Returns the heads' mean losses, ``explorer`` (the head the rollout just stored explored
-        with), ``head`` (the head the tests use from now on) and, after a reset, ``reset`` (the head).
+        with), ``head`` (the head the tests use from now on), after a reset ``reset`` (the head) and
+        with novelty ``novelty_cells`` (the cells visited so far).
         """
         stats = [h.update(new_transitions) for h in self.heads]
         reset = None
@@ -182,12 +210,15 @@ class HeadsDDPG:
         explored = self.explorer
         self.explorer = int(self.rng.integers(len(self.heads)))
         if self._start_obs is not None and all(stats):
-            values = [h.value(self._start_obs) for h in self.heads]
+            # Of the heads that train on the reward alone (novelty's heads only explore).
+            values = [h.value(self._start_obs) for h in self.heads[: self.exploiting]]
             self.tested = int(np.argmax(values))
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
         if not out:
             return {}
         out.update(explorer=float(explored), head=float(self.tested))
+        if self.novelty is not None:
+            out["novelty_cells"] = float(len(self.novelty))
         if reset is not None:
             out["reset"] = float(reset)
         return out
@@ -224,6 +255,7 @@ class HeadsDDPG:
             "tested": self.tested,
             "start_obs": self._start_obs,
             "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
+            **({"novelty": self.novelty.state()} if self.novelty is not None else {}),
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
@@ -245,6 +277,12 @@ class HeadsDDPG:
         for h, m in zip(self.heads, masks or [], strict=False):  # no masks: nothing to load
             assert h.sample_mask is not None
             h.sample_mask[:] = m
+        if self.novelty is not None:
+            if "novelty" not in st:
+                from sim.errors import ConfigError
+
+                raise ConfigError("this checkpoint was saved without novelty; resume it without")
+            self.novelty.load_state(st["novelty"])
         start = st["start_obs"]
         self._start_obs = None if start is None else np.asarray(start, dtype=np.float32)
 

@@ -285,8 +285,9 @@ class PeerCheckpoint:
         self.wall_before = float(loop["wall_s"])
         self._t0 = time.perf_counter()
         numpy_state = loop["numpy"]
+        kind, keys, pos, has_gauss, cached_gaussian = numpy_state
         np.random.set_state(  # noqa: NPY002
-            (numpy_state[0], np.asarray(numpy_state[1], dtype=np.uint32), *numpy_state[2:])
+            (str(kind), np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss), float(cached_gaussian))
         )
         torch.set_rng_state(loop["torch"])
         random.setstate(_tuples(loop["python"]))
