@@ -267,12 +267,13 @@ class DDPGConfig:
         default=1,
         metadata={"help": "with novelty > 0: how many heads (the last ones) train on the novelty bonus"},
     )
-    novelty_of: Literal["object", "state"] = field(
+    novelty_of: Literal["object", "positions", "state"] = field(
         default="object",
         metadata={
             "help": "with novelty > 0: the coordinates novelty counts cells of: the object's position (where "
-            "every task's goal lies, as the Go-Explore and count-based manipulation work do) or the whole "
-            "observation"
+            "every task's goal lies, as the Go-Explore and count-based manipulation work do), the end "
+            "effector's and the object's positions (so that new places of the finger round an unmoved "
+            "object count too), or the whole observation"
         },
     )
     novelty_cell: float = field(

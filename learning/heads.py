@@ -49,7 +49,14 @@ import torch
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, rollout_rows
 from learning.novelty import VisitCounts
-from sim.layout import OBJ_POS
+from sim.layout import EE, OBJ_POS
+
+# The state columns that --ddpg.novelty-of counts visits of (None: the whole observation).
+NOVELTY_COLUMNS: dict[str, slice | None] = {
+    "object": OBJ_POS,
+    "positions": slice(EE.start, OBJ_POS.stop),
+    "state": None,
+}
 
 if TYPE_CHECKING:
     from learning.her import GoalColumns
@@ -109,21 +116,17 @@ class HeadsDDPG:
             for h in self.heads:
                 h.actor_value = self.optimistic_value
         # Count-based novelty: one table of visit counts; the last novelty_heads heads earn the bonus.
-        if config.novelty > 0 and config.novelty_of == "object" and obs_dim < OBJ_POS.stop:
-            from sim.errors import ConfigError
+        self.novelty: VisitCounts | None = None
+        if config.novelty > 0:
+            columns = NOVELTY_COLUMNS[config.novelty_of]
+            if columns is not None and obs_dim < columns.stop:
+                from sim.errors import ConfigError
 
-            raise ConfigError(
-                f"ddpg.novelty_of object counts the object's position, columns {OBJ_POS.start}-"
-                f"{OBJ_POS.stop - 1} of fvrs's state layout; this observation has {obs_dim} columns "
-                "(use novelty_of state)"
-            )
-        self.novelty = (
-            VisitCounts(
-                config.buffer_size, config.novelty_cell, OBJ_POS if config.novelty_of == "object" else None
-            )
-            if config.novelty > 0
-            else None
-        )
+                raise ConfigError(
+                    f"ddpg.novelty_of {config.novelty_of} counts columns {columns.start}-{columns.stop - 1} "
+                    f"of fvrs's state layout; this observation has {obs_dim} columns (use novelty_of state)"
+                )
+            self.novelty = VisitCounts(config.buffer_size, config.novelty_cell, columns)
         self.exploiting = len(self.heads) - (config.novelty_heads if self.novelty is not None else 0)
         for h in self.heads[self.exploiting :]:
             h.novelty, h.novelty_scale = self.novelty, config.novelty

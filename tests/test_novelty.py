@@ -3,6 +3,8 @@ exploring heads, tests among the other heads."""
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 import pytest
 import torch
@@ -127,3 +129,18 @@ def test_novelty_options_are_validated():
     # The object's position is not in a 3-D point observation.
     with pytest.raises(ConfigError, match="use novelty_of state"):
         _heads(0, novelty_of="object")
+    with pytest.raises(ConfigError, match="novelty_of positions counts columns 0-5"):
+        _heads(0, novelty_of="positions")
+
+
+def test_novelty_of_names_the_counted_columns_of_the_state_layout():
+    from learning.heads import NOVELTY_COLUMNS
+    from sim.layout import PUSH_LAYOUT
+
+    names = {k: PUSH_LAYOUT if v is None else PUSH_LAYOUT[v] for k, v in NOVELTY_COLUMNS.items()}
+    assert names["object"] == ("obj_x", "obj_y", "obj_z")
+    assert names["positions"] == ("ee_x", "ee_y", "ee_z", "obj_x", "obj_y", "obj_z")
+    assert names["state"] == PUSH_LAYOUT
+    # Every choice of the option has its columns.
+    choices = typing.get_args(typing.get_type_hints(DDPGConfig)["novelty_of"])
+    assert set(NOVELTY_COLUMNS) == set(choices)
