@@ -49,6 +49,10 @@ DDPG_KEYS = (
     "reset_every",
     "reset_updates",
     "reset_shrink",
+    "novelty",
+    "novelty_heads",
+    "novelty_of",
+    "novelty_cell",
 )
 
 
