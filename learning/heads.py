@@ -49,12 +49,12 @@ import torch
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, rollout_rows
 from learning.novelty import VisitCounts
-from sim.layout import EE, OBJ_POS
+from sim.layout import OBJ_POS, POSITIONS
 
 # The state columns that --ddpg.novelty-of counts visits of (None: the whole observation).
 NOVELTY_COLUMNS: dict[str, slice | None] = {
     "object": OBJ_POS,
-    "positions": slice(EE.start, OBJ_POS.stop),
+    "positions": POSITIONS,
     "state": None,
 }
 

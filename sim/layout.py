@@ -36,6 +36,7 @@ def _span(first: str, last: str) -> slice:
 EE: Final = _span("ee_x", "ee_z")  # end-effector position (world frame)
 EE_XY: Final = _span("ee_x", "ee_y")
 OBJ_POS: Final = _span("obj_x", "obj_z")  # object centre (world frame)
+POSITIONS: Final = _span("ee_x", "obj_z")  # end-effector and object positions, EE then OBJ_POS
 OBJ_XY: Final = _span("obj_x", "obj_y")
 OBJ_QUAT: Final = _span("obj_qw", "obj_qz")  # object orientation (w, x, y, z)
 GRASP: Final = PICK_PLACE_LAYOUT.index("grasp")  # pick-and-place only: 1.0 while the disk is held
