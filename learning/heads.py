@@ -49,6 +49,7 @@ import torch
 from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, DDPGConfig, rollout_rows
 from learning.novelty import VisitCounts
+from sim.errors import ConfigError
 from sim.layout import OBJ_POS, POSITIONS
 
 # The state columns that --ddpg.novelty-of counts visits of (None: the whole observation).
@@ -120,8 +121,6 @@ class HeadsDDPG:
         if config.novelty > 0:
             columns = NOVELTY_COLUMNS[config.novelty_of]
             if columns is not None and obs_dim < columns.stop:
-                from sim.errors import ConfigError
-
                 raise ConfigError(
                     f"ddpg.novelty_of {config.novelty_of} counts columns {columns.start}-{columns.stop - 1} "
                     f"of fvrs's state layout; this observation has {obs_dim} columns (use novelty_of state)"
@@ -263,16 +262,12 @@ class HeadsDDPG:
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
         if len(st["heads"]) != len(self.heads):
-            from sim.errors import ConfigError
-
             raise ConfigError(f"checkpoint has {len(st['heads'])} heads, this agent {len(self.heads)}")
         for h, hs in zip(self.heads, st["heads"], strict=True):
             h.load_state_dict({**hs, **{k: st[k] for k in SHARED_STATE if k in st}})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
         masks = st.get("masks")
         if (masks is None) != (self.config.bootstrap_p == 1):
-            from sim.errors import ConfigError
-
             raise ConfigError(
                 f"checkpoint {'has no' if masks is None else 'has'} bootstrap masks, this agent's "
                 f"bootstrap_p is {self.config.bootstrap_p}"
@@ -282,8 +277,6 @@ class HeadsDDPG:
             h.sample_mask[:] = m
         if self.novelty is not None:
             if "novelty" not in st:
-                from sim.errors import ConfigError
-
                 raise ConfigError("this checkpoint was saved without novelty; resume it without")
             self.novelty.load_state(st["novelty"])
         start = st["start_obs"]

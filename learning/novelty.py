@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from sim.errors import ConfigError
+
 
 class VisitCounts:
     """Visits per grid cell of stored next states, and each buffer row's cell."""
@@ -79,8 +81,6 @@ class VisitCounts:
 
     def load_state(self, st: dict[str, Any]) -> None:
         if float(st["cell"]) != self.cell:
-            from sim.errors import ConfigError
-
             raise ConfigError(f"checkpoint counts novelty in cells of {st['cell']}, this agent {self.cell}")
         cells = st["cells"]
         self._index = {} if cells is None else {row.tobytes(): i for i, row in enumerate(np.asarray(cells))}
