@@ -121,16 +121,23 @@ def test_negative_coordinates_need_no_equals_sign():
 
 
 @pytest.mark.slow
-def test_bench_repro_reports_every_strategy_in_its_json_line(tmp_path):
+def test_bench_repro_reports_every_strategy_in_its_json_line_with_the_learner_asked_for(tmp_path):
     import json
 
-    r = _fvrs("bench", "repro", "push", "--example", "easy", "--agents", "1", "--rollouts", "2", "--eval-every", "1",
-              "--test-episodes", "1", "--strategies", "fv,none", "--workers", "1", "--out", str(tmp_path / "r"))  # fmt: skip
+    args = ["bench", "repro", "push", "--example", "easy", "--agents", "1", "--rollouts", "2", "--eval-every", "1",
+            "--test-episodes", "1", "--strategies", "fv,none", "--workers", "1", "--out", str(tmp_path / "r")]  # fmt: skip
+    r = _fvrs(*args, "--preset", "ddpg", "--ddpg.tau", "0.01")
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert set(result["strategies"]) == {"fv", "none"}
     assert all(t["agents"] == 1 for t in result["strategies"].values())
     assert (tmp_path / "r" / "report.md").exists()
+    ddpg = json.loads((tmp_path / "r" / "config.json").read_text())["ddpg"]
+    assert ddpg["heads"] == 1 and ddpg["tau"] == 0.01  # standard DDPG (--preset ddpg) with the option on top
+    assert _fvrs(*args, "--resume").returncode == 0  # a resume keeps the run's own learner
+    refused = _fvrs(*args, "--resume", "--ddpg.tau", "0.02")
+    assert refused.returncode != 0 and "refused: --ddpg.tau 0.02 (the run has 0.01)" in refused.stderr
+    assert "Traceback" not in refused.stderr
 
 
 @pytest.mark.slow

@@ -5,7 +5,9 @@ One example, or with ``--all`` every named example of both tasks (push ``paper``
 directory ``OUT/<task>-<example>``. ``--resume`` continues unfinished runs (agents
 that finished are kept; the wall time adds up over sessions), and ``--results DIR``
 copies each run's report, figures, ``config.json`` and ``summary.json`` (never
-checkpoints or replay buffers) to ``DIR/<task>-<example>/``.
+checkpoints or replay buffers) to ``DIR/<task>-<example>/``. The learner is fvrs's default
+(``--preset paper``) unless ``--preset`` or ``--ddpg.*`` options say otherwise; every strategy
+gets the same one.
 """
 
 from __future__ import annotations
@@ -58,12 +60,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run directory (default: runs/repro-<task>-<time>; with --all the parent of one directory "
         "per example, runs/repro-all-<time>)",
     )
-    p.add_argument("--resume", action="store_true", help="continue the runs in --out (needs --out)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the runs in --out (needs --out) with the learner each run's config.json holds",
+    )
     p.add_argument(
         "--results",
         default=None,
         help="copy each run's report, PNGs, config.json and summary.json to RESULTS/<task>-<example>/",
     )
+    from learning.ddpg import DDPGConfig
+    from pipelines.commands.train import add_preset_argument
+    from pipelines.config import add_dataclass_arguments
+
+    add_preset_argument(p, "--ddpg.* options")
+    add_dataclass_arguments(p, DDPGConfig, prefix="ddpg.", defaults=DDPGConfig.paper())
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -84,14 +96,22 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
     from learning import rundir
     from learning.evaluation import EvalConfig
     from learning.experiment import ExperimentConfig, run_experiment
+    from learning.experiment_config import read_run_config
     from learning.provenance import read_sessions, wall_time_s
     from learning.report import outcome_line, write_report
     from learning.results import load_results, success_table
     from learning.training import TrainConfig
+    from pipelines.commands.train import preset_ddpg
+    from pipelines.config import dataclass_from_args
     from planning.plan import Plan
     from planning.plot import plot_top_view
 
     resume = args.resume and (out / rundir.CONFIG).exists()
+    # The learner: the run's own when resuming, else --preset's (default: fvrs's); --ddpg.* options on top.
+    if resume:
+        ddpg = read_run_config(out).ddpg
+    else:
+        ddpg = preset_ddpg(args.preset) if args.preset else ExperimentConfig().ddpg
     cfg = ExperimentConfig(
         task=task,
         example=example,
@@ -103,7 +123,9 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
         workers=args.workers,
         train=TrainConfig(rollouts=args.rollouts),
         eval=EvalConfig(every=args.eval_every, episodes=args.test_episodes),
+        ddpg=ddpg,
     )
+    cfg = dataclass_from_args(ExperimentConfig, args, cfg)  # the --ddpg.* options given
     # Earlier calls' time: bench_wall.json holds the completed calls' (planning included), the run's
     # sessions.json counts a killed call's training up to its last heartbeat; the larger of the two.
     before = 0.0

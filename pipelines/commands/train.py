@@ -6,9 +6,15 @@ import argparse
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pipelines.config import add_dataclass_arguments, dataclass_from_args
 from pipelines.progress import PROGRESS_EVERY_S, run_with_progress
+
+if TYPE_CHECKING:
+    from learning.ddpg import DDPGConfig
+
+PRESETS = ("paper", "ddpg", "authors")  # --preset's choices (:func:`preset_ddpg`)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +33,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def add_preset_argument(
+    p: argparse.ArgumentParser, overridden_by: str = "a --config file and options"
+) -> None:
+    """--preset: the DDPG settings a run starts from (:func:`preset_ddpg`)."""
+    p.add_argument(
+        "--preset",
+        choices=list(PRESETS),
+        default=None,
+        help="DDPG settings: paper (the default: the paper's protocol with the learner study's choices, 3 "
+        "heads with bootstrap masks, a LayerNorm critic, a pre-activation penalty), ddpg (standard DDPG: one "
+        "actor-critic, 2 x 64 networks) or authors (the authors' code: deep nets, epsilon 0.8, 10 buffer "
+        f"passes); {overridden_by} override it",
+    )
+
+
+def preset_ddpg(name: str) -> DDPGConfig:
+    """The DDPGConfig of ``--preset name``."""
+    from learning.ddpg import DDPGConfig
+
+    presets: dict[str, Callable[[], DDPGConfig]] = {
+        "paper": DDPGConfig.paper,
+        "ddpg": DDPGConfig,
+        "authors": DDPGConfig.authors,
+    }
+    return presets[name]()
+
+
 def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
     """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``."""
     from learning.experiment_config import ExperimentConfig
@@ -37,15 +70,7 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
         help="a TOML, YAML or JSON file of these options (e.g. a run's config.json); relative paths in it "
         "are relative to the file",
     )
-    p.add_argument(
-        "--preset",
-        choices=["paper", "ddpg", "authors"],
-        default=None,
-        help="DDPG settings: paper (the default: the paper's protocol with the learner study's choices, 3 "
-        "heads with bootstrap masks, a LayerNorm critic, a pre-activation penalty), ddpg (standard DDPG: one "
-        "actor-critic, 2 x 64 networks) or authors (the authors' code: deep nets, epsilon 0.8, 10 buffer "
-        "passes); a --config file and options override it",
-    )
+    add_preset_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
     p.add_argument(
         "--progress-every",
@@ -65,17 +90,11 @@ def config_from_args(args: argparse.Namespace):
     the safe changes and refuses the others).
     """
     from learning import rundir
-    from learning.ddpg import DDPGConfig
     from learning.experiment_config import ExperimentConfig, config_from_file, read_run_config
 
     def layered(base: ExperimentConfig) -> ExperimentConfig:
         if args.preset:
-            presets: dict[str, Callable[[], DDPGConfig]] = {
-                "paper": DDPGConfig.paper,
-                "ddpg": DDPGConfig,
-                "authors": DDPGConfig.authors,
-            }
-            base = dataclasses.replace(base, ddpg=presets[args.preset]())
+            base = dataclasses.replace(base, ddpg=preset_ddpg(args.preset))
         if args.config:
             base = config_from_file(args.config, base=base)
         return dataclass_from_args(ExperimentConfig, args, base)
