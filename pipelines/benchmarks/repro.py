@@ -44,6 +44,10 @@ PUBLISHED = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from learning.ddpg import DDPGConfig
+    from pipelines.commands.train import add_preset_argument
+    from pipelines.config import add_dataclass_arguments
+
     p.add_argument("task", nargs="?", default="push", choices=["push", "pick-place"], help="the task")
     p.add_argument("--example", default="paper", help="named start/goal (default: paper)")
     p.add_argument("--all", action="store_true", help="every named example of both tasks, one after another")
@@ -70,10 +74,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="copy each run's report, PNGs, config.json and summary.json to RESULTS/<task>-<example>/",
     )
-    from learning.ddpg import DDPGConfig
-    from pipelines.commands.train import add_preset_argument
-    from pipelines.config import add_dataclass_arguments
-
     add_preset_argument(p, "--ddpg.* options")
     add_dataclass_arguments(p, DDPGConfig, prefix="ddpg.", defaults=DDPGConfig.paper())
 
