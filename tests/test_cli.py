@@ -138,6 +138,8 @@ def test_bench_repro_reports_every_strategy_in_its_json_line_with_the_learner_as
     refused = _fvrs(*args, "--resume", "--ddpg.tau", "0.02")
     assert refused.returncode != 0 and "refused: --ddpg.tau 0.02 (the run has 0.01)" in refused.stderr
     assert "Traceback" not in refused.stderr
+    other = _fvrs(*args, "--resume", "--preset", "paper")  # another learner is refused, not ignored
+    assert other.returncode != 0 and "--ddpg.heads 3 (the run has 1)" in other.stderr
 
 
 @pytest.mark.slow

@@ -107,11 +107,12 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
     from planning.plot import plot_top_view
 
     resume = args.resume and (out / rundir.CONFIG).exists()
-    # The learner: the run's own when resuming, else --preset's (default: fvrs's); --ddpg.* options on top.
-    if resume:
-        ddpg = read_run_config(out).ddpg
+    # The learner: --preset's, else the run's own when resuming, else fvrs's default; --ddpg.* options on
+    # top. A resume refuses any difference from the run's own (learning.run_setup.resumed_config).
+    if args.preset:
+        ddpg = preset_ddpg(args.preset)
     else:
-        ddpg = preset_ddpg(args.preset) if args.preset else ExperimentConfig().ddpg
+        ddpg = read_run_config(out).ddpg if resume else ExperimentConfig().ddpg
     cfg = ExperimentConfig(
         task=task,
         example=example,
