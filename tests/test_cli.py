@@ -135,6 +135,15 @@ def test_bench_repro_reports_every_strategy_in_its_json_line_with_the_learner_as
     ddpg = json.loads((tmp_path / "r" / "config.json").read_text())["ddpg"]
     assert ddpg["heads"] == 1 and ddpg["tau"] == 0.01  # standard DDPG (--preset ddpg) with the option on top
     assert _fvrs(*args, "--resume").returncode == 0  # a resume keeps the run's own learner
+    # --resume --out alone continues the run as its config.json has it: the options left out are the
+    # run's (1 agent, pick-place nowhere), not a new run's defaults (4 agents, push paper)
+    bare = _fvrs("bench", "repro", "--resume", "--out", str(tmp_path / "r"))
+    assert bare.returncode == 0, bare.stderr
+    again = json.loads(bare.stdout.strip().splitlines()[-1])
+    assert (again["task"], again["example"], again["agents"]) == ("push", "easy", 1)
+    assert again["strategies"] == result["strategies"]  # every agent was done: nothing retrained
+    wrong = _fvrs("bench", "repro", "pick-place", "--resume", "--out", str(tmp_path / "r"))
+    assert wrong.returncode != 0 and "--task pick-place (the run has push)" in wrong.stderr
     refused = _fvrs(*args, "--resume", "--ddpg.tau", "0.02")
     assert refused.returncode != 0 and "refused: --ddpg.tau 0.02 (the run has 0.01)" in refused.stderr
     assert "Traceback" not in refused.stderr

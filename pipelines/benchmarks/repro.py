@@ -13,6 +13,7 @@ gets the same one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from datetime import datetime
 from pathlib import Path
@@ -32,6 +33,18 @@ ALL_EXAMPLES: tuple[tuple[str, str], ...] = (
     ("push", "hard"),
     ("pick-place", "second"),
 )
+# A new run's values for the options not given (a resumed run keeps its own).
+DEFAULTS: dict[str, Any] = {
+    "task": "push",
+    "example": "paper",
+    "agents": 4,
+    "rollouts": 300,
+    "eval_every": 20,
+    "test_episodes": 30,
+    "strategies": "fv,pb,none",
+    "workers": 0,
+    "seed": 0,
+}
 WALL_FILE = "bench_wall.json"  # the run's wall time, summed over the sessions that ran it
 PUBLISHED = (
     "report.md",
@@ -48,16 +61,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from pipelines.commands.train import add_preset_argument
     from pipelines.config import add_dataclass_arguments
 
-    p.add_argument("task", nargs="?", default="push", choices=["push", "pick-place"], help="the task")
-    p.add_argument("--example", default="paper", help="named start/goal (default: paper)")
+    # Defaults live in DEFAULTS, not in argparse: with --resume an option left out means "as the run
+    # has it", so only the options given reach the run's config (and a difference is refused).
+    p.add_argument(
+        "task", nargs="?", default=None, choices=["push", "pick-place"], help="the task (default: push)"
+    )
+    p.add_argument("--example", default=None, help="named start/goal (default: paper)")
     p.add_argument("--all", action="store_true", help="every named example of both tasks, one after another")
-    p.add_argument("--agents", type=int, default=4, help="agents per strategy (paper: 40)")
-    p.add_argument("--rollouts", type=int, default=300, help="rollout budget per agent (paper: 1000-1500)")
-    p.add_argument("--eval-every", type=int, default=20, help="test every this many rollouts")
-    p.add_argument("--test-episodes", type=int, default=30, help="test episodes per evaluation (paper: 30)")
-    p.add_argument("--strategies", default="fv,pb,none", help="comma-separated strategies")
-    p.add_argument("--workers", type=int, default=0, help="parallel agents (0: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="experiment seed")
+    p.add_argument("--agents", type=int, default=None, help="agents per strategy (default: 4; paper: 40)")
+    p.add_argument(
+        "--rollouts", type=int, default=None, help="rollout budget per agent (default: 300; paper: 1000-1500)"
+    )
+    p.add_argument("--eval-every", type=int, default=None, help="test every this many rollouts (default: 20)")
+    p.add_argument(
+        "--test-episodes",
+        type=int,
+        default=None,
+        help="test episodes per evaluation (default: 30, the paper's)",
+    )
+    p.add_argument("--strategies", default=None, help="comma-separated strategies (default: fv,pb,none)")
+    p.add_argument("--workers", type=int, default=None, help="parallel agents (default: 0, all cores)")
+    p.add_argument("--seed", type=int, default=None, help="experiment seed (default: 0)")
     p.add_argument(
         "--out",
         default=None,
@@ -85,46 +109,64 @@ def run(args: argparse.Namespace) -> dict:
         raise ConfigError("--resume needs --out (the run directory, or with --all its parent)")
     stamp = f"{datetime.now():%Y%m%d-%H%M%S}"
     if not args.all:
-        out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task}-{stamp}"
+        out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task or DEFAULTS['task']}-{stamp}"
         return _one(args, args.task, args.example, out)
     parent = Path(args.out) if args.out else Path("runs") / f"repro-all-{stamp}"
     runs = [_one(args, task, example, parent / f"{task}-{example}") for task, example in ALL_EXAMPLES]
     return {"all": True, "runs": runs, "wall_s": round(sum(r["wall_s"] for r in runs), 1)}
 
 
-def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[str, Any]:
+def _one(args: argparse.Namespace, task: str | None, example: str | None, out: Path) -> dict[str, Any]:
     from learning import rundir
-    from learning.evaluation import EvalConfig
     from learning.experiment import ExperimentConfig, run_experiment
     from learning.experiment_config import read_run_config
     from learning.provenance import read_sessions, wall_time_s
     from learning.report import outcome_line, write_report
     from learning.results import load_results, success_table
-    from learning.training import TrainConfig
     from pipelines.commands.train import preset_ddpg
     from pipelines.config import dataclass_from_args
     from planning.plan import Plan
     from planning.plot import plot_top_view
 
     resume = args.resume and (out / rundir.CONFIG).exists()
-    # The learner: --preset's, else the run's own when resuming, else fvrs's default; --ddpg.* options on
-    # top. A resume refuses any difference from the run's own (learning.run_setup.resumed_config).
-    if args.preset:
-        ddpg = preset_ddpg(args.preset)
+    # A new run starts from fvrs's defaults, a resumed one from its own config.json; --preset and the
+    # options given go on top. A resume refuses any difference from the run's own
+    # (learning.run_setup.resumed_config), so nothing given is ignored.
+    if resume:
+        base = read_run_config(out)
+        opt = {k: getattr(args, k) for k in DEFAULTS}
     else:
-        ddpg = read_run_config(out).ddpg if resume else ExperimentConfig().ddpg
-    cfg = ExperimentConfig(
-        task=task,
-        example=example,
-        strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
-        agents=args.agents,
-        seed=args.seed,
+        base = ExperimentConfig()
+        opt = {k: DEFAULTS[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
+    opt["task"], opt["example"] = task or opt["task"], example or opt["example"]
+    if args.preset:
+        base = dataclasses.replace(base, ddpg=preset_ddpg(args.preset))
+    fields: dict[str, Any] = {
+        "task": opt["task"],
+        "example": opt["example"],
+        "agents": opt["agents"],
+        "seed": opt["seed"],
+        "workers": opt["workers"],
+        "strategies": None
+        if opt["strategies"] is None
+        else tuple(s.strip() for s in opt["strategies"].split(",") if s.strip()),
+    }
+    cfg = dataclasses.replace(
+        base,
         out=str(out),
         resume=resume,
-        workers=args.workers,
-        train=TrainConfig(rollouts=args.rollouts),
-        eval=EvalConfig(every=args.eval_every, episodes=args.test_episodes),
-        ddpg=ddpg,
+        **{k: v for k, v in fields.items() if v is not None},
+        train=base.train
+        if opt["rollouts"] is None
+        else dataclasses.replace(base.train, rollouts=opt["rollouts"]),
+        eval=dataclasses.replace(
+            base.eval,
+            **{
+                k: v
+                for k, v in (("every", opt["eval_every"]), ("episodes", opt["test_episodes"]))
+                if v is not None
+            },
+        ),
     )
     cfg = dataclass_from_args(ExperimentConfig, args, cfg)  # the --ddpg.* options given
     # Earlier calls' time: bench_wall.json holds the completed calls' (planning included), the run's
@@ -142,6 +184,7 @@ def _one(args: argparse.Namespace, task: str, example: str, out: Path) -> dict[s
     write_report(run_dir, None, include_running=False)
     stored = rundir.read_json(run_dir / rundir.CONFIG)
     tables = {s: success_table(rs) for s, rs in load_results(run_dir).items()}
+    task, example = cfg.task, cfg.example
     print(
         f"{task} {example}: {stored['agents']} agents per strategy, {stored['train']['rollouts']} rollouts, "
         f"{wall:.0f} s"
