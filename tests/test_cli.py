@@ -154,6 +154,7 @@ def test_bench_repro_reports_every_strategy_in_its_json_line_with_the_learner_as
 @pytest.mark.slow
 def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_path):
     import json
+    import shutil
 
     out, results = tmp_path / "all", tmp_path / "docs"
     args = ["bench", "repro", "--all", "--agents", "1", "--rollouts", "2", "--eval-every", "1", "--test-episodes", "1",
@@ -179,6 +180,15 @@ def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_pa
     second = json.loads(again.stdout.strip().splitlines()[-1])
     for a, b in zip(first["runs"], second["runs"], strict=True):
         assert a["strategies"] == b["strategies"] and b["wall_s"] >= a["wall_s"]
+
+    # A session ended before the last example started: a bare resume starts it with its siblings'
+    # settings (1 agent of fv, 2 rollouts), not a new run's defaults (4 agents of 3 strategies).
+    shutil.rmtree(out / "pick-place-second")
+    bare = _fvrs("bench", "repro", "--all", "--resume", "--out", str(out))
+    assert bare.returncode == 0, bare.stderr
+    started = json.loads((out / "pick-place-second" / "config.json").read_text())
+    assert (started["agents"], started["strategies"], started["train"]["rollouts"]) == (1, ["fv"], 2)
+    assert started["ddpg"] == json.loads((out / "push-paper" / "config.json").read_text())["ddpg"]
 
 
 @pytest.mark.parametrize(

@@ -2,8 +2,9 @@
 
 One example, or with ``--all`` every named example of both tasks (push ``paper``,
 ``easy``, ``hard``; pick-and-place ``paper``, ``second``), each in its own run
-directory ``OUT/<task>-<example>``. ``--resume`` continues unfinished runs (agents
-that finished are kept; the wall time adds up over sessions), and ``--results DIR``
+directory ``OUT/<task>-<example>``. ``--resume`` continues unfinished runs as their
+``config.json`` has them (agents that finished are kept; the wall time adds up over sessions; with
+``--all`` an example not started yet takes the started ones' settings), and ``--results DIR``
 copies each run's report, figures, ``config.json`` and ``summary.json`` (never
 checkpoints or replay buffers) to ``DIR/<task>-<example>/``. The learner is fvrs's default
 (``--preset paper``) unless ``--preset`` or ``--ddpg.*`` options say otherwise; every strategy
@@ -91,7 +92,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue the runs in --out (needs --out) with the learner each run's config.json holds",
+        help="continue the runs in --out (needs --out) as each run's config.json has them (options left "
+        "out are the run's own); with --all an example not started yet takes the others' agents, budget, "
+        "strategies, seed and learner",
     )
     p.add_argument(
         "--results",
@@ -103,6 +106,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
+    from learning import rundir
     from sim.errors import ConfigError
 
     if args.resume and not args.out:
@@ -112,11 +116,18 @@ def run(args: argparse.Namespace) -> dict:
         out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task or DEFAULTS['task']}-{stamp}"
         return _one(args, args.task, args.example, out)
     parent = Path(args.out) if args.out else Path("runs") / f"repro-all-{stamp}"
-    runs = [_one(args, task, example, parent / f"{task}-{example}") for task, example in ALL_EXAMPLES]
+    dirs = [(task, example, parent / f"{task}-{example}") for task, example in ALL_EXAMPLES]
+    # A resume of --all starts the examples that never started with the settings of those that did.
+    like = next((d for _, _, d in dirs if args.resume and (d / rundir.CONFIG).is_file()), None)
+    runs = [_one(args, task, example, out, like) for task, example, out in dirs]
     return {"all": True, "runs": runs, "wall_s": round(sum(r["wall_s"] for r in runs), 1)}
 
 
-def _one(args: argparse.Namespace, task: str | None, example: str | None, out: Path) -> dict[str, Any]:
+def _one(
+    args: argparse.Namespace, task: str | None, example: str | None, out: Path, like: Path | None = None
+) -> dict[str, Any]:
+    """One example's run in ``out``; ``like``: a sibling run (``--all --resume``) whose agents, budget,
+    strategies, seed and learner a run not started yet takes where no option says otherwise."""
     from learning import rundir
     from learning.experiment import ExperimentConfig, run_experiment
     from learning.experiment_config import read_run_config
@@ -136,8 +147,21 @@ def _one(args: argparse.Namespace, task: str | None, example: str | None, out: P
         base = read_run_config(out)
         opt = {k: getattr(args, k) for k in DEFAULTS}
     else:
+        defaults = dict(DEFAULTS)
         base = ExperimentConfig()
-        opt = {k: DEFAULTS[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
+        if like is not None:
+            sibling = read_run_config(like)
+            base = ExperimentConfig(ddpg=sibling.ddpg)
+            defaults.update(
+                agents=sibling.agents,
+                rollouts=sibling.train.rollouts,
+                eval_every=sibling.eval.every,
+                test_episodes=sibling.eval.episodes,
+                strategies=",".join(sibling.strategies),
+                workers=sibling.workers,
+                seed=sibling.seed,
+            )
+        opt = {k: defaults[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
     opt["task"], opt["example"] = task or opt["task"], example or opt["example"]
     if args.preset:
         base = dataclasses.replace(base, ddpg=preset_ddpg(args.preset))
