@@ -31,6 +31,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
+
 NAME = "peers"
 HELP = (
     "fvrs's agents against Stable-Baselines3 TD3 + HER and TD3 on the FV-RS reward, same protocol and tests: "
@@ -44,16 +46,7 @@ PEER_LABELS = {
     "td3-none": "SB3 TD3 none",
 }
 # What a command line gives when --fvrs-run does not supply it.
-DEFAULTS = {
-    "task": "push",
-    "example": "paper",
-    "agents": 4,
-    "rollouts": 300,
-    "eval_every": 20,
-    "test_episodes": 30,
-    "seed": 0,
-    "strategies": "fv",
-}
+DEFAULTS = {**RUN_OPTION_DEFAULTS, "strategies": "fv"}
 # Options that must agree with --fvrs-run's run (they define the task or the tests).
 PROTOCOL_OPTIONS = {
     "task": "task",
@@ -356,16 +349,7 @@ def _resolve(args: argparse.Namespace, fvrs_cfg: Any) -> dict[str, Any]:
         opts = {k: DEFAULTS[k] if v is None else v for k, v in given.items()}
         opts["strategies"] = [s.strip() for s in str(opts["strategies"]).split(",") if s.strip()]
         return opts
-    run_values = {
-        "task": fvrs_cfg.task,
-        "example": fvrs_cfg.example,
-        "agents": fvrs_cfg.agents,
-        "rollouts": fvrs_cfg.train.rollouts,
-        "eval_every": fvrs_cfg.eval.every,
-        "test_episodes": fvrs_cfg.eval.episodes,
-        "seed": fvrs_cfg.seed,
-        "strategies": list(fvrs_cfg.strategies),
-    }
+    run_values = run_options(fvrs_cfg)
     for name, field_name in PROTOCOL_OPTIONS.items():
         v = given[name]
         if name == "strategies" and v is not None:

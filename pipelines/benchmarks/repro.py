@@ -20,6 +20,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
+
 NAME = "repro"
 HELP = (
     "plan, train A agents per strategy (fv, pb, none) and report rollouts-to-success and best d_a per "
@@ -35,17 +37,7 @@ ALL_EXAMPLES: tuple[tuple[str, str], ...] = (
     ("pick-place", "second"),
 )
 # A new run's values for the options not given (a resumed run keeps its own).
-DEFAULTS: dict[str, Any] = {
-    "task": "push",
-    "example": "paper",
-    "agents": 4,
-    "rollouts": 300,
-    "eval_every": 20,
-    "test_episodes": 30,
-    "strategies": "fv,pb,none",
-    "workers": 0,
-    "seed": 0,
-}
+DEFAULTS: dict[str, Any] = {**RUN_OPTION_DEFAULTS, "strategies": "fv,pb,none", "workers": 0}
 WALL_FILE = "bench_wall.json"  # the run's wall time, summed over the sessions that ran it
 PUBLISHED = (
     "report.md",
@@ -143,54 +135,35 @@ def _one(
     # A new run starts from fvrs's defaults, a resumed one from its own config.json; --preset and the
     # options given go on top. A resume refuses any difference from the run's own
     # (learning.run_setup.resumed_config), so nothing given is ignored.
+    # The values of the options left out: the run's own, else (--all --resume) a started sibling's
+    # but for its task and example, else a new run's defaults.
     if resume:
         base = read_run_config(out)
-        opt = {k: getattr(args, k) for k in DEFAULTS}
+        defaults = {**run_options(base), "workers": base.workers}
     else:
-        defaults = dict(DEFAULTS)
-        base = ExperimentConfig()
+        base, defaults = ExperimentConfig(), dict(DEFAULTS)
         if like is not None:
             sibling = read_run_config(like)
             base = ExperimentConfig(ddpg=sibling.ddpg)
-            defaults.update(
-                agents=sibling.agents,
-                rollouts=sibling.train.rollouts,
-                eval_every=sibling.eval.every,
-                test_episodes=sibling.eval.episodes,
-                strategies=",".join(sibling.strategies),
-                workers=sibling.workers,
-                seed=sibling.seed,
-            )
-        opt = {k: defaults[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
-    opt["task"], opt["example"] = task or opt["task"], example or opt["example"]
+            defaults.update(run_options(sibling), task=DEFAULTS["task"], example=DEFAULTS["example"])
+            defaults["workers"] = sibling.workers
+    opt = {k: defaults[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
+    if isinstance(opt["strategies"], str):  # given as an option
+        opt["strategies"] = [s.strip() for s in opt["strategies"].split(",") if s.strip()]
     if args.preset:
         base = dataclasses.replace(base, ddpg=preset_ddpg(args.preset))
-    fields: dict[str, Any] = {
-        "task": opt["task"],
-        "example": opt["example"],
-        "agents": opt["agents"],
-        "seed": opt["seed"],
-        "workers": opt["workers"],
-        "strategies": None
-        if opt["strategies"] is None
-        else tuple(s.strip() for s in opt["strategies"].split(",") if s.strip()),
-    }
     cfg = dataclasses.replace(
         base,
+        task=task or opt["task"],
+        example=example or opt["example"],
+        strategies=tuple(opt["strategies"]),
+        agents=opt["agents"],
+        seed=opt["seed"],
+        workers=opt["workers"],
         out=str(out),
         resume=resume,
-        **{k: v for k, v in fields.items() if v is not None},
-        train=base.train
-        if opt["rollouts"] is None
-        else dataclasses.replace(base.train, rollouts=opt["rollouts"]),
-        eval=dataclasses.replace(
-            base.eval,
-            **{
-                k: v
-                for k, v in (("every", opt["eval_every"]), ("episodes", opt["test_episodes"]))
-                if v is not None
-            },
-        ),
+        train=dataclasses.replace(base.train, rollouts=opt["rollouts"]),
+        eval=dataclasses.replace(base.eval, every=opt["eval_every"], episodes=opt["test_episodes"]),
     )
     cfg = dataclass_from_args(ExperimentConfig, args, cfg)  # the --ddpg.* options given
     # Earlier calls' time: bench_wall.json holds the completed calls' (planning included), the run's
