@@ -434,8 +434,11 @@ class DDPGConfig:
     def paper(cls, **overrides: Any) -> DDPGConfig:
         """fvrs's default learner (``--preset paper``): the paper's protocol values with the learner
         study's choices: 3 heads on one buffer, each training on half the transitions (bootstrap
-        masks), a LayerNorm critic and a pre-activation penalty of 1e-3 on the actor."""
-        values: dict[str, Any] = dict(heads=3, bootstrap_p=0.5, critic_layernorm=True, preact_penalty=1e-3)
+        masks) with two gradient steps per collected transition, a LayerNorm critic and a
+        pre-activation penalty of 1e-3 on the actor."""
+        values: dict[str, Any] = dict(
+            heads=3, bootstrap_p=0.5, updates_per_transition=2.0, critic_layernorm=True, preact_penalty=1e-3
+        )
         values.update(overrides)
         return cls(**values)
 

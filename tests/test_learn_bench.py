@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("learner, steps", [("ddpg", 1), ("paper", 3)])
+@pytest.mark.parametrize("learner, steps", [("ddpg", 1), ("paper", 6)])
 def test_bench_learn_times_both_libraries_at_the_same_steps_per_transition(learner, steps):
     pytest.importorskip("stable_baselines3")
     out = subprocess.run(

@@ -11,8 +11,9 @@ Measured, each on one torch thread:
 - ``ratio``: fvrs / SB3 transitions per second.
 
 ``--learner paper`` measures fvrs's default learner instead (``DDPGConfig.paper()``: 3 heads,
-a LayerNorm critic, the actor's penalty, so 3 gradient steps per transition) against SB3's DDPG
-with ``gradient_steps=3``, the same work per transition; SB3's critic has no LayerNorm, which only
+each taking two gradient steps per transition, a LayerNorm critic, the actor's penalty, so 6
+gradient steps per transition) against SB3's DDPG with ``gradient_steps=6``, the same work per
+transition; SB3's critic has no LayerNorm, which only
 fvrs pays for.
 
 Only the schedule differs: fvrs takes a rollout's gradient steps after the rollout
@@ -51,8 +52,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=["ddpg", "paper"],
         default="ddpg",
         help="ddpg: standard DDPG (one actor-critic) against SB3's DDPG, one gradient step per transition; "
-        "paper: fvrs's default learner (`--preset paper`: 3 heads, LayerNorm critic, penalty: 3 gradient steps per "
-        "transition) against SB3's DDPG with 3 gradient steps per transition (SB3 has no LayerNorm critic)",
+        "paper: fvrs's default learner (`--preset paper`: 3 heads, LayerNorm critic, penalty: 6 gradient steps per "
+        "transition) against SB3's DDPG with 6 gradient steps per transition (SB3 has no LayerNorm critic)",
     )
     p.add_argument("--skip-sb3", action="store_true", help="measure fvrs only")
 
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     cfg = make_config(
         actor_hidden=hidden, critic_hidden=hidden, batch_size=args.batch_size, learning_starts=args.batch_size
     )
-    steps = cfg.heads  # gradient steps per collected transition, all heads together
+    steps = int(round(cfg.heads * cfg.updates_per_transition))  # gradient steps per transition, all heads
 
     def make_agent() -> DDPG | HeadsDDPG:
         if cfg.heads > 1:
