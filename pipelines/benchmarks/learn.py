@@ -117,9 +117,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         np.full(n, cfg.gamma),  # discount of the bootstrap value: no terminal rows
     )
     agent.update(50)
-    t = time.perf_counter()
-    agent.update(max(1, args.updates // steps))  # each head takes that many steps
-    out["fvrs_updates_per_s"] = max(1, args.updates // steps) * steps / (time.perf_counter() - t)
+    done, t = agent.gradient_steps, time.perf_counter()
+    agent.update(max(1, args.updates // steps))  # for that many transitions: about args.updates steps
+    out["fvrs_updates_per_s"] = (agent.gradient_steps - done) / (time.perf_counter() - t)
 
     # Training throughput: rollouts + one gradient step per collected transition.
     env = _env()

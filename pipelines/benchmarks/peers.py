@@ -342,18 +342,19 @@ def _read_fvrs_run(run_dir: str) -> Any:
 
 def _resolve(args: argparse.Namespace, fvrs_cfg: Any) -> dict[str, Any]:
     """The options in force: given ones, else the run's (with --fvrs-run), else the defaults."""
+    from learning.config_file import split_list
     from sim.errors import ConfigError
 
     given = {k: getattr(args, k) for k in DEFAULTS}
     if fvrs_cfg is None:
         opts = {k: DEFAULTS[k] if v is None else v for k, v in given.items()}
-        opts["strategies"] = [s.strip() for s in str(opts["strategies"]).split(",") if s.strip()]
+        opts["strategies"] = split_list(str(opts["strategies"]))
         return opts
     run_values = run_options(fvrs_cfg)
     for name, field_name in PROTOCOL_OPTIONS.items():
         v = given[name]
         if name == "strategies" and v is not None:
-            v = [s.strip() for s in v.split(",") if s.strip()]
+            v = split_list(v)
         if v is not None and v != run_values[name]:
             label = "task" if name == "task" else "--" + name.replace("_", "-")
             raise ConfigError(

@@ -121,6 +121,7 @@ def _one(
     """One example's run in ``out``; ``like``: a sibling run (``--all --resume``) whose agents, budget,
     strategies, seed and learner a run not started yet takes where no option says otherwise."""
     from learning import rundir
+    from learning.config_file import split_list
     from learning.experiment import ExperimentConfig, run_experiment
     from learning.experiment_config import read_run_config
     from learning.provenance import read_sessions, wall_time_s
@@ -145,11 +146,15 @@ def _one(
         if like is not None:
             sibling = read_run_config(like)
             base = ExperimentConfig(ddpg=sibling.ddpg)
-            defaults.update(run_options(sibling), task=DEFAULTS["task"], example=DEFAULTS["example"])
-            defaults["workers"] = sibling.workers
+            defaults.update(
+                run_options(sibling),
+                task=DEFAULTS["task"],
+                example=DEFAULTS["example"],
+                workers=sibling.workers,
+            )
     opt = {k: defaults[k] if getattr(args, k) is None else getattr(args, k) for k in DEFAULTS}
-    if isinstance(opt["strategies"], str):  # given as an option
-        opt["strategies"] = [s.strip() for s in opt["strategies"].split(",") if s.strip()]
+    if isinstance(opt["strategies"], str):  # given as an option, or DEFAULTS' "fv,pb,none"
+        opt["strategies"] = split_list(opt["strategies"])
     if args.preset:
         base = dataclasses.replace(base, ddpg=preset_ddpg(args.preset))
     cfg = dataclasses.replace(
