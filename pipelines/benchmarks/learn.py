@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     agent.update(max(1, args.updates // steps))  # for that many transitions: about args.updates steps
     out["fvrs_updates_per_s"] = (agent.gradient_steps - done) / (time.perf_counter() - t)
 
-    # Training throughput: rollouts + one gradient step per collected transition.
+    # Training throughput: rollouts + the learner's `steps` gradient steps per collected transition.
     env = _env()
     env.reset(seed=0)
     agent = make_agent()
