@@ -283,6 +283,23 @@ class DDPGConfig:
             "visits in (0.1: the goal region's radius on the sphere tasks)"
         },
     )
+    novelty_updates_per_transition: float | None = field(
+        default=None,
+        metadata={
+            "help": "with novelty > 0: the novelty heads' gradient steps per collected transition, so that "
+            "they can learn more slowly than the heads they explore for (default: updates_per_transition)"
+        },
+    )
+    novelty_handoff: int = field(
+        default=0,
+        metadata={
+            "help": "with novelty > 0: return, then explore (Go-Explore's order, Ecoffet et al. 2021, with the "
+            "tested head as the return policy, as jump-start RL's guide, Uchendu et al. 2023): a novelty "
+            "head's rollout first follows the tested head's epsilon-greedy actions for a uniform random "
+            "0..novelty_handoff steps, so that the novelty head explores from where the trained policy "
+            "gets rather than from the start (0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -379,6 +396,8 @@ class DDPGConfig:
                 "novelty": NON_NEGATIVE,
                 "novelty_heads": at_least(1),
                 "novelty_cell": POSITIVE,
+                "novelty_updates_per_transition": dataclasses.replace(NON_NEGATIVE, optional=True),
+                "novelty_handoff": at_least(0),
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -424,6 +443,12 @@ class DDPGConfig:
                 f"tests need another head; novelty_heads {self.novelty_heads} needs heads > "
                 f"{self.novelty_heads}, got {self.heads}"
             )
+        for name in ("novelty_updates_per_transition", "novelty_handoff"):
+            if getattr(self, name) not in (None, 0) and self.novelty == 0:
+                raise ConfigError(
+                    f"{field_label(type(self), section, name)}: sets the novelty heads; "
+                    f"{name} {getattr(self, name)} needs novelty > 0"
+                )
         if self.prioritized_alpha > 0 and self.buffer_epochs > 0:
             raise ConfigError(
                 f"{field_label(type(self), section, 'prioritized_alpha')}: prioritised replay draws "

@@ -31,8 +31,13 @@ With ``--ddpg.param-noise`` the exploring head perturbs its own actor for the ro
 its self-imitation rows from its own (masked) rows; with ``--ddpg.reset-every N`` one head at a time,
 never the tested one, is reset every N rollouts and re-learns the buffer (:meth:`HeadsDDPG.reset_next`);
 with ``--ddpg.novelty b`` the last ``--ddpg.novelty-heads`` heads train on the reward plus a count-based
-bonus for new states and only explore, the tests choose among the others (:mod:`learning.novelty`).
-Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
+bonus for new states and only explore, the tests choose among the others (:mod:`learning.novelty`);
+``--ddpg.novelty-updates-per-transition u`` gives them their own gradient steps per transition, and
+``--ddpg.novelty-handoff N`` makes a novelty head's rollout return before it explores: the rollout
+follows the tested head for a uniform random 0..N steps first (the tested head's epsilon-greedy
+actions), then the novelty head's, so that it explores from where the trained policy gets (on push
+``paper``: past the first push) instead of from the start, Go-Explore's return-then-explore with a
+learnt policy as the return. Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
 exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
 :class:`learning.her.HindsightDDPG` does.
 """
@@ -101,11 +106,31 @@ class HeadsDDPG:
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, path=buffer_path)
         # Each head is one DDPG; the heads' resets (reset_every) are this class's, one head at a time.
         one = dataclasses.replace(
-            config, heads=1, bootstrap_p=1.0, ucb=0.0, actor_ucb=0.0, reset_every=0, novelty=0.0
+            config,
+            heads=1,
+            bootstrap_p=1.0,
+            ucb=0.0,
+            actor_ucb=0.0,
+            reset_every=0,
+            novelty=0.0,
+            novelty_updates_per_transition=None,
+            novelty_handoff=0,
         )
+        self.exploiting = config.heads - (config.novelty_heads if config.novelty > 0 else 0)
+        # The novelty heads may take their own gradient steps per transition.
+        novel = one
+        if config.novelty > 0 and config.novelty_updates_per_transition is not None:
+            novel = dataclasses.replace(one, updates_per_transition=config.novelty_updates_per_transition)
         self.heads = [
-            DDPG(obs_dim, act_dim, act_limit, one, rng=self.rng, buffer=self.buffer)
-            for _ in range(config.heads)
+            DDPG(
+                obs_dim,
+                act_dim,
+                act_limit,
+                one if k < self.exploiting else novel,
+                rng=self.rng,
+                buffer=self.buffer,
+            )
+            for k in range(config.heads)
         ]
         if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
             for h in self.heads:
@@ -126,12 +151,15 @@ class HeadsDDPG:
                     f"of fvrs's state layout; this observation has {obs_dim} columns (use novelty_of state)"
                 )
             self.novelty = VisitCounts(config.buffer_size, config.novelty_cell, columns)
-        self.exploiting = len(self.heads) - (config.novelty_heads if self.novelty is not None else 0)
         for h in self.heads[self.exploiting :]:
             h.novelty, h.novelty_scale = self.novelty, config.novelty
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
+        # novelty_handoff: the step of the next rollout at which its novelty head takes over from the
+        # tested head (None: the explorer explores from the start), and the steps explored so far.
+        self.handoff: int | None = None
+        self._step = 0
         self._start_obs: np.ndarray | None = None
 
     @property
@@ -148,8 +176,12 @@ class HeadsDDPG:
         return self.heads[self.tested].act(obs)
 
     def explore(self, obs: np.ndarray) -> np.ndarray:
-        """The exploring head's epsilon-greedy action (with ``ucb`` > 0, around the optimistic action)."""
-        return self.heads[self.explorer].explore(obs, self.optimistic_action if self.config.ucb > 0 else None)
+        """The exploring head's epsilon-greedy action (with ``ucb`` > 0, around the optimistic action);
+        with ``novelty_handoff``, the tested head's before the rollout's handoff step."""
+        returning = self.handoff is not None and self._step < self.handoff
+        self._step += 1
+        head = self.heads[self.tested if returning else self.explorer]
+        return head.explore(obs, self.optimistic_action if self.config.ucb > 0 else None)
 
     def optimistic_action(self, obs: np.ndarray) -> np.ndarray:
         """Of the heads' actors' actions at ``obs``, the one whose value under the heads' critics has the
@@ -169,6 +201,7 @@ class HeadsDDPG:
         """Store a finished rollout once, for all heads (see :meth:`DDPG.observe_rollout`)."""
         if self._start_obs is None and len(rollout["obs"]):
             self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
+        self._step = 0  # the next explore() starts the next rollout
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
         self.heads[0].stored_returns(rollout, written)  # the heads share the returns' table
         if self.her is not None:
@@ -202,25 +235,32 @@ class HeadsDDPG:
         :meth:`reset_next`); then the next rollout's head (uniform) and the tested head.
 
         Returns the heads' mean losses, ``explorer`` (the head the rollout just stored explored
-        with), ``head`` (the head the tests use from now on), after a reset ``reset`` (the head) and
-        with novelty ``novelty_cells`` (the cells visited so far).
+        with), ``head`` (the head the tests use from now on), after a reset ``reset`` (the head),
+        with novelty ``novelty_cells`` (the cells visited so far) and with ``novelty_handoff``
+        ``handoff`` (the step the novelty head took over at in that rollout; -1: a rollout that did
+        not start with a return).
         """
         stats = [h.update(new_transitions) for h in self.heads]
         reset = None
         if self.config.reset_every > 0 and self.updates % self.config.reset_every == 0:
             reset = self.reset_next()
-        explored = self.explorer
+        explored, handoff = self.explorer, self.handoff
         self.explorer = int(self.rng.integers(len(self.heads)))
         if self._start_obs is not None and all(stats):
             # Of the heads that train on the reward alone (novelty's heads only explore).
             values = [h.value(self._start_obs) for h in self.heads[: self.exploiting]]
             self.tested = int(np.argmax(values))
+        self.handoff = None
+        if self.config.novelty_handoff > 0 and self.explorer >= self.exploiting:
+            self.handoff = int(self.rng.integers(self.config.novelty_handoff + 1))
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
         if not out:
             return {}
         out.update(explorer=float(explored), head=float(self.tested))
         if self.novelty is not None:
             out["novelty_cells"] = float(len(self.novelty))
+        if self.config.novelty_handoff > 0:
+            out["handoff"] = float(-1 if handoff is None else handoff)
         if reset is not None:
             out["reset"] = float(reset)
         return out
@@ -255,6 +295,7 @@ class HeadsDDPG:
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
             "tested": self.tested,
+            "handoff": self.handoff,
             "start_obs": self._start_obs,
             "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
             **({"novelty": self.novelty.state()} if self.novelty is not None else {}),
@@ -266,6 +307,9 @@ class HeadsDDPG:
         for h, hs in zip(self.heads, st["heads"], strict=True):
             h.load_state_dict({**hs, **{k: st[k] for k in SHARED_STATE if k in st}})
         self.explorer, self.tested = int(st["explorer"]), int(st["tested"])
+        handoff = st.get("handoff")  # checkpoints from before novelty_handoff have none
+        self.handoff = None if handoff is None else int(handoff)
+        self._step = 0
         masks = st.get("masks")
         if (masks is None) != (self.config.bootstrap_p == 1):
             raise ConfigError(

@@ -144,3 +144,57 @@ def test_novelty_of_names_the_counted_columns_of_the_state_layout():
     # Every choice of the option has its columns.
     choices = typing.get_args(typing.get_type_hints(DDPGConfig)["novelty_of"])
     assert set(NOVELTY_COLUMNS) == set(choices)
+
+
+def test_a_handoff_rollout_returns_with_the_tested_head_then_explores_with_the_novelty_head():
+    """novelty_handoff: a novelty head's rollout follows the tested head up to its handoff step."""
+    a = _heads(4, novelty_handoff=5, epsilon=0.0)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    handoffs = []
+    for _ in range(12):  # enough rollouts for the novelty head to explore some of them
+        r = collect_rollout(env, a, 10)
+        a.observe_rollout(r)
+        stats = a.update(len(r["rewards"]))
+        if stats:
+            handoffs.append(stats["handoff"])
+        assert (a.handoff is None) == (a.explorer < a.exploiting)
+        if a.handoff is not None:
+            assert 0 <= a.handoff <= 5
+    assert -1.0 in handoffs and any(h >= 0 for h in handoffs)
+    # Force a novelty rollout with its handoff at step 3: greedy (epsilon 0) actions of the tested head
+    # for steps 0-2, of the novelty head from step 3 on, and the count starts again with each rollout.
+    a.explorer, a.handoff = a.exploiting, 3
+    obs = np.array([0.05, -0.02, 0.01], dtype=np.float32)
+    tested, novel = a.heads[a.tested].act(obs), a.heads[a.exploiting].act(obs)
+    assert not np.allclose(tested, novel)
+    for step in range(6):
+        np.testing.assert_allclose(a.explore(obs), tested if step < 3 else novel)
+    a.observe_rollout(collect_rollout(env, a, 4))
+    np.testing.assert_allclose(a.explore(obs), tested)
+    # A checkpoint keeps the next rollout's handoff.
+    b = _heads(4, novelty_handoff=5, epsilon=0.0)
+    b.load_state_dict(a.state_dict())
+    assert b.handoff == 3
+
+
+def test_the_novelty_heads_take_their_own_gradient_steps_per_transition():
+    a = _heads(5, updates_per_transition=2.0, novelty_updates_per_transition=0.5)
+    assert [h.config.updates_per_transition for h in a.heads] == [2.0, 2.0, 0.5]
+    env = PointReachEnv()
+    env.reset(seed=0)
+    a.observe_rollout(collect_rollout(env, a, 20))
+    a.update(20)
+    assert [h.gradient_steps for h in a.heads] == [40, 40, 10]
+    # Without the option every head takes updates_per_transition.
+    assert {h.config.updates_per_transition for h in _heads(5, updates_per_transition=2.0).heads} == {2.0}
+
+
+def test_the_novelty_heads_options_need_novelty():
+    with pytest.raises(ConfigError, match="novelty_handoff 10 needs novelty > 0"):
+        DDPGConfig(heads=3, novelty_handoff=10).validate()
+    with pytest.raises(ConfigError, match="novelty_updates_per_transition 1.0 needs novelty > 0"):
+        DDPGConfig(heads=3, novelty_updates_per_transition=1.0).validate()
+    with pytest.raises(ConfigError, match="novelty_handoff"):
+        DDPGConfig(heads=3, novelty=1.0, novelty_handoff=-1).validate()
+    DDPGConfig(heads=3, novelty=1.0, novelty_handoff=10, novelty_updates_per_transition=1.0).validate()
