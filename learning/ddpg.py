@@ -229,6 +229,14 @@ class DDPGConfig:
             "that the few rollouts that reached far are learnt from; costs the autograd update (0 = off)"
         },
     )
+    goal_replay: float = field(
+        default=0.0,
+        metadata={
+            "help": "this fraction of every minibatch is drawn from the stored transitions of training "
+            "rollouts that reached the goal region (sparse reward at some step), once there are any, so "
+            "that an agent learns more from its few goal visits (0 = off: uniform minibatches)"
+        },
+    )
     reset_every: int = field(
         default=0,
         metadata={
@@ -390,6 +398,7 @@ class DDPGConfig:
                 "actor_ucb": NON_NEGATIVE,
                 "prior_scale": NON_NEGATIVE,
                 "self_imitation": NON_NEGATIVE,
+                "goal_replay": FRACTION,
                 "reset_every": at_least(0),
                 "reset_updates": at_least(0),
                 "reset_shrink": FRACTION,
@@ -431,6 +440,11 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'self_imitation')}: works with uniform minibatches "
                 f"of DDPG's update; set buffer_epochs, prioritized_alpha and TD3's options off"
+            )
+        if self.goal_replay > 0 and (self.buffer_epochs > 0 or self.prioritized_alpha > 0):
+            raise ConfigError(
+                f"{field_label(type(self), section, 'goal_replay')}: mixes goal rows into uniform "
+                f"minibatches; set buffer_epochs and prioritized_alpha to 0"
             )
         if self.reset_every > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -1029,6 +1043,9 @@ class DDPG:
         # Self-imitation: each row's Monte-Carlo return (monte_carlo_returns; -inf: unknown, e.g. HER's
         # relabelled rows), shared by heads (learning.heads.HeadsDDPG sets one array for all).
         self.mc_returns = np.full(c.buffer_size, -np.inf, dtype=np.float32) if c.self_imitation > 0 else None
+        # Goal replay: the rows of training rollouts that reached the goal region (shared by heads, as
+        # mc_returns is).
+        self.goal_rows = np.zeros(c.buffer_size, dtype=bool) if c.goal_replay > 0 else None
         # Count-based novelty: the visit counts of the stored next states and the weight of this agent's
         # bonus novelty_scale / sqrt(n) on the reward (0: none), which learning.heads.HeadsDDPG sets
         # for its exploring heads.
@@ -1190,8 +1207,12 @@ class DDPG:
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
         self.stored_returns(rollout, written)
 
-    def stored_returns(self, rollout: dict[str, np.ndarray], written: np.ndarray) -> None:
-        """Self-imitation: the Monte-Carlo returns of ``rollout``'s steps, stored at rows ``written``."""
+    def stored_returns(self, rollout: dict[str, Any], written: np.ndarray) -> None:
+        """What a finished rollout stored at rows ``written`` tells: self-imitation's Monte-Carlo returns
+        of its steps, and goal replay's mark on its rows if it reached the goal region (a positive
+        ``sparse_return``)."""
+        if self.goal_rows is not None and float(rollout.get("sparse_return", 0.0)) > 0:
+            self.goal_rows[written] = True
         if self.mc_returns is not None:
             mc = monte_carlo_returns(rollout["rewards"], rollout["terminated"], self.config.gamma)
             self.mc_returns[written] = mc[len(mc) - len(written) :]
@@ -1219,6 +1240,8 @@ class DDPG:
             self.priorities[written] = self._max_priority
         if self.mc_returns is not None:
             self.mc_returns[written] = -np.inf  # until stored_returns knows them
+        if self.goal_rows is not None:
+            self.goal_rows[written] = False  # a new row, until its rollout is known to reach the goal
         if self.normalizer is not None:
             self.normalizer.update(obs)
             self._sync_normalizer()
@@ -1318,6 +1341,8 @@ class DDPG:
                     all_idx = self.rng.integers(0, len(self.buffer), size=(n, c.batch_size))
                 else:
                     all_idx = rows[self.rng.integers(0, len(rows), size=(n, c.batch_size))]
+                if self.goal_rows is not None:
+                    self._mix_goal_rows(all_idx)
                 sil_idx = self._self_imitation_rows(rows, n) if c.self_imitation > 0 else None
                 for k, idx in enumerate(all_idx):
                     if sil_idx is not None:
@@ -1330,6 +1355,20 @@ class DDPG:
             "critic_loss": float(torch.stack(critic_losses).mean()),
             "actor_loss": float(torch.stack(actor_losses).mean()),
         }
+
+    def _mix_goal_rows(self, all_idx: np.ndarray) -> None:
+        """Goal replay: the first ``goal_replay`` x batch_size rows of every minibatch in ``all_idx``
+        (steps x batch) become rows of goal rollouts (of this agent's mask), drawn uniformly; no
+        change (and no draw) while there are none."""
+        size = len(self.buffer)
+        goal = self.goal_rows[:size] if self.goal_rows is not None else np.zeros(0, dtype=bool)
+        if self.sample_mask is not None:
+            goal = goal & self.sample_mask[:size]
+        candidates = np.flatnonzero(goal)
+        if len(candidates) == 0:
+            return
+        k = max(1, int(round(self.config.goal_replay * all_idx.shape[1])))
+        all_idx[:, :k] = candidates[self.rng.integers(0, len(candidates), size=(all_idx.shape[0], k))]
 
     @torch.no_grad()
     def _self_imitation_rows(self, rows: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -1618,6 +1657,7 @@ class DDPG:
             "updates": self.updates,
             "param_sigma": self.param_sigma,
             **({"mc_returns": self.mc_returns.copy()} if self.mc_returns is not None else {}),
+            **({"goal_rows": self.goal_rows.copy()} if self.goal_rows is not None else {}),
             **(
                 {"priorities": self.priorities.copy(), "max_priority": self._max_priority}
                 if self.priorities is not None
@@ -1649,6 +1689,10 @@ class DDPG:
             if "mc_returns" not in st:
                 raise ConfigError("this checkpoint was saved without self-imitation; resume it without")
             self.mc_returns[:] = st["mc_returns"]
+        if self.goal_rows is not None:
+            if "goal_rows" not in st:
+                raise ConfigError("this checkpoint was saved without goal replay; resume it without")
+            self.goal_rows[:] = st["goal_rows"]
         if self.priorities is not None:
             if "priorities" not in st:
                 raise ConfigError("this checkpoint was saved without prioritised replay; resume it without")

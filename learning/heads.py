@@ -70,7 +70,7 @@ if TYPE_CHECKING:
 
 # What a head's DDPG.state_dict() holds that every head shares (one buffer, one generator, one table of
 # self-imitation returns): a heads checkpoint keeps each once.
-SHARED_STATE = ("buffer", "rng", "mc_returns")
+SHARED_STATE = ("buffer", "rng", "mc_returns", "goal_rows")
 
 
 class HeadsDDPG:
@@ -138,6 +138,9 @@ class HeadsDDPG:
         if config.self_imitation > 0:  # one table of Monte-Carlo returns for the shared buffer
             for h in self.heads[1:]:
                 h.mc_returns = self.heads[0].mc_returns
+        if config.goal_replay > 0:  # one mark of goal rollouts' rows for the shared buffer
+            for h in self.heads[1:]:
+                h.goal_rows = self.heads[0].goal_rows
         if config.actor_ucb > 0:
             for h in self.heads:
                 h.actor_value = self.optimistic_value
@@ -203,7 +206,7 @@ class HeadsDDPG:
             self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
         self._step = 0  # the next explore() starts the next rollout
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
-        self.heads[0].stored_returns(rollout, written)  # the heads share the returns' table
+        self.heads[0].stored_returns(rollout, written)  # the heads share the returns' and goals' tables
         if self.her is not None:
             from learning.her import store_relabelled
 
@@ -287,10 +290,11 @@ class HeadsDDPG:
             for shared in SHARED_STATE:
                 st.pop(shared, None)
             heads.append(st)
-        shared_returns = self.heads[0].mc_returns
+        shared_returns, shared_goals = self.heads[0].mc_returns, self.heads[0].goal_rows
         return {
             "heads": heads,
             **({"mc_returns": shared_returns.copy()} if shared_returns is not None else {}),
+            **({"goal_rows": shared_goals.copy()} if shared_goals is not None else {}),
             "buffer": self.buffer.state(),
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
