@@ -53,6 +53,9 @@ DDPG_KEYS = (
     "novelty_heads",
     "novelty_of",
     "novelty_cell",
+    "novelty_updates_per_transition",
+    "novelty_handoff",
+    "goal_replay",
 )
 
 
