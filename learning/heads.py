@@ -37,8 +37,8 @@ bonus for new states and only explore, the tests choose among the others (:mod:`
 follows the tested head for a uniform random 0..N steps first (the tested head's epsilon-greedy
 actions), then the novelty head's, so that it explores from where the trained policy gets (on push
 ``paper``: past the first push) instead of from the start, Go-Explore's return-then-explore with a
-learnt policy as the return. Cost: K times the gradient steps of one head (and with ucb, K actors and K x K critic values per
-exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
+learnt policy as the return. Cost: K times the gradient steps of one head (and with ucb, K actors
+and K x K critic values per exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
 :class:`learning.her.HindsightDDPG` does.
 """
 
@@ -69,7 +69,7 @@ if TYPE_CHECKING:
 
 
 # What a head's DDPG.state_dict() holds that every head shares (one buffer, one generator, one table of
-# self-imitation returns): a heads checkpoint keeps each once.
+# self-imitation returns, one mark of goal replay's rows): a heads checkpoint keeps each once.
 SHARED_STATE = ("buffer", "rng", "mc_returns", "goal_rows")
 
 
