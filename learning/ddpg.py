@@ -1360,8 +1360,9 @@ class DDPG:
         """Goal replay: the first ``goal_replay`` x batch_size rows of every minibatch in ``all_idx``
         (steps x batch) become rows of goal rollouts (of this agent's mask), drawn uniformly; no
         change (and no draw) while there are none."""
+        assert self.goal_rows is not None  # update() calls it only with goal replay on
         size = len(self.buffer)
-        goal = self.goal_rows[:size] if self.goal_rows is not None else np.zeros(0, dtype=bool)
+        goal = self.goal_rows[:size]
         if self.sample_mask is not None:
             goal = goal & self.sample_mask[:size]
         candidates = np.flatnonzero(goal)

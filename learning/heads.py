@@ -68,9 +68,12 @@ if TYPE_CHECKING:
     from learning.her import GoalColumns
 
 
-# What a head's DDPG.state_dict() holds that every head shares (one buffer, one generator, one table of
-# self-imitation returns, one mark of goal replay's rows): a heads checkpoint keeps each once.
-SHARED_STATE = ("buffer", "rng", "mc_returns", "goal_rows")
+# The per-row tables of the shared buffer that every head uses as one array when its option is on (None
+# when off): self-imitation's Monte-Carlo returns and goal replay's mark of goal rollouts' rows.
+SHARED_TABLES = ("mc_returns", "goal_rows")
+# What a head's DDPG.state_dict() holds that every head shares (one buffer, one generator and those
+# tables): a heads checkpoint keeps each once.
+SHARED_STATE = ("buffer", "rng", *SHARED_TABLES)
 
 
 class HeadsDDPG:
@@ -135,12 +138,11 @@ class HeadsDDPG:
         if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
             for h in self.heads:
                 h.sample_mask = np.zeros(config.buffer_size, dtype=bool)
-        if config.self_imitation > 0:  # one table of Monte-Carlo returns for the shared buffer
-            for h in self.heads[1:]:
-                h.mc_returns = self.heads[0].mc_returns
-        if config.goal_replay > 0:  # one mark of goal rollouts' rows for the shared buffer
-            for h in self.heads[1:]:
-                h.goal_rows = self.heads[0].goal_rows
+        for name in SHARED_TABLES:  # one table per option for the shared buffer
+            table = getattr(self.heads[0], name)
+            if table is not None:
+                for h in self.heads[1:]:
+                    setattr(h, name, table)
         if config.actor_ucb > 0:
             for h in self.heads:
                 h.actor_value = self.optimistic_value
@@ -283,18 +285,17 @@ class HeadsDDPG:
 
     def state_dict(self) -> dict[str, Any]:
         """Each head's state (without what the heads share, kept once: the buffer, the generator and
-        self-imitation's returns), the head choices and the start state."""
+        the SHARED_TABLES), the head choices and the start state."""
         heads = []
         for h in self.heads:
             st = h.state_dict()
             for shared in SHARED_STATE:
                 st.pop(shared, None)
             heads.append(st)
-        shared_returns, shared_goals = self.heads[0].mc_returns, self.heads[0].goal_rows
+        tables = {name: getattr(self.heads[0], name) for name in SHARED_TABLES}
         return {
             "heads": heads,
-            **({"mc_returns": shared_returns.copy()} if shared_returns is not None else {}),
-            **({"goal_rows": shared_goals.copy()} if shared_goals is not None else {}),
+            **{name: table.copy() for name, table in tables.items() if table is not None},
             "buffer": self.buffer.state(),
             "rng": self.rng.bit_generator.state,
             "explorer": self.explorer,
