@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from learning import config_file, rundir
-from learning.ddpg import DDPGConfig
+from learning.ddpg_config import DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.ppo import PPOConfig
 from learning.strategies import ShapingConfig, parse_strategy
@@ -127,7 +127,7 @@ class ExperimentConfig:
         """This config with every setting left to the task set to ``task``'s: the shaping width
         ``shaping.sigma`` and the success distance ``eval.success_distance`` (both lengths, so they scale
         with the task's scene), and DDPG's observation normalisation and critic action scaling (on for
-        the Panda tasks, :data:`learning.ddpg.ARM_SCALE_SETTINGS`); an explicit value is kept.
+        the Panda tasks, :data:`learning.ddpg_config.ARM_SCALE_SETTINGS`); an explicit value is kept.
         ``config.json`` holds them so resolved."""
         return dataclasses.replace(
             self,

@@ -52,7 +52,8 @@ import numpy as np
 import torch
 
 from learning.buffers import ReplayBuffer
-from learning.ddpg import DDPG, DDPGConfig, rollout_rows
+from learning.ddpg import DDPG, rollout_rows
+from learning.ddpg_config import DDPGConfig
 from learning.novelty import VisitCounts
 from sim.errors import ConfigError
 from sim.layout import OBJ_POS, POSITIONS

@@ -40,7 +40,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from learning.ddpg import DDPG, DDPGConfig, n_step_targets
+from learning.ddpg import DDPG, n_step_targets
+from learning.ddpg_config import DDPGConfig
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learning.ddpg import MLP
+from learning.networks import MLP
 from learning.validation import (
     DISCOUNT,
     FRACTION,

@@ -21,7 +21,7 @@ import numpy as np
 
 from learning import rundir
 from learning.config_file import option_name
-from learning.ddpg import ARM_SCALE_SETTINGS
+from learning.ddpg_config import ARM_SCALE_SETTINGS
 from learning.experiment_config import ExperimentConfig, read_run_config
 from sim import PANDA_ENV_IDS
 from sim.errors import ConfigError

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from learning_helpers import short_push_plan
 
-from learning.ddpg import DDPGConfig
+from learning.ddpg_config import DDPGConfig
 from learning.experiment import ExperimentConfig
 from pipelines.cli import main
 from sim.errors import ConfigError

@@ -129,7 +129,7 @@ def test_task_example_and_plan_must_agree(plans, tmp_path, capsys, args, text):
 
 
 def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_path):
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
     from pipelines.commands.train import config_from_args
 
     cfg_file = tmp_path / "exp.toml"
@@ -157,7 +157,7 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
 
 
 def test_a_run_config_without_newer_ddpg_fields_reads_them_as_standard_ddpg(tmp_path):
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
     from learning.experiment_config import ExperimentConfig, read_run_config
 
     data = ExperimentConfig(ddpg=DDPGConfig(), out=".").to_dict()

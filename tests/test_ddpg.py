@@ -9,7 +9,8 @@ import pytest
 import torch
 from point_env import PointReachEnv, train_and_act, train_point_reaching
 
-from learning.ddpg import AUTHORS_ACTOR, DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import AUTHORS_ACTOR, DDPGConfig
 from learning.training import collect_rollout
 
 torch.set_num_threads(1)

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from learning import checkpoint
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import DDPGConfig
 from learning.heads import HeadsDDPG
 from sim.errors import ConfigError
 

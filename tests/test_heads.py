@@ -12,7 +12,8 @@ from learning_helpers import short_push_plan
 from point_env import PointReachEnv, train_and_act, train_point_reaching
 
 from learning import checkpoint, rundir
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import DDPGConfig
 from learning.heads import HeadsDDPG
 from learning.her import HindsightDDPG, make_goal_env
 from learning.training import collect_rollout

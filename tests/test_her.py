@@ -13,7 +13,7 @@ import torch
 from learning_helpers import short_push_plan
 from point_env import PointReachGoalEnv
 
-from learning.ddpg import DDPGConfig
+from learning.ddpg_config import DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.experiment_config import ExperimentConfig
 from learning.her import GoalInObservation, HindsightDDPG, make_goal_env, relabel_future, task_policy

@@ -11,7 +11,7 @@ import torch
 from point_env import PointReachEnv, train_and_act
 
 from learning import checkpoint
-from learning.ddpg import DDPGConfig
+from learning.ddpg_config import DDPGConfig
 from learning.heads import HeadsDDPG
 from learning.novelty import VisitCounts
 from learning.training import collect_rollout

@@ -138,7 +138,7 @@ def test_a_panda_run_records_the_tasks_defaults_in_its_config(tmp_path):
 
 
 def test_an_explicit_sigma_and_success_distance_win_over_the_panda_tasks_defaults(tmp_path):
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
     from learning.evaluation import EvalConfig
 
     stored = _prepare(

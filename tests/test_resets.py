@@ -8,7 +8,8 @@ import torch
 from point_env import PointReachEnv, train_and_act
 
 from learning import checkpoint
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import DDPGConfig
 from learning.heads import HeadsDDPG
 from sim.errors import ConfigError
 

@@ -9,7 +9,8 @@ import torch
 from point_env import PointReachEnv, train_and_act
 
 from learning import checkpoint
-from learning.ddpg import DDPG, SIL_HORIZON, DDPGConfig, monte_carlo_returns
+from learning.ddpg import DDPG, SIL_HORIZON, monte_carlo_returns
+from learning.ddpg_config import DDPGConfig
 from learning.heads import HeadsDDPG
 from learning.training import collect_rollout
 

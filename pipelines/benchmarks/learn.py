@@ -72,7 +72,8 @@ def _env():
 def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
-    from learning.ddpg import DDPG, DDPGConfig
+    from learning.ddpg import DDPG
+    from learning.ddpg_config import DDPGConfig
     from learning.heads import HeadsDDPG
     from learning.training import collect_rollout
 

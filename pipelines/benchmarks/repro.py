@@ -50,7 +50,7 @@ PUBLISHED = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
     from pipelines.commands.train import add_preset_argument
     from pipelines.config import add_dataclass_arguments
 

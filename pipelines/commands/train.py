@@ -12,7 +12,7 @@ from pipelines.config import add_dataclass_arguments, dataclass_from_args
 from pipelines.progress import PROGRESS_EVERY_S, run_with_progress
 
 if TYPE_CHECKING:
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
 
 PRESETS = ("paper", "ddpg", "authors")  # --preset's choices (:func:`preset_ddpg`)
 
@@ -50,7 +50,7 @@ def add_preset_argument(
 
 def preset_ddpg(name: str) -> DDPGConfig:
     """The DDPGConfig of ``--preset name``."""
-    from learning.ddpg import DDPGConfig
+    from learning.ddpg_config import DDPGConfig
 
     presets: dict[str, Callable[[], DDPGConfig]] = {
         "paper": DDPGConfig.paper,

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 import sim
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import DDPGConfig
 from planning.plan import Plan
 from shaping import PlanShapingWrapper
 

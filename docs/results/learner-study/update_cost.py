@@ -11,7 +11,8 @@ import time
 import numpy as np
 import torch
 
-from learning.ddpg import DDPG, DDPGConfig
+from learning.ddpg import DDPG
+from learning.ddpg_config import DDPGConfig
 
 CONFIGS = {
     "2x64 b256": {"critic_hidden": (64, 64)},
