@@ -38,6 +38,18 @@ _IPOPT: dict[str, Any] = {
     "ipopt.sb": "yes",
     "ipopt.max_iter": 200,
 }
+
+
+def solve_or_raise(opti: ca.Opti, failure: str) -> ca.OptiSol:
+    """Solve ``opti`` with ipopt (quiet, at most 200 iterations); if it fails, raise a
+    :class:`PlanningError` saying ``failure`` and ipopt's return status."""
+    opti.solver("ipopt", _IPOPT)
+    try:
+        return opti.solve()
+    except RuntimeError as e:
+        raise PlanningError(f"{failure} ({opti.return_status()})") from e
+
+
 _SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
 
 
@@ -230,13 +242,7 @@ class ContactOptimizer:
         guess = [float(goal[a] - b0[a]) for a in axes]
         opti.set_initial(length, guess)
         opti.set_initial(gap, [st.gap_max] * k)
-        opti.solver("ipopt", _IPOPT)
-        try:
-            sol = opti.solve()
-        except RuntimeError as e:
-            raise PlanningError(
-                f"push order {''.join('xy'[a] for a in axes)} is infeasible ({opti.return_status()})"
-            ) from e
+        sol = solve_or_raise(opti, f"push order {''.join('xy'[a] for a in axes)} is infeasible")
         lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
         gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
         # Push at the box's mid-height: no tipping moment from the end effector.
@@ -304,11 +310,7 @@ class ContactOptimizer:
         acc = dx[:, 1:] - dx[:, :-1]
         opti.minimize(ca.sumsqr(acc) + 1e-2 * ca.sumsqr(dx))
         opti.set_initial(x, _carry_guess(start, place, high_z, m, n))
-        opti.solver("ipopt", _IPOPT)
-        try:
-            sol = opti.solve()
-        except RuntimeError as e:
-            raise PlanningError(f"no carry trajectory for the disk ({opti.return_status()})") from e
+        sol = solve_or_raise(opti, "no carry trajectory for the disk")
         knots = np.asarray(sol.value(x), dtype=float).T
         knots[0], knots[-1] = start, place
         knots[:, 2] = np.maximum(

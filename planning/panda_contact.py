@@ -41,6 +41,7 @@ from planning.contact import (
     PushSegment,
     cheapest_push_order,
     push_segments_of,
+    solve_or_raise,
 )
 from planning.errors import PlanningError
 from planning.panda_arm import PandaArmModel
@@ -49,12 +50,6 @@ from sim.scene import BoxObject, DiskObject, Scene
 
 logger = logging.getLogger(__name__)
 
-_IPOPT: dict[str, Any] = {
-    "ipopt.print_level": 0,
-    "print_time": False,
-    "ipopt.sb": "yes",
-    "ipopt.max_iter": 200,
-}
 _SIGN_SCALE = 1e-4  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth (m)
 
 
@@ -195,13 +190,7 @@ class PandaContactOptimizer:
         opti.minimize(cost)
         opti.set_initial(length, [float(goal[a] - b0[a]) for a in axes])
         opti.set_initial(gap, [st.gap_max] * k)
-        opti.solver("ipopt", _IPOPT)
-        try:
-            sol = opti.solve()
-        except RuntimeError as e:
-            raise PlanningError(
-                f"push order {''.join('xy'[a] for a in axes)} is infeasible ({opti.return_status()})"
-            ) from e
+        sol = solve_or_raise(opti, f"push order {''.join('xy'[a] for a in axes)} is infeasible")
         lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
         gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
         segs = push_segments_of(axes, lengths, gaps, b0, goal, reach, box.rest_z, sc.push_height)
