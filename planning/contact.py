@@ -313,9 +313,8 @@ class ContactOptimizer:
         sol = solve_or_raise(opti, "no carry trajectory for the disk")
         knots = np.asarray(sol.value(x), dtype=float).T
         knots[0], knots[-1] = start, place
-        knots[:, 2] = np.maximum(
-            knots[:, 2], start[2]
-        )  # ipopt's tolerance must not put the disk into the table
+        # ipopt's tolerance must not put the disk into the table.
+        knots[:, 2] = np.maximum(knots[:, 2], start[2])
         logger.info("carry: %d knots, rest height %.3f", len(knots), o.rest_z)
         return knots
 

@@ -174,18 +174,15 @@ class PandaContactOptimizer:
             for j in (0, 1):
                 lim = table_half[j] - box.half_size[j]
                 opti.subject_to(opti.bounded(-lim, boxes[i + 1][j], lim))  # the box stays on the table
-                for p in (
-                    pre,
-                    end,
-                ):  # inside by ipopt's tolerance: the env stops the end effector at the bounds
+                # Inside by ipopt's tolerance: the env stops the end effector at the bounds.
+                for p in (pre, end):
                     opti.subject_to(opti.bounded(ws[j][0] + 1e-6, p[j], ws[j][1] - 1e-6))
             for p in (pre, end):
                 opti.subject_to(ca.sumsqr(p - base) <= max_r2)  # the arm reaches it
             opti.subject_to(opti.bounded(st.gap_min, gap[i], st.gap_max))
             cost += ca.sqrt(ca.sumsqr(pre - here) + 1e-12) + ca.sqrt(length[i] ** 2 + 1e-12)
-            cost += 3.0 * (
-                st.gap_max - gap[i]
-            )  # steeper than travel saves: the gap shrinks only where it must
+            # Steeper than travel saves: the gap shrinks only where it must.
+            cost += 3.0 * (st.gap_max - gap[i])
             here = end
         opti.minimize(cost)
         opti.set_initial(length, [float(goal[a] - b0[a]) for a in axes])

@@ -71,9 +71,8 @@ class Retimer:
             out.append(self._retime_piece(piece)[1:])
         samples = np.concatenate(out)
         steps = np.abs(np.diff(samples, axis=0))
-        if (
-            steps.size and steps.max() > self.max_step + _STEP_SLACK
-        ):  # _retime_piece guarantees it; keep the contract
+        # _retime_piece guarantees it; keep the contract.
+        if steps.size and steps.max() > self.max_step + _STEP_SLACK:
             raise PlanningError(f"retiming produced a step of {steps.max():.6f} > {self.max_step}")
         return samples
 

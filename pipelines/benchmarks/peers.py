@@ -140,9 +140,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if fvrs_cfg is None:
         train = TrainConfig(rollouts=opts["rollouts"])
         evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
-        experiment = _experiment_config(
-            opts, out, train, evaluation, args.workers
-        )  # validated before planning
+        # Validated before planning.
+        experiment = _experiment_config(opts, out, train, evaluation, args.workers)
         # fvrs's run continues where it stopped (a run directory written before the stop).
         experiment = dataclasses.replace(experiment, resume=(out / "fvrs" / rundir.CONFIG).is_file())
         plan = Plan.load(out / rundir.PLAN) if resuming else _plan(opts, out)

@@ -115,9 +115,8 @@ def measure(
         sh = RewardShaper(plan, mode="fv")
         few = states[:loop_states]
         want = _loop_fv_reward(plan, few)
-        np.testing.assert_allclose(
-            sh.reward(None, None, few), want, rtol=1e-9, atol=1e-300
-        )  # same function measured
+        # The same function measured.
+        np.testing.assert_allclose(sh.reward(None, None, few), want, rtol=1e-9, atol=1e-300)
         row["loop_states_per_s"] = _best_rate(
             lambda plan=plan, few=few: _loop_fv_reward(plan, few), len(few), repeats
         )
