@@ -136,22 +136,29 @@ class DDPG:
         self.obs_dim, self.act_dim, self.act_limit = obs_dim, act_dim, float(act_limit)
         self.rng = rng if rng is not None else np.random.default_rng()
         self.device = torch.device(c.device)
-        self.actor = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
-            self.device
-        )
         # The critic's action input per metre of action (1 / bound when scaled to [-1, 1]).
         self.critic_action_scale = 1.0 / self.act_limit if c.scale_critic_action else 1.0
         self.critic_act_factor = self.act_limit * self.critic_action_scale  # critic input per tanh unit
-        prior = {"prior_scale": c.prior_scale, "act_limit": self.act_limit}
-        self.critic = Critic(
-            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale, **prior
-        ).to(self.device)
-        self.actor_target = Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
-            self.device
-        )
-        self.critic_target = Critic(
-            obs_dim, act_dim, tuple(c.critic_hidden), c.critic_layernorm, self.critic_action_scale, **prior
-        ).to(self.device)
+
+        def new_actor() -> Actor:
+            return Actor(obs_dim, act_dim, tuple(c.actor_hidden), self.act_limit, c.actor_output).to(
+                self.device
+            )
+
+        def new_critic() -> Critic:
+            return Critic(
+                obs_dim,
+                act_dim,
+                tuple(c.critic_hidden),
+                c.critic_layernorm,
+                self.critic_action_scale,
+                prior_scale=c.prior_scale,
+                act_limit=self.act_limit,
+            ).to(self.device)
+
+        # Drawn in this order from torch's seed.
+        self.actor, self.critic = new_actor(), new_critic()
+        self.actor_target, self.critic_target = new_actor(), new_critic()
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         # TD3's second critic and its target (twin_critics), built after the first so that a seed gives
@@ -159,17 +166,7 @@ class DDPG:
         self.critic2: Critic | None = None
         self.critic2_target: Critic | None = None
         if c.twin_critics:
-            self.critic2, self.critic2_target = (
-                Critic(
-                    obs_dim,
-                    act_dim,
-                    tuple(c.critic_hidden),
-                    c.critic_layernorm,
-                    self.critic_action_scale,
-                    **prior,
-                ).to(self.device)
-                for _ in range(2)
-            )
+            self.critic2, self.critic2_target = new_critic(), new_critic()
             self.critic2_target.load_state_dict(self.critic2.state_dict())
         critics = [self.critic] if self.critic2 is None else [self.critic, self.critic2]
         critic_targets = (
