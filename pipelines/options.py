@@ -86,6 +86,17 @@ def parse_vec(text: str, n: int, name: str) -> tuple[float, ...]:
     return vals
 
 
+def seed_value(text: str) -> int:
+    """argparse ``type`` of every ``--seed``: an integer >= 0, as numpy, torch, OMPL and Gymnasium take it."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 def output_file(path: str, option: str) -> Path:
     """``path`` as a file to write for ``option``: a ConfigError if it names a directory."""
     out = Path(path)

@@ -19,9 +19,18 @@ import ompl.util as ou
 
 from planning.errors import PlanningError
 from planning.model import KinematicModel
+from sim.errors import ConfigError
 from sim.layout import IDENTITY_QUAT_WXYZ
 
 logger = logging.getLogger(__name__)
+
+
+def seed_ompl(seed: int) -> None:
+    """Restart OMPL's global generator from ``seed`` (an integer >= 0): the samplers created afterwards
+    draw the same numbers. OMPL refuses seed 0, so it gets seed + 1."""
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
+    ou.RNG.setSeed(int(seed) + 1)
 
 
 @dataclass(frozen=True)
@@ -59,7 +68,7 @@ class MotionPlanner:
         OMPL seeds every new sampler from one global generator; setting the seed again
         restarts that generator, so the planners created afterwards draw the same numbers.
         """
-        ou.RNG.setSeed(int(seed) + 1)  # OMPL refuses seed 0
+        seed_ompl(seed)
 
     def clearance(self, p: np.ndarray, obj_pos: np.ndarray, quat=IDENTITY_QUAT_WXYZ) -> float:
         """Clearance of end-effector position ``p`` to the object (world frame)."""

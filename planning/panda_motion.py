@@ -32,6 +32,7 @@ import ompl.util as ou
 import pinocchio as pin
 
 from planning.errors import PlanningError
+from planning.motion import seed_ompl
 from planning.panda_arm import Clearance, PandaArmModel
 from sim.panda_robot import EE_ROTATION
 
@@ -122,7 +123,7 @@ class PandaMotionPlanner:
 
     def seed(self, seed: int) -> None:
         """Seed OMPL's random numbers, before each plan, as ``planning.motion.MotionPlanner.seed`` does."""
-        ou.RNG.setSeed(int(seed) + 1)  # OMPL refuses seed 0
+        seed_ompl(seed)
 
     def is_valid(self, q: np.ndarray, finger: float) -> bool:
         """Whether ``q`` is inside the joint limits, its end effector inside the workspace and reach, and its

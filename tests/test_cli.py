@@ -227,6 +227,37 @@ def test_abbreviated_options_are_refused_and_point_to_the_commands_help(capsys):
     assert code == 2 and "unrecognized arguments: --step 3 (see fvrs bench env --help)" in err
 
 
+def _seeded_commands() -> list[list[str]]:
+    return [c for c in COMMANDS if any("--seed" in a.option_strings for a in _parser_for(c)._actions)]
+
+
+# What each command with a --seed needs besides it (a plan file that does not exist: the seed is
+# checked before the file is read).
+_REQUIRED = {"plan": ["push", "-o", "p.npz"], "run": ["push"], "train": ["--plan", "p.npz"]}
+
+
+@pytest.mark.parametrize("path", _seeded_commands(), ids=lambda c: " ".join(c))
+def test_every_seed_option_refuses_a_negative_seed_in_one_line(path, capsys, tmp_path, monkeypatch):
+    """numpy, Gymnasium and OMPL take seeds >= 0 (OMPL ignores 0, what seed -1 would become): a
+    negative seed is a usage error, not a traceback or a plan that does not repeat."""
+    monkeypatch.chdir(tmp_path)
+    extra = _REQUIRED.get(path[-1], ["push"] if path[:1] == ["bench"] and path[-1] != "shaping" else [])
+    code, err = _main(capsys, *path, *extra, "--seed", "-1")
+    assert code != 0 and err.count("\n") == 1, err
+    assert "--seed" in err and "expected an integer >= 0, got -1" in err
+    assert not any(tmp_path.iterdir()), "a refused command wrote a file"
+
+
+def test_ompl_seed_must_be_a_non_negative_integer():
+    from planning.motion import seed_ompl
+    from sim.errors import ConfigError
+
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ConfigError, match="seed: expected an integer >= 0"):
+            seed_ompl(bad)  # type: ignore[arg-type]
+    seed_ompl(0)
+
+
 @pytest.mark.slow
 def test_debug_and_verbose_work_after_the_command_too(tmp_path):
     r = _fvrs("scripted-push", "--example", "nope", "--debug")

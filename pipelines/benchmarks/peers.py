@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
+from pipelines.options import seed_value
 
 NAME = "peers"
 HELP = (
@@ -70,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--test-episodes", type=int, help="M: test episodes per evaluation (default: 30, as the paper)"
     )
     p.add_argument(
-        "--seed", type=int, help="the one seed of planning, fvrs's agents and the peers (default: 0)"
+        "--seed", type=seed_value, help="the one seed of planning, fvrs's agents and the peers (default: 0)"
     )
     p.add_argument(
         "--peers",
@@ -308,8 +309,6 @@ def _check_counts(args: argparse.Namespace) -> None:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise ConfigError(f"--{name.replace('_', '-')}: expected 1 or more, got {v}")
-    if args.seed is not None and args.seed < 0:
-        raise ConfigError(f"--seed: expected 0 or more, got {args.seed}")
 
 
 def _read_fvrs_run(run_dir: str) -> Any:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
+from pipelines.options import seed_value
 
 NAME = "repro"
 HELP = (
@@ -74,7 +75,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--strategies", default=None, help="comma-separated strategies (default: fv,pb,none)")
     p.add_argument("--workers", type=int, default=None, help="parallel agents (default: 0, all cores)")
-    p.add_argument("--seed", type=int, default=None, help="experiment seed (default: 0)")
+    p.add_argument("--seed", type=seed_value, default=None, help="experiment seed (default: 0)")
     p.add_argument(
         "--out",
         default=None,

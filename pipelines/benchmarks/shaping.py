@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.options import seed_value
+
 NAME = "shaping"
 HELP = (
     "states/s of the batched FV-RS reward vs a per-state Python loop, and the single-state cost "
@@ -46,7 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="states timed one at a time on the single-state path",
     )
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; the best is reported")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random states and plan queries")
+    p.add_argument("--seed", type=seed_value, default=0, help="seed of the random states and plan queries")
 
 
 def _bench_plan(L: int):

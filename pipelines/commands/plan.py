@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from pipelines.options import add_scene_arguments, output_file, scene_from_args, writing_file
+from pipelines.options import add_scene_arguments, output_file, scene_from_args, seed_value, writing_file
 from sim.panda_scene import PANDA_EXAMPLES
 from sim.scene import EXAMPLES
 
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_scene_arguments(p, tasks=(*EXAMPLES, *PANDA_EXAMPLES))
     p.add_argument("-o", "--output", required=True, help="plan file to write (.npz)")
-    p.add_argument("--seed", type=int, default=0, help="seed of OMPL's sampling (default 0)")
+    p.add_argument("--seed", type=seed_value, default=0, help="seed of OMPL's sampling (default 0)")
     p.add_argument("--plot", metavar="FILE.png", help="also draw a top view of the plan (paper Fig. 2b)")
     p.set_defaults(func=run)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipelines.options import seed_value
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="'best' (the top-ranked agent of all strategies), 'best:STRATEGY', or 'STRATEGY/INDEX' (e.g. fv/0)",
     )
     p.add_argument("-o", "--output", required=True, help="video file to write (.mp4, or .gif)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the test episode's noise")
+    p.add_argument("--seed", type=seed_value, default=0, help="seed of the test episode's noise")
     p.add_argument("--max-steps", type=int, default=300, help="episode length limit (control steps)")
     p.add_argument("--fps", type=int, default=10, help="frames per second of the video (one frame per step)")
     p.set_defaults(func=run)
