@@ -248,6 +248,39 @@ def test_every_seed_option_refuses_a_negative_seed_in_one_line(path, capsys, tmp
     assert not any(tmp_path.iterdir()), "a refused command wrote a file"
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["bench", "env", "--steps", "0"],
+        ["bench", "env", "--repeats", "-1"],
+        ["bench", "panda-env", "--steps", "0"],
+        ["bench", "learn", "--batch-size", "0"],
+        ["bench", "learn", "--transitions", "0"],
+        ["bench", "learn", "--updates", "-1"],
+        ["bench", "plan", "--seeds", "0"],
+        ["bench", "shaping", "--plan-length", "32", "1"],
+        ["bench", "shaping", "--batch", "0"],
+        ["bench", "shaping", "--repeats", "0"],
+        ["scripted-push", "--steps", "0"],
+        ["video", "--max-steps", "0"],
+        ["video", "--fps", "0"],
+        ["plot-shaping", "p.npz", "-o", "s.png", "--resolution", "1"],
+        ["train", "--plan", "p.npz", "--progress-every", "nan"],
+        ["run", "push", "--progress-every", "0"],
+    ],
+    ids=" ".join,
+)
+def test_counts_and_intervals_out_of_range_are_one_line_usage_errors(args, capsys, tmp_path, monkeypatch):
+    """A zero count or a negative one ended in a traceback (a division by zero, an empty min()) or ran
+    without end; it is refused before anything runs."""
+    monkeypatch.chdir(tmp_path)
+    option = next(a for a in reversed(args) if a.startswith("--"))
+    code, err = _main(capsys, *args)
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"argument {option}: expected " in err
+    assert not any(tmp_path.iterdir())
+
+
 def test_ompl_seed_must_be_a_non_negative_integer():
     from planning.motion import seed_ompl
     from sim.errors import ConfigError

@@ -18,6 +18,7 @@ import sapien
 
 import sim
 from pipelines.benchmarks.panda_env import run_panda
+from pipelines.options import count_value
 from planning.handmade import straight_plan
 from shaping.rewards import Mode
 from shaping.wrapper import PlanShapingWrapper
@@ -35,10 +36,12 @@ WRAPPED_GOAL_RATIO = 0.85
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--steps", type=int, default=3000, help="control steps measured per env and repeat")
+    p.add_argument(
+        "--steps", type=count_value, default=3000, help="control steps measured per env and repeat"
+    )
     p.add_argument(
         "--repeats",
-        type=int,
+        type=count_value,
         default=7,
         help="timings per variant, the variants run in turn within each repeat (rates: the best)",
     )

@@ -34,18 +34,23 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.options import count_value
+
 NAME = "learn"
 HELP = "DDPG gradient updates/s and training transitions/s, fvrs vs Stable-Baselines3, one core"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hidden", default="64,64", help="hidden layer sizes of actor and critic (default 64,64)")
-    p.add_argument("--batch-size", type=int, default=256, help="minibatch size (default 256)")
+    p.add_argument("--batch-size", type=count_value, default=256, help="minibatch size (default 256)")
     p.add_argument(
-        "--transitions", type=int, default=3000, help="timed training transitions per library (default 3000)"
+        "--transitions",
+        type=count_value,
+        default=3000,
+        help="timed training transitions per library (default 3000)",
     )
     p.add_argument(
-        "--updates", type=int, default=2000, help="timed gradient steps for updates/s (default 2000)"
+        "--updates", type=count_value, default=2000, help="timed gradient steps for updates/s (default 2000)"
     )
     p.add_argument(
         "--learner",

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 import sim
+from pipelines.options import count_value
 from sim.panda_env import PandaTabletopEnv
 from sim.panda_robot import INSTALL_HINT, have_robot_files
 
@@ -27,8 +28,12 @@ GOAL_RATIO = 0.5  # the env >= 0.5 x raw physics / substeps
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--steps", type=int, default=1000, help="control steps measured per env and repeat")
-    p.add_argument("--repeats", type=int, default=5, help="timings per variant, in turn (rates: the best)")
+    p.add_argument(
+        "--steps", type=count_value, default=1000, help="control steps measured per env and repeat"
+    )
+    p.add_argument(
+        "--repeats", type=count_value, default=5, help="timings per variant, in turn (rates: the best)"
+    )
 
 
 def measure_panda(env_id: str, steps: int, repeats: int) -> dict:

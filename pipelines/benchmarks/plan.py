@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import statistics
 
+from pipelines.options import count_value
+
 NAME = "plan"
 HELP = "planning time per named example (median and max over seeds; OMPL, CasADi, IK, toppra, total)"
 _STAGES = ("ompl", "casadi", "ik", "toppra", "total")
@@ -16,7 +18,7 @@ GOALS_S = {"push": 0.5, "pick-place": 1.0, "panda-push": 1.0, "panda-pick-place"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, default=10, help="seeds per example (default 10)")
+    p.add_argument("--seeds", type=count_value, default=10, help="seeds per example (default 10)")
     p.add_argument(
         "--tasks",
         default=None,

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.options import seed_value
+from pipelines.options import count_value, integer_at_least, seed_value
 
 NAME = "shaping"
 HELP = (
@@ -38,16 +38,24 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plan-length", type=int, nargs="+", default=[32, 128], help="plan lengths L to measure")
-    p.add_argument("--batch", type=int, default=200_000, help="states per batched call")
-    p.add_argument("--loop-states", type=int, default=10_000, help="states timed with the per-state loop")
+    p.add_argument(
+        "--plan-length",
+        type=integer_at_least(2),
+        nargs="+",
+        default=[32, 128],
+        help="plan lengths L to measure",
+    )
+    p.add_argument("--batch", type=count_value, default=200_000, help="states per batched call")
+    p.add_argument(
+        "--loop-states", type=count_value, default=10_000, help="states timed with the per-state loop"
+    )
     p.add_argument(
         "--single-states",
-        type=int,
+        type=count_value,
         default=20_000,
         help="states timed one at a time on the single-state path",
     )
-    p.add_argument("--repeats", type=int, default=5, help="timed repeats; the best is reported")
+    p.add_argument("--repeats", type=count_value, default=5, help="timed repeats; the best is reported")
     p.add_argument("--seed", type=seed_value, default=0, help="seed of the random states and plan queries")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from pipelines.options import integer_at_least
 from sim.errors import ConfigError
 from sim.panda_scene import PANDA_SCALE
 
@@ -45,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="width of the Gaussian potential, m (default: the plan's task's, 0.2 for the sphere tasks as the "
         "paper, 0.05 for the Panda tasks)",
     )
-    p.add_argument("--resolution", type=int, default=121, help="grid points per axis")
+    p.add_argument("--resolution", type=integer_at_least(2), default=121, help="grid points per axis")
     p.set_defaults(func=run)
 
 
@@ -67,8 +68,6 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--indices {bad} outside the plan's 0..{L - 1}")
     if not sigma > 0:
         raise ConfigError(f"--sigma must be positive, got {sigma}")
-    if args.resolution < 2:
-        raise ConfigError(f"--resolution must be at least 2, got {args.resolution}")
     fig = potential_slices_figure(plan, indices, args.vary, z, sigma, args.resolution)
     save_png(fig, args.output)
     height = f", end effector at z {z:g}" if args.vary == "ee" else ""

@@ -10,7 +10,7 @@ import argparse
 
 import numpy as np
 
-from pipelines.options import add_scene_arguments, scene_from_args, seed_value
+from pipelines.options import add_scene_arguments, count_value, scene_from_args, seed_value
 from sim.layout import EE, OBJ_XY
 
 
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_scene_arguments(p, task_positional=False, tasks=("push",))
     p.add_argument("--seed", type=seed_value, default=0, help="seed of the env's noise")
-    p.add_argument("--steps", type=int, default=300, help="episode length (control steps)")
+    p.add_argument("--steps", type=count_value, default=300, help="episode length (control steps)")
     p.set_defaults(func=run, task="push")
 
 

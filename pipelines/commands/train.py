@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pipelines.config import add_dataclass_arguments, dataclass_from_args
+from pipelines.options import positive_seconds
 from pipelines.progress import PROGRESS_EVERY_S, run_with_progress
 
 if TYPE_CHECKING:
@@ -74,7 +75,7 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
     p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
     p.add_argument(
         "--progress-every",
-        type=float,
+        type=positive_seconds,
         default=PROGRESS_EVERY_S,
         metavar="S",
         help="when stdout is not a terminal (a log file, a pipe), print a progress line every S seconds",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipelines.options import seed_value
+from pipelines.options import count_value, seed_value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,8 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("-o", "--output", required=True, help="video file to write (.mp4, or .gif)")
     p.add_argument("--seed", type=seed_value, default=0, help="seed of the test episode's noise")
-    p.add_argument("--max-steps", type=int, default=300, help="episode length limit (control steps)")
-    p.add_argument("--fps", type=int, default=10, help="frames per second of the video (one frame per step)")
+    p.add_argument("--max-steps", type=count_value, default=300, help="episode length limit (control steps)")
+    p.add_argument(
+        "--fps", type=count_value, default=10, help="frames per second of the video (one frame per step)"
+    )
     p.set_defaults(func=run)
 
 
