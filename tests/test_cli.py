@@ -281,6 +281,15 @@ def test_counts_and_intervals_out_of_range_are_one_line_usage_errors(args, capsy
     assert not any(tmp_path.iterdir())
 
 
+def test_bench_repro_resume_of_a_directory_without_a_run_starts_nothing(capsys, tmp_path):
+    """As ``fvrs train --resume``: a mistyped --out is an error, not a new run of an hour or two."""
+    out = tmp_path / "typo"
+    code, err = _main(capsys, "bench", "repro", "push", "--resume", "--out", str(out))
+    assert code != 0 and err.count("\n") == 1
+    assert f"{out}: not a run directory to resume (no config.json)" in err
+    assert not out.exists()
+
+
 def test_ompl_seed_must_be_a_non_negative_integer():
     from planning.motion import seed_ompl
     from sim.errors import ConfigError

@@ -132,8 +132,13 @@ def _one(
     from pipelines.config import dataclass_from_args
     from planning.plan import Plan
     from planning.plot import plot_top_view
+    from sim.errors import ConfigError
 
     resume = args.resume and (out / rundir.CONFIG).exists()
+    if args.resume and not resume and not args.all:
+        # One example: nothing to continue is a mistyped --out, not a 2-hour run to start. (With
+        # --all, an example not started yet starts: see the option's help.)
+        raise ConfigError(f"{out}: not a run directory to resume (no {rundir.CONFIG})")
     # A new run starts from fvrs's defaults, a resumed one from its own config.json; --preset and the
     # options given go on top. A resume refuses any difference from the run's own
     # (learning.run_setup.resumed_config), so nothing given is ignored.
