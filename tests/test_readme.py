@@ -1,8 +1,10 @@
 """The README as a new user follows it: its commands exist and parse, training examples say their
-budget and what they cost, and its config-file example is a valid configuration."""
+budget and what they cost, its config-file example is a valid configuration and its Python examples
+run as written."""
 
 from __future__ import annotations
 
+import ast
 import re
 import shlex
 import tomllib
@@ -64,3 +66,23 @@ def test_the_readme_config_file_example_is_a_valid_configuration():
     (toml,) = _blocks("toml")
     cfg = from_dict(ExperimentConfig, tomllib.loads(toml), where="README")
     assert cfg.example == "hard" and cfg.train.rollouts == 800
+
+
+PYTHON = _blocks("python")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("code", PYTHON, ids=[f"python block {i}" for i in range(len(PYTHON))])
+def test_every_readme_python_example_runs_as_written(code, tmp_path, monkeypatch):
+    """Each block on its own, in a folder holding the plan.npz that the README's commands write
+    (the SB3 examples train for their 2,000 steps: about 15-30 s each)."""
+    from planning import plan_scene
+    from sim import make_scene
+
+    monkeypatch.chdir(tmp_path)
+    plan_scene(make_scene("push", "easy"), seed=0).save(tmp_path / "plan.npz")
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    assigned = {t.id for node in ast.parse(code).body if isinstance(node, ast.Assign) for t in ast.walk(node)
+                if isinstance(t, ast.Name) and isinstance(t.ctx, ast.Store)}  # fmt: skip
+    assert assigned and assigned <= set(namespace), "the example did not run to its end"
