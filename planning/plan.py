@@ -390,7 +390,9 @@ class Plan:
         for name in ("ee_start", "object_start", "goal"):
             a, b = np.asarray(getattr(mine, name)), np.asarray(getattr(theirs, name))
             if a.shape != b.shape or not np.allclose(a, b, atol=1e-6):
-                raise PlanError(f"{where}: plan's {name} {tuple(a)} does not match the env's {tuple(b)}")
+                raise PlanError(
+                    f"{where}: plan's {name} {tuple(a.tolist())} does not match the env's {tuple(b.tolist())}"
+                )
 
 
 def _is_number(v: Any) -> bool:

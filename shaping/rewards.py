@@ -210,6 +210,11 @@ class RewardShaper:
                 f"{name} must have shape ({self.dim},) or (B, {self.dim}) in the {self.plan.task} layout, "
                 f"got shape {tuple(x.shape)}"
             )
+        # ~1-4 % of a batched reward's time (200,000 push states); a NaN would come back as a NaN reward.
+        if not np.isfinite(x).all():
+            rows = np.flatnonzero(~np.isfinite(x).all(axis=1))
+            more = f" and {len(rows) - 5} more" if len(rows) > 5 else ""
+            raise ValueError(f"{name} holds NaN or infinite values in row(s) {rows[:5].tolist()}{more}")
         return x, single
 
     @staticmethod

@@ -118,6 +118,6 @@ def check_plan_matches_env(plan: Plan, env: gym.Env, where: str = "plan") -> Non
         or abs(plan.scene.goal_tolerance - scene.goal_tolerance) > 1e-12
     ):
         raise PlanError(
-            f"{where}: plan's goal region (centre {tuple(goal_p)}, tolerance {plan.scene.goal_tolerance}) differs "
-            f"from the env's (centre {tuple(goal_e)}, tolerance {scene.goal_tolerance})"
+            f"{where}: plan's goal region (centre {tuple(goal_p.tolist())}, tolerance {plan.scene.goal_tolerance}) differs "
+            f"from the env's (centre {tuple(goal_e.tolist())}, tolerance {scene.goal_tolerance})"
         )

@@ -203,6 +203,12 @@ def test_bad_options_and_shapes_raise_clear_errors():
         sh.potential(np.zeros((4, 11)))
     with pytest.raises(ValueError, match="needs the state s"):
         sh.reward(None, None, plan.states)
+    bad = np.array(plan.states, dtype=np.float64)
+    bad[[3, 7], 4] = [np.nan, np.inf]
+    with pytest.raises(ValueError, match=r"s_next holds NaN or infinite values in row\(s\) \[3, 7\]"):
+        sh.reward(plan.states, None, bad)  # not a NaN reward that a replay buffer would take
+    with pytest.raises(ValueError, match=r"^s holds NaN"):
+        sh.potential(bad)
 
 
 @pytest.mark.parametrize(

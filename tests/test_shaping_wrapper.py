@@ -84,8 +84,10 @@ def test_wrapper_rejects_a_plan_for_another_task():
 
 def test_wrapper_rejects_a_plan_for_another_start_or_goal():
     plan = straight_plan(make_scene("push", "paper"))
-    with pytest.raises(PlanError, match="ee_start|object_start|goal"):
+    with pytest.raises(PlanError) as e:
         PlanShapingWrapper(gym.make("fvrs/Push-v0", example="easy"), plan)
+    # The coordinates as a user typed them (not numpy's reprs, np.float64(-0.6)).
+    assert "plan's ee_start (-0.6, 0.5, 0.09) does not match the env's (-1.0, 0.0, 0.09)" in str(e.value)
     moved = make_scene("push", "paper", goal=(0.9, 0.7))
     with pytest.raises(PlanError, match="goal"):
         PlanShapingWrapper(gym.make("fvrs/Push-v0", scene=moved), plan)
@@ -95,7 +97,7 @@ def test_wrapper_rejects_a_plan_with_another_goal_tolerance():
     scene = make_scene("push", "paper")
     plan = straight_plan(scene)
     env = gym.make("fvrs/Push-v0", scene=dataclasses.replace(scene, goal_tolerance=0.05))
-    with pytest.raises(PlanError, match="tolerance"):
+    with pytest.raises(PlanError, match=r"centre \(1\.0, 0\.7, 0\.\d+\), tolerance 0\.1\) differs"):
         PlanShapingWrapper(env, plan)
 
 
