@@ -7,11 +7,8 @@ every rollout takes a configurable number of gradient steps: critic towards the
 one-step TD target of the target networks, actor up the critic's gradient, soft
 target updates with rate tau.
 
-``DDPGConfig()`` is standard DDPG with the paper's values (and our documented choices where the
-paper gives none): one actor-critic, 2 x 64 networks. ``DDPGConfig.paper()`` is fvrs's default
-learner, the one the learner study (``docs/results/learner-study.md``) found to make the paper's
-claim hold: three heads with bootstrap masks (:mod:`learning.heads`), a LayerNorm critic and the
-actor's pre-activation penalty. ``DDPGConfig.authors()`` holds the values of the authors' code.
+Its hyper-parameters are :class:`learning.ddpg_config.DDPGConfig`; its networks and the
+hand-written gradient passes are in :mod:`learning.networks`.
 """
 
 from __future__ import annotations
