@@ -1,4 +1,4 @@
-"""Progress of ``fvrs train`` / ``fvrs run`` on screen: a live table on a terminal, periodic lines elsewhere.
+"""Progress of ``fvrs train`` / ``fvrs run`` / ``fvrs bench repro|peers`` on screen: a live table on a terminal, periodic lines elsewhere.
 
 On a terminal (stderr) a rich table per strategy shows agents done, consistently
 successful, rollouts against the run's budget and the best d_a, with the elapsed time and
@@ -10,6 +10,7 @@ budget, while a consistently successful agent halts early.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -59,11 +60,11 @@ class ProgressClock:
         return f"{text}, ETA at most {_clock(eta)}" if eta is not None else text
 
 
-def progress_table(snapshot: dict[str, Any], status: str = "") -> Any:
+def progress_table(snapshot: dict[str, Any], status: str = "", title: str = "fvrs train") -> Any:
     """A rich table of :func:`learning.progress.read_progress`'s snapshot, ``status`` as its caption."""
     from rich.table import Table
 
-    t = Table(title="fvrs train", caption=status or None)
+    t = Table(title=title, caption=status or None)
     for col in ("strategy", "done", "successful", "rollouts", "best d_a"):
         t.add_column(col, justify="right" if col != "strategy" else "left")
     for name, p in snapshot.items():
@@ -84,8 +85,25 @@ def progress_line(snapshot: dict[str, Any], status: str) -> str:
     return f"[{status}] " + "; ".join(parts)
 
 
-def run_with_progress(cfg: Any, show: bool = True, every_s: float = PROGRESS_EVERY_S) -> Path:
-    """Run the experiment ``cfg`` with progress on screen (unless not ``show``); returns the run directory."""
+def add_progress_arguments(p: argparse.ArgumentParser) -> None:
+    """``--no-progress`` and ``--progress-every S`` (:func:`run_with_progress`'s ``show`` and ``every_s``)."""
+    from pipelines.options import positive_seconds
+
+    p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
+    p.add_argument(
+        "--progress-every",
+        type=positive_seconds,
+        default=PROGRESS_EVERY_S,
+        metavar="S",
+        help="when stdout is not a terminal (a log file, a pipe), print a progress line every S seconds",
+    )
+
+
+def run_with_progress(
+    cfg: Any, show: bool = True, every_s: float = PROGRESS_EVERY_S, title: str = "fvrs train"
+) -> Path:
+    """Run the experiment ``cfg`` with progress on screen (unless not ``show``); returns the run directory.
+    ``title``: the live table's."""
     import os
 
     from learning.experiment import run_experiment
@@ -108,10 +126,10 @@ def run_with_progress(cfg: Any, show: bool = True, every_s: float = PROGRESS_EVE
 
     console = Console(stderr=True)
     with Live(console=console, refresh_per_second=2, transient=False) as live:
-        live.update(f"fvrs train: preparing {cfg.out or 'the run directory'} ...")
+        live.update(f"{title}: preparing {cfg.out or 'the run directory'} ...")
 
         def update(snapshot: dict[str, Any]) -> None:
-            live.update(progress_table(snapshot, clock.status(snapshot, workers)))
+            live.update(progress_table(snapshot, clock.status(snapshot, workers), title))
             print_line(snapshot)
 
         return run_experiment(cfg, progress=update)

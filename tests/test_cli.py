@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import subprocess
 import sys
 
@@ -130,6 +131,8 @@ def test_bench_repro_reports_every_strategy_in_its_json_line_with_the_learner_as
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert set(result["strategies"]) == {"fv", "none"}
+    # stdout is a pipe here: progress lines, as fvrs train prints them to a log, before the JSON line.
+    assert re.search(r"^\[elapsed \d+:\d\d:\d\d.*\] fv: [01]/1 done", r.stdout, flags=re.M), r.stdout
     assert all(t["agents"] == 1 for t in result["strategies"].values())
     assert (tmp_path / "r" / "report.md").exists()
     ddpg = json.loads((tmp_path / "r" / "config.json").read_text())["ddpg"]

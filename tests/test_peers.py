@@ -380,7 +380,7 @@ def test_a_stopped_comparison_names_its_own_resume_command(tmp_path, capsys, mon
     from learning.experiment import AgentFailedError
     from pipelines.benchmarks import peers as bench_peers
 
-    def stopped(cfg):
+    def stopped(cfg, args):  # the signature of _train_fvrs
         if stop == "interrupt":
             raise KeyboardInterrupt
         raise AgentFailedError("1 agent(s) failed, e.g. fv #0: boom", f"rerun with --resume --out {cfg.out}")

@@ -33,6 +33,7 @@ from typing import Any
 
 from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
 from pipelines.options import seed_value
+from pipelines.progress import add_progress_arguments, run_with_progress
 
 NAME = "peers"
 HELP = (
@@ -89,6 +90,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "them; --agents, --rollouts and --seed then default to the run's",
     )
     p.add_argument("--workers", type=int, default=0, help="agents trained in parallel (default 0: all cores)")
+    add_progress_arguments(p)
     p.add_argument(
         "--out", help="a new or empty output directory (default: runs/peers-<task>-<example>-<time>)"
     )
@@ -179,7 +181,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     f"{opts['rollouts']} rollouts",
                     flush=True,
                 )
-                methods.update(_fvrs_methods(_train_fvrs(experiment), source="fvrs/"))
+                methods.update(_fvrs_methods(_train_fvrs(experiment, args), source="fvrs/"))
             else:
                 methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
             methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
@@ -419,11 +421,12 @@ def _plan(opts: dict[str, Any], out: Path) -> Any:
     return plan
 
 
-def _train_fvrs(cfg: Any) -> Path:
-    from learning.experiment import run_experiment
+def _train_fvrs(cfg: Any, args: argparse.Namespace) -> Path:
     from learning.report import write_report
 
-    run_dir = run_experiment(cfg)
+    run_dir = run_with_progress(
+        cfg, show=not args.no_progress, every_s=args.progress_every, title="fvrs bench peers: fvrs's agents"
+    )
     write_report(run_dir, None, include_running=False)
     return Path(run_dir)
 

@@ -22,6 +22,7 @@ from typing import Any
 
 from pipelines.benchmarks import RUN_OPTION_DEFAULTS, run_options
 from pipelines.options import seed_value
+from pipelines.progress import add_progress_arguments, run_with_progress
 
 NAME = "repro"
 HELP = (
@@ -94,6 +95,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="copy each run's report, PNGs, config.json and summary.json to RESULTS/<task>-<example>/",
     )
+    add_progress_arguments(p)
     add_preset_argument(p, "--ddpg.* options")
     add_dataclass_arguments(p, DDPGConfig, prefix="ddpg.", defaults=DDPGConfig.paper())
 
@@ -123,7 +125,7 @@ def _one(
     strategies, seed and learner a run not started yet takes where no option says otherwise."""
     from learning import rundir
     from learning.config_file import split_list
-    from learning.experiment import ExperimentConfig, run_experiment
+    from learning.experiment import ExperimentConfig
     from learning.experiment_config import read_run_config
     from learning.provenance import read_sessions, wall_time_s
     from learning.report import outcome_line, write_report
@@ -184,7 +186,9 @@ def _one(
         written = float(rundir.read_json(out / WALL_FILE)["wall_s"]) if (out / WALL_FILE).exists() else 0.0
         before = max(written, wall_time_s(read_sessions(out)))
     t0 = time.perf_counter()
-    run_dir = run_experiment(cfg)
+    run_dir = run_with_progress(
+        cfg, show=not args.no_progress, every_s=args.progress_every, title=f"fvrs bench repro {out.name}"
+    )
     wall = before + time.perf_counter() - t0
     rundir.atomic_write_json(run_dir / WALL_FILE, {"wall_s": round(wall, 1)})
     if not (run_dir / "plan.png").exists():

@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pipelines.config import add_dataclass_arguments, dataclass_from_args
-from pipelines.options import positive_seconds
-from pipelines.progress import PROGRESS_EVERY_S, run_with_progress
+from pipelines.progress import add_progress_arguments, run_with_progress
 
 if TYPE_CHECKING:
     from learning.ddpg_config import DDPGConfig
@@ -72,14 +71,7 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
         "are relative to the file",
     )
     add_preset_argument(p)
-    p.add_argument("--no-progress", action="store_true", help="no live table and no progress lines")
-    p.add_argument(
-        "--progress-every",
-        type=positive_seconds,
-        default=PROGRESS_EVERY_S,
-        metavar="S",
-        help="when stdout is not a terminal (a log file, a pipe), print a progress line every S seconds",
-    )
+    add_progress_arguments(p)
     add_dataclass_arguments(p, ExperimentConfig, skip=skip)
 
 
