@@ -91,7 +91,9 @@ def run(args: argparse.Namespace) -> int:
                 f"{time.perf_counter() - t0:.2f} s, final object distance {plan.final_distance:.4f}"
             )
             cfg = dataclasses.replace(cfg, plan=str(path), example=scene.example.name)
-    run_dir = Path(run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every))
+    run_dir = Path(
+        run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every, title="fvrs run")
+    )
     paths = write_report(run_dir, None, include_running=False)
     print_outcome(run_dir)
     print(f"run directory: {run_dir}")
