@@ -1,6 +1,8 @@
 """fvrs.learning: DDPG and PPO agents, the paper's evaluation protocol, experiments and reports.
 
-- :mod:`learning.ddpg` (:class:`DDPG`, :class:`DDPGConfig`), :mod:`learning.ppo` (:class:`PPO`, :class:`PPOConfig`);
+- :mod:`learning.ddpg` (:class:`DDPG`), its hyper-parameters :mod:`learning.ddpg_config` (:class:`DDPGConfig`),
+  its networks and hand-written gradient passes :mod:`learning.networks`, its heads :mod:`learning.heads`
+  (:class:`HeadsDDPG`); :mod:`learning.ppo` (:class:`PPO`, :class:`PPOConfig`);
 - :mod:`learning.her`: the strategy ``her``, DDPG with Hindsight Experience Replay (:class:`HindsightDDPG`);
 - :mod:`learning.training`: one agent's resumable training loop (:func:`train_agent`, :class:`TrainConfig`);
 - :mod:`learning.evaluation`: test episodes, d_a and consistent success (:class:`EvalConfig`);
