@@ -38,6 +38,7 @@ _IPOPT: dict[str, Any] = {
     "ipopt.sb": "yes",
     "ipopt.max_iter": 200,
 }
+_SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
 
 
 def solve_or_raise(opti: ca.Opti, failure: str) -> ca.OptiSol:
@@ -48,9 +49,6 @@ def solve_or_raise(opti: ca.Opti, failure: str) -> ca.OptiSol:
         return opti.solve()
     except RuntimeError as e:
         raise PlanningError(f"{failure} ({opti.return_status()})") from e
-
-
-_SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
 
 
 @dataclass(frozen=True)
