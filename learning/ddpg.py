@@ -93,6 +93,17 @@ def monte_carlo_returns(
     return out.astype(np.float32)
 
 
+def zeta_run_lengths(exponent: float, longest: int) -> tuple[np.ndarray, float]:
+    """ez-greedy's run lengths: the cumulative distribution of n in 1..``longest`` with P(n) proportional
+    to n^-``exponent`` (a zeta distribution, truncated), and its mean."""
+    n = np.arange(1, longest + 1, dtype=np.float64)
+    p = n**-exponent
+    p /= p.sum()
+    cdf = np.cumsum(p)
+    cdf[-1] = 1.0
+    return cdf, float((n * p).sum())
+
+
 def rollout_rows(
     rollout: dict[str, np.ndarray], gamma: float, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -242,6 +253,13 @@ class DDPG:
         # after an update) and the noise scale found for the last one (where the next search starts).
         self._np_explorer: list[tuple[np.ndarray, np.ndarray]] | None = None
         self.param_sigma = PARAM_NOISE_SIGMA0
+        # ez-greedy (random_repeat): the random action being repeated, the steps left of its run, the
+        # cumulative distribution of a run's length and the probability that a step starts a run.
+        self._repeat_action = np.zeros(act_dim, dtype=np.float32)
+        self._repeat_left = 0
+        if c.random_repeat > 0:
+            self._run_cdf, mean = zeta_run_lengths(c.random_repeat, c.random_repeat_max)
+            self._run_start_p = c.epsilon / (mean * (1.0 - c.epsilon) + c.epsilon)
         # The hand-written update (tanh actor) works in tensors allocated here once; the authors'
         # LayerNorm actor, TD3, a prior critic and self-imitation go through autograd.
         fast = c.actor_output == "tanh" and not c.td3 and c.prior_scale == 0 and c.self_imitation == 0
@@ -369,9 +387,16 @@ class DDPG:
 
         ``policy`` replaces the actor in the second case (learning.heads' optimistic choice)."""
         c = self.config
-        if self.rng.random() < c.epsilon:
-            bound = c.random_action_scale * self.act_limit
-            return self.rng.uniform(-bound, bound, size=self.act_dim).astype(np.float32)
+        if c.random_repeat > 0:
+            if self._repeat_left > 0:
+                self._repeat_left -= 1
+                return self._repeat_action.copy()
+            if self.rng.random() < self._run_start_p:
+                self._repeat_action = self._random_action()
+                self._repeat_left = int(np.searchsorted(self._run_cdf, self.rng.random(), side="right"))
+                return self._repeat_action.copy()
+        elif self.rng.random() < c.epsilon:
+            return self._random_action()
         if policy is not None:
             a = policy(obs)
         elif c.param_noise > 0:
@@ -382,9 +407,18 @@ class DDPG:
             a = a + self.rng.normal(0.0, c.action_noise_std * self.act_limit, size=self.act_dim)
         return np.clip(a, -self.act_limit, self.act_limit).astype(np.float32)
 
+    def _random_action(self) -> np.ndarray:
+        bound = self.config.random_action_scale * self.act_limit
+        return self.rng.uniform(-bound, bound, size=self.act_dim).astype(np.float32)
+
+    def end_rollout(self) -> None:
+        """The rollout being explored ended: a run of repeated random actions ends with it."""
+        self._repeat_left = 0
+
     # -- learning -----------------------------------------------------------
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
         """Store a finished rollout's transitions (arrays ``obs``, ``actions``, ``rewards``, ``next_obs``, ``terminated``)."""
+        self.end_rollout()
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
         self.stored_returns(rollout, written)
 

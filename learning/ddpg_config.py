@@ -87,6 +87,19 @@ class DDPGConfig:
         default=1.0,
         metadata={"help": "random actions are uniform in this fraction of the action bounds (authors: 0.5)"},
     )
+    random_repeat: float = field(
+        default=0.0,
+        metadata={
+            "help": "temporally-extended epsilon-greedy (Dabney et al. 2021's ez-greedy): a random action, "
+            "once drawn, is repeated for n steps, n from a zeta distribution with this exponent truncated "
+            "to 1..random_repeat_max, and such runs start so that epsilon stays the expected fraction of "
+            "random steps: fewer, longer random runs (0 = off: each random step drawn on its own; else > 1)"
+        },
+    )
+    random_repeat_max: int = field(
+        default=20,
+        metadata={"help": "the longest run of one repeated random action (random_repeat > 0)"},
+    )
     action_noise_std: float = field(
         default=0.0,
         metadata={
@@ -350,6 +363,8 @@ class DDPGConfig:
                 "critic_lr": POSITIVE,
                 "epsilon": FRACTION,
                 "random_action_scale": FRACTION,
+                "random_repeat": NON_NEGATIVE,
+                "random_repeat_max": at_least(1),
                 "action_noise_std": NON_NEGATIVE,
                 "param_noise": NON_NEGATIVE,
                 "preact_penalty": NON_NEGATIVE,
@@ -380,6 +395,11 @@ class DDPGConfig:
                 "policy_delay": at_least(1),
             },
         )
+        if 0 < self.random_repeat <= 1:
+            raise ConfigError(
+                f"{field_label(type(self), section, 'random_repeat')}: a zeta exponent must be > 1 "
+                f"(or 0: off), got {self.random_repeat}"
+            )
         if self.preact_penalty > 0 and self.actor_output != "tanh":
             raise ConfigError(
                 f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "

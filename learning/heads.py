@@ -208,6 +208,8 @@ class HeadsDDPG:
         if self._start_obs is None and len(rollout["obs"]):
             self._start_obs = np.array(rollout["obs"][0], dtype=np.float32)
         self._step = 0  # the next explore() starts the next rollout
+        for h in self.heads:
+            h.end_rollout()
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
         self.heads[0].stored_returns(rollout, written)  # the heads share the returns' and goals' tables
         if self.her is not None:

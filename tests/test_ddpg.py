@@ -299,6 +299,67 @@ def test_param_noise_keeps_the_random_actions_of_epsilon():
     assert a._np_explorer is None  # every action was random: no perturbation drawn
 
 
+def _random_runs(acts: np.ndarray, greedy: np.ndarray) -> list[int]:
+    """Lengths of the runs of one repeated non-greedy action in a sequence of exploring actions."""
+    runs: list[int] = []
+    for i, a in enumerate(acts):
+        if np.allclose(a, greedy, atol=1e-7):
+            continue
+        if i and runs and np.array_equal(a, acts[i - 1]):
+            runs[-1] += 1
+        else:
+            runs.append(1)
+    return runs
+
+
+def test_random_repeat_repeats_random_actions_in_zeta_runs_at_epsilon_random_steps():
+    from learning.ddpg import zeta_run_lengths
+
+    cdf, mean = zeta_run_lengths(2.0, 20)
+    n = np.arange(1, 21)
+    assert cdf[-1] == 1.0 and mean == pytest.approx((n**-1.0).sum() / (n**-2.0).sum())
+    a = _agent(3, random_repeat=2.0, random_repeat_max=20)
+    o = np.zeros(3, np.float32)
+    acts = np.array([a.explore(o) for _ in range(20000)])
+    greedy = a.act(o)
+    runs = _random_runs(acts, greedy)
+    assert sum(runs) / len(acts) == pytest.approx(0.2, abs=0.015)  # epsilon: the fraction of random steps
+    assert max(runs) == 20 and np.mean(runs) == pytest.approx(mean, rel=0.1)
+    assert np.mean(np.array(runs) == 1) == pytest.approx(1 / (n**-2.0).sum(), abs=0.05)  # P(1) = 0.63
+    b = _agent(3)
+    plain = _random_runs(np.array([b.explore(o) for _ in range(5000)]), b.act(o))
+    assert np.mean(plain) == 1.0  # without it, each random step is drawn on its own
+
+
+def test_a_run_of_repeated_random_actions_ends_with_its_rollout():
+    a = _agent(4, epsilon=1.0, random_repeat=1.5, random_repeat_max=300)
+    o = np.zeros(3, np.float32)
+    first = a.explore(o)
+    while a._repeat_left == 0:  # draw until a run outlasts its first step
+        first = a.explore(o)
+    np.testing.assert_array_equal(a.explore(o), first)
+    rollout = {
+        "obs": o[None],
+        "actions": first[None],
+        "rewards": np.zeros(1, np.float32),
+        "next_obs": o[None],
+        "terminated": np.zeros(1, np.float32),
+    }
+    a.observe_rollout(rollout)
+    assert a._repeat_left == 0 and not np.array_equal(a.explore(o), first)
+
+
+def test_random_repeat_refuses_an_exponent_that_is_no_zeta_distribution():
+    from sim.errors import ConfigError
+
+    with pytest.raises(
+        ConfigError, match=r"random-repeat\): a zeta exponent must be > 1 \(or 0: off\), got 0.5"
+    ):
+        DDPGConfig(random_repeat=0.5).validate()
+    with pytest.raises(ConfigError, match=r"random-repeat-max\): expected an integer >= 1, got 0"):
+        DDPGConfig(random_repeat=2.0, random_repeat_max=0).validate()
+
+
 def test_param_noise_needs_the_tanh_actor():
     from sim.errors import ConfigError
 

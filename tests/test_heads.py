@@ -297,3 +297,15 @@ def test_fvrs_train_with_heads_resumes_with_every_strategy(tmp_path, capsys):
         assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 4
         lines = [json.loads(x) for x in (adir / rundir.METRICS).read_text().splitlines()]
         assert [r["rollouts"] for r in lines if r["type"] == "rollout"] == [1, 2, 3, 4]
+
+
+def test_heads_end_every_heads_run_of_repeated_random_actions_with_the_rollout():
+    a = _heads(5, epsilon=1.0, random_repeat=1.1, random_repeat_max=300)
+    env = PointReachEnv()
+    env.reset(seed=0)
+    rollout = collect_rollout(env, a, 3)
+    explorer = a.heads[a.explorer]
+    assert explorer._repeat_left > 0  # this seed's first run outlasts the rollout
+    np.testing.assert_array_equal(explorer._repeat_action, rollout["actions"][-1])
+    a.observe_rollout(rollout)
+    assert all(h._repeat_left == 0 for h in a.heads)
