@@ -4,8 +4,8 @@
 paper gives none): one actor-critic, 2 x 64 networks. ``DDPGConfig.paper()`` is fvrs's default
 learner, the learner study's choice (``docs/results/learner-study.md``; of the README's goals for
 the paper's examples it misses only push ``paper``'s 3 of 8 consistently successful agents): three
-heads with bootstrap masks (:mod:`learning.heads`), a LayerNorm critic and the actor's
-pre-activation penalty. ``DDPGConfig.authors()`` holds the values of the authors' code.
+heads with bootstrap masks (:mod:`learning.heads`), two gradient steps per transition, goal replay, a
+LayerNorm critic and the actor's pre-activation penalty. ``DDPGConfig.authors()`` holds the values of the authors' code.
 """
 
 from __future__ import annotations
@@ -433,7 +433,7 @@ class DDPGConfig:
         if self.goal_replay > 0 and (self.buffer_epochs > 0 or self.prioritized_alpha > 0):
             raise ConfigError(
                 f"{field_label(type(self), section, 'goal_replay')}: mixes goal rows into uniform "
-                f"minibatches; set buffer_epochs and prioritized_alpha to 0"
+                f"minibatches; set buffer_epochs and prioritized_alpha to 0 (or goal_replay to 0)"
             )
         if self.reset_every > 0 and self.buffer_epochs > 0:
             raise ConfigError(
@@ -462,10 +462,16 @@ class DDPGConfig:
     def paper(cls, **overrides: Any) -> DDPGConfig:
         """fvrs's default learner (``--preset paper``): the paper's protocol values with the learner
         study's choices: 3 heads on one buffer, each training on half the transitions (bootstrap
-        masks) with two gradient steps per collected transition, a LayerNorm critic and a
+        masks) with two gradient steps per collected transition, a quarter of every minibatch from
+        the rollouts that reached the goal region (goal replay), a LayerNorm critic and a
         pre-activation penalty of 1e-3 on the actor."""
         values: dict[str, Any] = dict(
-            heads=3, bootstrap_p=0.5, updates_per_transition=2.0, critic_layernorm=True, preact_penalty=1e-3
+            heads=3,
+            bootstrap_p=0.5,
+            updates_per_transition=2.0,
+            goal_replay=0.25,
+            critic_layernorm=True,
+            preact_penalty=1e-3,
         )
         values.update(overrides)
         return cls(**values)

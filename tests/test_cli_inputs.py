@@ -150,6 +150,7 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
     assert cfg().ddpg == DDPGConfig.paper() and cfg("--preset", "paper").ddpg == DDPGConfig.paper()
     assert DDPGConfig.paper().heads == 3 and DDPGConfig.paper().bootstrap_p == 0.5
     assert DDPGConfig.paper().updates_per_transition == 2.0 and DDPGConfig().updates_per_transition == 1.0
+    assert DDPGConfig.paper().goal_replay == 0.25 and DDPGConfig().goal_replay == 0.0
     assert cfg("--preset", "ddpg").ddpg == DDPGConfig() and DDPGConfig().heads == 1  # standard DDPG
     # A partial config file goes over the default learner; a run's config.json lacking a field is
     # older than the field: it ran with standard DDPG's value.

@@ -42,7 +42,7 @@ def add_preset_argument(
         choices=list(PRESETS),
         default=None,
         help="DDPG settings: paper (the default: the paper's protocol with the learner study's choices, 3 "
-        "heads with bootstrap masks, two gradient steps per transition, a LayerNorm critic, a pre-activation "
+        "heads with bootstrap masks, two gradient steps per transition, goal replay, a LayerNorm critic, a pre-activation "
         "penalty), ddpg (standard DDPG: one actor-critic, 2 x 64 networks) or authors (the authors' code: deep nets, epsilon 0.8, 10 buffer "
         f"passes); {overridden_by} override it",
     )
