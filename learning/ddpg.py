@@ -385,7 +385,9 @@ class DDPG:
     ) -> np.ndarray:
         """The exploring action: uniform random with probability epsilon, else the actor's (plus noise).
 
-        ``policy`` replaces the actor in the second case (learning.heads' optimistic choice)."""
+        With ``random_repeat``, random actions come in runs of one action (ez-greedy), still epsilon
+        of the steps on average. ``policy`` replaces the actor in the second case (learning.heads'
+        optimistic choice)."""
         c = self.config
         if c.random_repeat > 0:
             if self._repeat_left > 0:
