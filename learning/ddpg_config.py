@@ -4,8 +4,9 @@
 paper gives none): one actor-critic, 2 x 64 networks. ``DDPGConfig.paper()`` is fvrs's default
 learner, the learner study's choice (``docs/results/learner-study.md``; of the README's goals for
 the paper's examples it misses only push ``paper``'s 3 of 8 consistently successful agents): three
-heads with bootstrap masks (:mod:`learning.heads`), two gradient steps per transition, goal replay, a
-LayerNorm critic and the actor's pre-activation penalty. ``DDPGConfig.authors()`` holds the values of the authors' code.
+heads with bootstrap masks (:mod:`learning.heads`), two gradient steps per transition, goal replay,
+a LayerNorm critic and the actor's pre-activation penalty. ``DDPGConfig.authors()`` holds the
+values of the authors' code.
 """
 
 from __future__ import annotations

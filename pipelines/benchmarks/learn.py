@@ -11,10 +11,9 @@ Measured, each on one torch thread:
 - ``ratio``: fvrs / SB3 transitions per second.
 
 ``--learner paper`` measures fvrs's default learner instead (``DDPGConfig.paper()``: 3 heads,
-each taking two gradient steps per transition, goal replay, a LayerNorm critic, the actor's penalty, so
-6 gradient steps per transition) against SB3's DDPG with ``gradient_steps=6``, the same work per
-transition; SB3's critic has no LayerNorm, which only
-fvrs pays for.
+each taking two gradient steps per transition, goal replay, a LayerNorm critic, the actor's
+penalty, so 6 gradient steps per transition) against SB3's DDPG with ``gradient_steps=6``, the
+same work per transition; SB3's critic has no LayerNorm, which only fvrs pays for.
 
 Only the schedule differs: fvrs takes a rollout's gradient steps after the rollout
 (the paper's scheme), SB3 one after every step. Both exclude the first
