@@ -291,6 +291,17 @@ class DDPGConfig:
             "gets rather than from the start (0 = off)"
         },
     )
+    hindsight_goals: int = field(
+        default=0,
+        metadata={
+            "help": "with heads > 1: the last head is goal-conditioned (after Andrychowicz et al. 2017's HER): "
+            "its networks see [state | goal], it trains on the task's sparse reward on its own buffer, where "
+            "every transition is also stored with this many goals the object reached later in its rollout, "
+            "and it explores with the task's goal; so that it learns to push the object where the other "
+            "heads' rollouts took it, and perhaps beyond; it only explores, the tests use the other heads "
+            "(0 = off)"
+        },
+    )
     critic_layernorm: bool = field(
         default=False,
         metadata={
@@ -392,6 +403,7 @@ class DDPGConfig:
                 "novelty_cell": POSITIVE,
                 "novelty_updates_per_transition": dataclasses.replace(NON_NEGATIVE, optional=True),
                 "novelty_handoff": at_least(0),
+                "hindsight_goals": at_least(0),
                 "target_noise": NON_NEGATIVE,
                 "policy_delay": at_least(1),
             },
@@ -447,6 +459,13 @@ class DDPGConfig:
                 f"tests need another head; novelty_heads {self.novelty_heads} needs heads > "
                 f"{self.novelty_heads}, got {self.heads}"
             )
+        if self.hindsight_goals > 0:
+            others = 1 + (self.novelty_heads if self.novelty > 0 else 0)
+            if self.heads <= others:
+                raise ConfigError(
+                    f"{field_label(type(self), section, 'hindsight_goals')}: the goal-conditioned head "
+                    f"only explores and the tests need another head; heads must be > {others}, got {self.heads}"
+                )
         for name in ("novelty_updates_per_transition", "novelty_handoff"):
             if getattr(self, name) not in (None, 0) and self.novelty == 0:
                 raise ConfigError(

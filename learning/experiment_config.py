@@ -174,9 +174,15 @@ class ExperimentConfig:
                 f"{label}: expected a list of strategies such as fv,pb,none, got {self.strategies!r}"
             )
         for s in self.strategies:
-            if parse_strategy(s, self.shaping).mode == "her" and self.algo != "ddpg":
+            her = parse_strategy(s, self.shaping).mode == "her"
+            if her and self.algo != "ddpg":
                 raise ConfigError(
                     f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
+                )
+            if her and self.ddpg.hindsight_goals:
+                raise ConfigError(
+                    f"{label}: {s} is goal-conditioned already; ddpg.hindsight_goals gives the shaped "
+                    f"strategies a goal-conditioned head (set it to 0 to run {s})"
                 )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")

@@ -37,7 +37,10 @@ bonus for new states and only explore, the tests choose among the others (:mod:`
 follows the tested head for a uniform random 0..N steps first (the tested head's epsilon-greedy
 actions), then the novelty head's, so that it explores from where the trained policy gets (on push
 ``paper``: past the first push) instead of from the start, Go-Explore's return-then-explore with a
-learnt policy as the return. Cost: K times the gradient steps of one head (and with ucb, K actors
+learnt policy as the return. ``--ddpg.hindsight-goals k`` makes the last head goal-conditioned
+(:class:`HindsightHead`): it sees ``[state | goal]``, learns the task's sparse reward from every
+rollout stored with the task's goal and k goals the object reached later in it (HER's relabelling,
+on a buffer of its own), explores towards the task's goal and is never tested. Cost: K times the gradient steps of one head (and with ucb, K actors
 and K x K critic values per exploring step). With the strategy ``her`` the agent stores each rollout relabelled as
 :class:`learning.her.HindsightDDPG` does.
 """
@@ -56,6 +59,7 @@ from learning.ddpg import DDPG, rollout_rows
 from learning.ddpg_config import DDPGConfig
 from learning.novelty import VisitCounts
 from sim.errors import ConfigError
+from sim.goal_env import sparse_goal_reward
 from sim.layout import OBJ_POS, POSITIONS
 
 # The state columns that --ddpg.novelty-of counts visits of (None: the whole observation).
@@ -94,6 +98,7 @@ class HeadsDDPG:
         rng: np.random.Generator | None = None,
         buffer_path: str | Path | None = None,
         her: tuple[GoalColumns, int] | None = None,
+        goal: tuple[np.ndarray, float] | None = None,
     ) -> None:
         if config.heads < 2:
             raise ValueError(f"HeadsDDPG needs heads >= 2, got {config.heads} (use DDPG)")
@@ -119,8 +124,11 @@ class HeadsDDPG:
             novelty=0.0,
             novelty_updates_per_transition=None,
             novelty_handoff=0,
+            hindsight_goals=0,
         )
-        self.exploiting = config.heads - (config.novelty_heads if config.novelty > 0 else 0)
+        # Heads 0..exploiting-1 are tested; then the novelty heads; the goal-conditioned head comes last.
+        hindsight = 1 if config.hindsight_goals > 0 else 0
+        self.exploiting = config.heads - (config.novelty_heads if config.novelty > 0 else 0) - hindsight
         # The novelty heads may take their own gradient steps per transition.
         novel = one
         if config.novelty > 0 and config.novelty_updates_per_transition is not None:
@@ -134,7 +142,7 @@ class HeadsDDPG:
                 rng=self.rng,
                 buffer=self.buffer,
             )
-            for k in range(config.heads)
+            for k in range(config.heads - hindsight)
         ]
         if config.bootstrap_p < 1:  # each head's bootstrap mask over the buffer's rows
             for h in self.heads:
@@ -159,6 +167,25 @@ class HeadsDDPG:
             self.novelty = VisitCounts(config.buffer_size, config.novelty_cell, columns)
         for h in self.heads[self.exploiting :]:
             h.novelty, h.novelty_scale = self.novelty, config.novelty
+        self.hindsight: HindsightHead | None = None
+        if hindsight:
+            if goal is None:
+                raise ConfigError(
+                    "ddpg.hindsight_goals: the goal-conditioned head needs the task's goal; this agent was "
+                    "built without one"
+                )
+            if her is not None:
+                raise ConfigError(
+                    "ddpg.hindsight_goals: strategy her is goal-conditioned already; set hindsight_goals 0"
+                )
+            if obs_dim < OBJ_POS.stop:
+                raise ConfigError(
+                    f"ddpg.hindsight_goals: the object's position is columns {OBJ_POS.start}-{OBJ_POS.stop - 1} "
+                    f"of fvrs's state layout; this observation has {obs_dim} columns"
+                )
+            self.hindsight = HindsightHead(
+                obs_dim, act_dim, act_limit, one, config.hindsight_goals, goal, self.rng
+            )
         self.device = self.heads[0].device
         self.explorer = 0  # the head the next rollout explores with
         self.tested = 0  # the head act() (the tests) uses
@@ -175,7 +202,8 @@ class HeadsDDPG:
 
     @property
     def gradient_steps(self) -> int:
-        return sum(h.gradient_steps for h in self.heads)
+        own = self.hindsight.agent.gradient_steps if self.hindsight is not None else 0
+        return own + sum(h.gradient_steps for h in self.heads)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The tested head's deterministic action."""
@@ -186,6 +214,8 @@ class HeadsDDPG:
         with ``novelty_handoff``, the tested head's before the rollout's handoff step."""
         returning = self.handoff is not None and self._step < self.handoff
         self._step += 1
+        if self.hindsight is not None and self.explorer == len(self.heads):
+            return self.hindsight.explore(obs)
         head = self.heads[self.tested if returning else self.explorer]
         return head.explore(obs, self.optimistic_action if self.config.ucb > 0 else None)
 
@@ -210,6 +240,8 @@ class HeadsDDPG:
         self._step = 0  # the next explore() starts the next rollout
         for h in self.heads:
             h.end_rollout()
+        if self.hindsight is not None:
+            self.hindsight.observe_rollout(rollout)
         written = self.store(*rollout_rows(rollout, self.config.gamma, self.config.n_step))
         self.heads[0].stored_returns(rollout, written)  # the heads share the returns' and goals' tables
         if self.her is not None:
@@ -249,11 +281,12 @@ class HeadsDDPG:
         not start with a return).
         """
         stats = [h.update(new_transitions) for h in self.heads]
+        own = self.hindsight.agent.update(new_transitions) if self.hindsight is not None else {}
         reset = None
         if self.config.reset_every > 0 and self.updates % self.config.reset_every == 0:
             reset = self.reset_next()
         explored, handoff = self.explorer, self.handoff
-        self.explorer = int(self.rng.integers(len(self.heads)))
+        self.explorer = int(self.rng.integers(self.config.heads))
         if self._start_obs is not None and all(stats):
             # Of the heads that train on the reward alone (novelty's heads only explore).
             values = [h.value(self._start_obs) for h in self.heads[: self.exploiting]]
@@ -267,6 +300,7 @@ class HeadsDDPG:
         out.update(explorer=float(explored), head=float(self.tested))
         if self.novelty is not None:
             out["novelty_cells"] = float(len(self.novelty))
+        out.update({f"hindsight_{k}": v for k, v in own.items()})
         if self.config.novelty_handoff > 0:
             out["handoff"] = float(-1 if handoff is None else handoff)
         if reset is not None:
@@ -307,9 +341,15 @@ class HeadsDDPG:
             "start_obs": self._start_obs,
             "masks": [h.sample_mask.copy() for h in self.heads if h.sample_mask is not None] or None,
             **({"novelty": self.novelty.state()} if self.novelty is not None else {}),
+            **({"hindsight": self.hindsight.state_dict()} if self.hindsight is not None else {}),
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
+        if (self.hindsight is not None) != ("hindsight" in st):
+            raise ConfigError(
+                f"this checkpoint was saved {'without' if self.hindsight is not None else 'with'} a "
+                "goal-conditioned head (ddpg.hindsight_goals); resume it with the run's setting"
+            )
         if len(st["heads"]) != len(self.heads):
             raise ConfigError(f"checkpoint has {len(st['heads'])} heads, this agent {len(self.heads)}")
         for h, hs in zip(self.heads, st["heads"], strict=True):
@@ -331,8 +371,92 @@ class HeadsDDPG:
             if "novelty" not in st:
                 raise ConfigError("this checkpoint was saved without novelty; resume it without")
             self.novelty.load_state(st["novelty"])
+        if self.hindsight is not None:
+            self.hindsight.load_state_dict(st["hindsight"], st["rng"])
         start = st["start_obs"]
         self._start_obs = None if start is None else np.asarray(start, dtype=np.float32)
+
+
+class HindsightHead:
+    """``--ddpg.hindsight-goals k``: a goal-conditioned DDPG head beside the heads, on its own buffer.
+
+    Its networks see ``[state | goal]`` (the goal: an object position, 3 numbers); it explores with the
+    task's goal and learns from every rollout (any head's) the task's sparse reward: each transition
+    is stored as it happened, with the task's goal, and k more times with goals the object reached
+    later in the same rollout (HER's "future" relabelling, :func:`learning.her.relabel_future`), so
+    that the rollouts that took the object somewhere teach it how to take the object there. Its buffer
+    holds ``1 + k`` rows per transition (``buffer_size`` and ``learning_starts`` count transitions, as
+    the strategy ``her`` counts them), in memory: the agent's checkpoint holds its rows.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        act_limit: float,
+        one: DDPGConfig,
+        k: int,
+        goal: tuple[np.ndarray, float],
+        rng: np.random.Generator,
+    ) -> None:
+        from learning.her import GoalColumns
+
+        self.k = int(k)
+        position, tolerance = goal
+        self.goal = np.asarray(position, dtype=np.float32).reshape(3)
+        self.columns = GoalColumns(
+            achieved=OBJ_POS,
+            desired=slice(obs_dim, obs_dim + 3),
+            compute_reward=lambda achieved, desired: sparse_goal_reward(achieved, desired, tolerance),
+        )
+        rows = 1 + self.k
+        config = dataclasses.replace(
+            one,
+            buffer_size=one.buffer_size * rows,
+            learning_starts=one.learning_starts * rows,
+            goal_replay=0.0,
+            self_imitation=0.0,
+        )
+        self.agent = DDPG(obs_dim + 3, act_dim, act_limit, config, rng=rng)
+        self.config = config
+
+    def with_goal(self, obs: np.ndarray) -> np.ndarray:
+        """``[obs | the task's goal]`` for one observation or a batch of them."""
+        obs = np.asarray(obs, dtype=np.float32)
+        goal = np.broadcast_to(self.goal, (*obs.shape[:-1], 3))
+        return np.concatenate([obs, goal], axis=-1)
+
+    def explore(self, obs: np.ndarray) -> np.ndarray:
+        """The head's epsilon-greedy action towards the task's goal."""
+        return self.agent.explore(self.with_goal(obs))
+
+    def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
+        """Store a finished rollout under the task's goal (its sparse rewards) and k future goals."""
+        from learning.her import store_relabelled
+
+        self.agent.end_rollout()
+        if len(rollout["obs"]) == 0:
+            return
+        next_obs = self.with_goal(rollout["next_obs"])
+        sparse = self.columns.compute_reward(next_obs[:, OBJ_POS], next_obs[:, self.columns.desired])
+        goal_rollout = {
+            **rollout,
+            "obs": self.with_goal(rollout["obs"]),
+            "next_obs": next_obs,
+            "rewards": sparse.astype(np.float32),
+        }
+        c = self.config
+        self.agent.store(*rollout_rows(goal_rollout, c.gamma, c.n_step))
+        store_relabelled(self.agent.store, goal_rollout, self.k, self.columns, self.agent.rng, c)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The head's DDPG state without the generator, which it shares with the heads."""
+        st = self.agent.state_dict()
+        st.pop("rng")
+        return st
+
+    def load_state_dict(self, st: dict[str, Any], rng_state: dict[str, Any]) -> None:
+        self.agent.load_state_dict({**st, "rng": rng_state})
 
 
 def _mean_plus_spread(q: torch.Tensor, c: float) -> torch.Tensor:

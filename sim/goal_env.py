@@ -23,6 +23,27 @@ from sim.panda_layout import PANDA_TASKS
 _BORDER_M = 1e-9
 
 
+def sparse_goal_reward(achieved_goal: Any, desired_goal: Any, tolerance: float) -> np.ndarray:
+    """The tasks' sparse reward of (..., 3) object centres ``achieved_goal`` for goals ``desired_goal``
+    (broadcast): 1.0 where the 3-D distance is strictly below ``tolerance`` (m), else 0.0, float64 of
+    shape ``(...)``; decided as the env decides it (``math.dist(...) < tolerance``) near the border."""
+    a, g = np.broadcast_arrays(
+        np.asarray(achieved_goal, dtype=np.float64), np.asarray(desired_goal, dtype=np.float64)
+    )
+    if a.shape[-1:] != (3,):
+        raise ValueError(
+            f"goals must be (..., 3) positions, got shapes {np.shape(achieved_goal)} and "
+            f"{np.shape(desired_goal)}"
+        )
+    a2, g2 = a.reshape(-1, 3), g.reshape(-1, 3)
+    diff = a2 - g2
+    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    success = d < tolerance
+    for i in np.flatnonzero(np.abs(d - tolerance) < _BORDER_M):
+        success[i] = math.dist(a2[i].tolist(), g2[i].tolist()) < tolerance
+    return success.astype(np.float64).reshape(a.shape[:-1])
+
+
 class GoalConditionedWrapper(gym.Wrapper):
     """A Dict-observation, goal-conditioned view of an fvrs tabletop env.
 
@@ -114,22 +135,7 @@ class GoalConditionedWrapper(gym.Wrapper):
         0.0, decided as the env decides it (``math.dist(...) < tolerance``).
         """
         del info  # the reward depends on the two goals only
-        a, g = np.broadcast_arrays(
-            np.asarray(achieved_goal, dtype=np.float64), np.asarray(desired_goal, dtype=np.float64)
-        )
-        if a.shape[-1:] != (3,):
-            raise ValueError(
-                f"goals must be (..., 3) positions, got shapes {np.shape(achieved_goal)} and "
-                f"{np.shape(desired_goal)}"
-            )
-        a2, g2 = a.reshape(-1, 3), g.reshape(-1, 3)
-        diff = a2 - g2
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        tol = self.goal_tolerance
-        success = d < tol
-        for i in np.flatnonzero(np.abs(d - tol) < _BORDER_M):
-            success[i] = math.dist(a2[i].tolist(), g2[i].tolist()) < tol
-        return success.astype(np.float64).reshape(a.shape[:-1])
+        return sparse_goal_reward(achieved_goal, desired_goal, self.goal_tolerance)
 
     @property
     def desired_goal(self) -> np.ndarray:
