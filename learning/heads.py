@@ -426,6 +426,10 @@ class HindsightHead:
         goal = np.broadcast_to(self.goal, (*obs.shape[:-1], 3))
         return np.concatenate([obs, goal], axis=-1)
 
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The head's deterministic action towards the task's goal."""
+        return self.agent.act(self.with_goal(obs))
+
     def explore(self, obs: np.ndarray) -> np.ndarray:
         """The head's epsilon-greedy action towards the task's goal."""
         return self.agent.explore(self.with_goal(obs))

@@ -87,6 +87,7 @@ def test_its_rollouts_explore_towards_the_task_goal_and_the_tests_never_use_it()
     a.explorer = 2  # the goal-conditioned head's turn
     expected = a.hindsight.agent.act(np.concatenate([obs, a.hindsight.goal]))
     np.testing.assert_array_equal(a.explore(obs), expected)
+    np.testing.assert_array_equal(a.hindsight.act(obs), expected)
     a.explorer = 0
     np.testing.assert_array_equal(a.explore(obs), a.heads[0].act(obs))
     seen = set()

@@ -2,7 +2,8 @@
 
 For every FV-RS agent of a heads run (``--ddpg.heads K``), loads its last checkpoint and runs each
 head's deterministic policy for EPISODES (default 30) noisy test episodes, printing each head's d_a
-and its critic's value of the start state (the tests use the head with the highest, marked *).
+and its critic's value of the start state (the tests use the head with the highest, marked *);
+with ``--ddpg.hindsight-goals``, also the goal-conditioned head's policy towards the task's goal.
 Not part of the package: it documents in learner-study.md that the tested head's choice is not
 what stops the unsuccessful agents.
 """
@@ -33,6 +34,10 @@ def main(run: Path, episodes: int) -> None:
             env.reset(seed=1000 + int(adir.name))
             d_a, _, _ = evaluate(head.act, env, episodes)
             rows.append(f"head {k}{'*' if k == algo.tested else ''} d_a {d_a:.3f} V {values[k]:.3f}")
+        if algo.hindsight is not None:  # --ddpg.hindsight-goals: its policy towards the task's goal
+            env.reset(seed=1000 + int(adir.name))
+            d_a, _, _ = evaluate(algo.hindsight.act, env, episodes)
+            rows.append(f"goal-conditioned head d_a {d_a:.3f}")
         env.close()
         print(f"{adir.name}: " + " | ".join(rows), flush=True)
 
