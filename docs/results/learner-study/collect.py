@@ -56,6 +56,8 @@ DDPG_KEYS = (
     "novelty_updates_per_transition",
     "novelty_handoff",
     "goal_replay",
+    "random_repeat",
+    "hindsight_goals",
 )
 
 
