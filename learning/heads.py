@@ -292,7 +292,7 @@ class HeadsDDPG:
             values = [h.value(self._start_obs) for h in self.heads[: self.exploiting]]
             self.tested = int(np.argmax(values))
         self.handoff = None
-        if self.config.novelty_handoff > 0 and self.explorer >= self.exploiting:
+        if self.config.novelty_handoff > 0 and self.exploiting <= self.explorer < len(self.heads):
             self.handoff = int(self.rng.integers(self.config.novelty_handoff + 1))
         out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]} if all(stats) else {}
         if not out:
