@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from pipelines.cli import main
 
+# The options of a tiny `fvrs train` run: one 10-step test episode, 10-step rollouts, no TensorBoard.
+TINY_TRAIN_ARGS = (
+    "--test-episodes", "1", "--test-steps", "10", "--train.max-rollout-steps", "10", "--no-train.tensorboard",
+)  # fmt: skip
+
 
 def fvrs_in_process(capsys, *args: str) -> tuple[int, str, str]:
     """``fvrs ARGS`` through :func:`pipelines.cli.main` in this process (pool workers are processes

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from cli_helpers import fvrs_in_process
+from cli_helpers import TINY_TRAIN_ARGS, fvrs_in_process
 from learning_helpers import short_push_plan
 from point_env import PointReachEnv, train_and_act, train_point_reaching
 
@@ -273,18 +273,10 @@ def test_heads_with_her_store_each_rollout_relabelled_as_hindsight_ddpg_does():
 def test_fvrs_train_with_heads_resumes_with_every_strategy(tmp_path, capsys):
     plan = short_push_plan().save(tmp_path / "short.npz")
     out = tmp_path / "run"
-    common = [
-        "--test-episodes",
-        "1",
-        "--test-steps",
-        "10",
-        "--train.max-rollout-steps",
-        "10",
-        "--no-train.tensorboard",
-    ]
     code, _, err = fvrs_in_process(
         capsys, "train", "--plan", str(plan), "--strategies", "fv,her", "--agents", "1", "--workers", "1",
-        "--rollouts", "2", "--eval-every", "1", "--ddpg.heads", "2", "--out", str(out), "--no-progress", *common,
+        "--rollouts", "2", "--eval-every", "1", "--ddpg.heads", "2", "--out", str(out), "--no-progress",
+        *TINY_TRAIN_ARGS,
     )  # fmt: skip
     assert code == 0, err
     assert json.loads((out / "config.json").read_text())["ddpg"]["heads"] == 2

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from cli_helpers import fvrs_in_process
+from cli_helpers import TINY_TRAIN_ARGS, fvrs_in_process
 from learning_helpers import short_push_plan
 
 import sim
@@ -150,19 +150,10 @@ def test_the_goal_conditioned_head_refuses_what_it_cannot_work_with():
 def test_fvrs_train_with_a_goal_conditioned_head_runs_and_resumes(tmp_path, capsys):
     plan = short_push_plan().save(tmp_path / "short.npz")
     out = tmp_path / "run"
-    common = [
-        "--test-episodes",
-        "1",
-        "--test-steps",
-        "10",
-        "--train.max-rollout-steps",
-        "10",
-        "--no-train.tensorboard",
-    ]
     code, _, err = fvrs_in_process(
         capsys, "train", "--plan", str(plan), "--strategies", "fv", "--agents", "1", "--workers", "1",
         "--rollouts", "3", "--eval-every", "1", "--ddpg.hindsight-goals", "2", "--out", str(out),
-        "--no-progress", *common,
+        "--no-progress", *TINY_TRAIN_ARGS,
     )  # fmt: skip
     assert code == 0, err
     assert json.loads((out / "config.json").read_text())["ddpg"]["hindsight_goals"] == 2
@@ -174,6 +165,7 @@ def test_fvrs_train_with_a_goal_conditioned_head_runs_and_resumes(tmp_path, caps
     assert rundir.read_json(adir / rundir.DONE)["rollouts"] == 5
     code, _, err = fvrs_in_process(
         capsys, "train", "--plan", str(plan), "--strategies", "fv", "--ddpg.heads", "2",
-        "--ddpg.novelty", "1", "--ddpg.hindsight-goals", "2", "--out", str(tmp_path / "bad"), "--no-progress", *common,
+        "--ddpg.novelty", "1", "--ddpg.hindsight-goals", "2", "--out", str(tmp_path / "bad"),
+        "--no-progress", *TINY_TRAIN_ARGS,
     )  # fmt: skip
     assert code == 2 and "hindsight-goals): the goal-conditioned head" in err and "Traceback" not in err
