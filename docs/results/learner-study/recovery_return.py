@@ -16,8 +16,9 @@ import sys
 
 import numpy as np
 import torch
-from diagnose_stall import load_agent, stalled_env
+from diagnose_stall import stalled_env
 
+from learning.policy import load_agent
 from planning.plan import Plan
 
 GAMMA, STEPS, Z = 0.9, 80, 0.09
@@ -45,7 +46,7 @@ def scripted_push(obs: np.ndarray, goal: np.ndarray, reach: float) -> np.ndarray
 def main(run: str, index: int, seeds: int) -> None:
     torch.set_num_threads(1)
     plan = Plan.load(f"{run}/plan.npz")
-    agent = load_agent(run, index)
+    agent = load_agent(run, "fv", index)  # any fvrs learner's checkpoint (DDPG or heads)
     goal = np.asarray(plan.scene.example.goal, dtype=np.float64)
     reach = plan.scene.push_reach[1]
     policies = {
