@@ -46,7 +46,7 @@ KNOTS = int(os.environ.get("FVRS_MPC_KNOTS", "0"))
 
 
 class Ensemble(nn.Module):
-    """E MLPs (s, a) -> normalised s' - s, batched over members with bmm-free einsum."""
+    """E MLPs (s, a) -> normalised s' - s, all members in one batched matrix product per layer."""
 
     def __init__(self, members: int, inp: int, out: int, hidden: int = 200) -> None:
         super().__init__()
@@ -66,6 +66,9 @@ class Ensemble(nn.Module):
 
 
 class Model:
+    """The ensemble fitted to one buffer's (s, a, s') rows (inputs and steps normalised), with its
+    held-out error printed; :meth:`step` predicts s' for a batch."""
+
     def __init__(
         self, rows: np.ndarray, obs_dim: int, act_dim: int, members: int = 5, steps: int = 4000
     ) -> None:
