@@ -2,6 +2,10 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# The suite runs on this many pytest-xdist workers (`make test TEST_WORKERS=auto`: one per core), each
+# torch process on one thread: on 2 cores two single-threaded workers take a third of the serial time.
+TEST_WORKERS ?= 2
+PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 .PHONY: demo test test-fast lint bench clean vulkan
 
@@ -19,7 +23,7 @@ test: $(BIN)/fvrs
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 # The same checks without the tests marked slow (end-to-end CLI runs, training, kill and resume, rendering):
 # for development; `make test` and CI run all.
@@ -27,7 +31,7 @@ test-fast: $(BIN)/fvrs
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 lint: $(BIN)/fvrs
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
