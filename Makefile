@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 # The suite runs on this many pytest-xdist workers (`make test TEST_WORKERS=auto`: one per core), each
-# torch process on one thread: on 2 cores two single-threaded workers take a third of the serial time.
+# torch process on one thread: on 2 cores the whole suite took about two thirds of its serial time (README).
 TEST_WORKERS ?= 2
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 

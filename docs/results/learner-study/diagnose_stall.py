@@ -42,11 +42,13 @@ def load_agent(run: str, index: int) -> DDPG:
     return agent
 
 
-def stalled_env(plan: Plan, agent: DDPG) -> tuple[PlanShapingWrapper, np.ndarray, float]:
+def stalled_env(plan: Plan, agent: DDPG, steps: int = 150) -> tuple[PlanShapingWrapper, np.ndarray, float]:
+    """The FV-RS env after ``steps`` steps of the agent's policy from reset(seed=0) (the stall), its
+    last observation and reward."""
     env = PlanShapingWrapper(sim.make_env(plan.scene, max_episode_steps=400), plan, mode="fv")
     obs, _ = env.reset(seed=0)
     reward = 0.0
-    for _ in range(150):
+    for _ in range(steps):
         obs, reward, *_ = env.step(agent.act(obs))
     return env, obs, float(reward)
 

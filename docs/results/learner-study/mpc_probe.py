@@ -1,7 +1,7 @@
 """Could a learnt model plan through the valley? (python mpc_probe.py RUN_DIR AGENT [SEEDS] [HORIZON] [OBJECTIVE])
 
 Fits an ensemble of 5 dynamics models (s, a) -> s' - s (2 x 200 MLPs) to one FV-RS agent's replay
-buffer (every transition it collected in training; cached in /tmp for the next call), then runs
+buffer (every transition it collected in training; cached in /tmp for the next call on the same buffer), then runs
 model-predictive control with the cross-entropy method on that model (each member predicting a
 share of the candidates, PETS's TS1) in the real noisy env, over SEEDS noise seeds (default 2),
 planning HORIZON steps ahead (default 12): from the agent's stall (its tested policy for 150 steps,
@@ -30,12 +30,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from diagnose_stall import stalled_env
+from recovery_return import scripted_push
 from torch import nn
 
-import sim
+from learning.buffers import ReplayBuffer
 from learning.policy import load_agent
 from planning.plan import Plan
-from shaping import PlanShapingWrapper
+from sim.layout import EE_XY, OBJ_XY
 
 GAMMA = 0.9
 # The cross-entropy method's population, iterations and first standard deviation (env FVRS_MPC="pop,iters,std").
@@ -69,11 +71,9 @@ class Model:
     """The ensemble fitted to one buffer's (s, a, s') rows (inputs and steps normalised), with its
     held-out error printed; :meth:`step` predicts s' for a batch."""
 
-    def __init__(
-        self, rows: np.ndarray, obs_dim: int, act_dim: int, members: int = 5, steps: int = 4000
-    ) -> None:
-        o, a = obs_dim, act_dim
-        s, act, s2 = rows[:, :o], rows[:, o : o + a], rows[:, o + a + 1 : 2 * o + a + 1]
+    def __init__(self, buffer: ReplayBuffer, n: int, members: int = 5, steps: int = 4000) -> None:
+        s, act, _, s2, _ = buffer.split(np.asarray(buffer.data[:n]))
+        o, a = buffer.obs_dim, buffer.act_dim
         x = np.concatenate([s, act], 1)
         d = s2 - s
         self.x_mean, self.x_std = x.mean(0), x.std(0) + 1e-6
@@ -97,11 +97,11 @@ class Model:
             ti = torch.as_tensor(test)
             pred = self.net(xt[ti].expand(members, -1, -1)).mean(0).numpy() * self.d_std + self.d_mean
         err = np.abs(pred - d[test])
-        moved = np.linalg.norm(d[test][:, 3:5], axis=1) > 0.01
+        moved = np.linalg.norm(d[test][:, OBJ_XY], axis=1) > 0.01
         print(
-            f"model: {n} transitions, held-out mean abs error of the box's step {err[:, 3:5].mean():.4f} "
-            f"(on the {moved.sum()} steps that moved the box by > 1 cm: {err[moved][:, 3:5].mean():.4f}, "
-            f"their mean step {np.linalg.norm(d[test][moved][:, 3:5], axis=1).mean():.4f})"
+            f"model: {n} transitions, held-out mean abs error of the box's step {err[:, OBJ_XY].mean():.4f} "
+            f"(on the {moved.sum()} steps that moved the box by > 1 cm: {err[moved][:, OBJ_XY].mean():.4f}, "
+            f"their mean step {np.linalg.norm(d[test][moved][:, OBJ_XY], axis=1).mean():.4f})"
         )
         self.members = members
 
@@ -123,12 +123,12 @@ class DistReward:
     """The box's distance to the goal (negated), and the finger's to the box: a direct objective
     that tells whether the model supports pushing at all."""
 
-    def __init__(self, goal: np.ndarray, tolerance: float) -> None:
-        self.goal, self.goal_tolerance = goal, tolerance
+    def __init__(self, goal: np.ndarray) -> None:
+        self.goal = goal
 
     def reward(self, s, a, x: np.ndarray) -> np.ndarray:
-        return -np.linalg.norm(x[:, 3:5] - self.goal[:2], axis=1) - 0.2 * np.linalg.norm(
-            x[:, 0:2] - x[:, 3:5], axis=1
+        return -np.linalg.norm(x[:, OBJ_XY] - self.goal[:2], axis=1) - 0.2 * np.linalg.norm(
+            x[:, EE_XY] - x[:, OBJ_XY], axis=1
         )
 
 
@@ -153,29 +153,31 @@ def cem_action(model: Model, shaper, s: np.ndarray, mean: np.ndarray, horizon: i
     return np.repeat(mean, hold, axis=0)[:horizon]
 
 
-def run_mpc(env, obs, model, shaper, steps, horizon, rng, goal) -> tuple[float, bool, float, str]:
+def run_mpc(env, obs, model, objective, steps, horizon, rng, goal) -> tuple[float, bool, float, str]:
     """Plan and act for ``steps`` steps (or until the env ends the episode, e.g. the box left the
     table); returns the box's final distance to the goal, whether it reached the goal region, the
     discounted env reward and the env's truncation reason ("" if none)."""
     mean = np.zeros((horizon, 3))
     ret, disc, reached = 0.0, 1.0, False
     for _ in range(steps):
-        mean = cem_action(model, shaper, obs.astype(np.float64), mean, horizon, rng)
+        mean = cem_action(model, objective, obs.astype(np.float64), mean, horizon, rng)
         obs, r, terminated, truncated, info = env.step(mean[0].astype(np.float32))
         ret, disc = ret + disc * float(r), disc * GAMMA
-        reached |= bool(np.linalg.norm(obs[3:6] - goal) < env.shaper.goal_tolerance)
+        reached |= bool(env.shaper.in_goal(obs))
         if terminated or truncated:
-            return float(np.linalg.norm(obs[3:5] - goal[:2])), reached, ret, info.get("truncation_reason", "")
+            return box_distance(obs, goal), reached, ret, info.get("truncation_reason", "")
         mean = np.concatenate([mean[1:], np.zeros((1, 3))])
-    return float(np.linalg.norm(obs[3:5] - goal[:2])), reached, ret, ""
+    return box_distance(obs, goal), reached, ret, ""
+
+
+def box_distance(obs: np.ndarray, goal: np.ndarray) -> float:
+    """The box's horizontal distance to the goal."""
+    return float(np.linalg.norm(obs[OBJ_XY] - goal[:2]))
 
 
 def judge(model: Model, plan: Plan, agent, horizon: int) -> None:
     """The real and the model's discounted FV-RS return of three policies' first ``horizon`` actions
     from the stall (noise seed 1000), and the box's real and predicted distance to the goal."""
-    from diagnose_stall import stalled_env
-    from recovery_return import scripted_push
-
     goal = np.asarray(plan.scene.goal_position, dtype=np.float64)
     reach = plan.scene.push_reach[1]
     policies = {
@@ -194,10 +196,10 @@ def judge(model: Model, plan: Plan, agent, horizon: int) -> None:
             x = model.step(x, np.repeat(a.astype(np.float64)[None], model.members, 0))
             real += GAMMA**t * float(r)
             predicted += GAMMA**t * float(np.mean(env.shaper.reward(None, None, x)))
-        box = np.linalg.norm(x[:, 3:5] - goal[:2], axis=1)
+        box = np.linalg.norm(x[:, OBJ_XY] - goal[:2], axis=1)
         print(
             f"{name:13s} over {horizon} steps: real return {real:.2f}, the model's {predicted:.2f}; box "
-            f"{np.linalg.norm(obs[3:5] - goal[:2]):.2f} from the goal, by the members {np.array2string(box, precision=2)}"
+            f"{box_distance(obs, goal):.2f} from the goal, by the members {np.array2string(box, precision=2)}"
         )
 
 
@@ -206,13 +208,13 @@ def main(run: Path, index: int, seeds: int, horizon: int, objective: str) -> Non
     plan = Plan.load(run / "plan.npz")
     adir = run / "agents" / "fv" / f"{index:03d}"
     n = json.loads((adir / "status.json").read_text())["transitions"]
-    rows = np.load(adir / "replay.npy", mmap_mode="r")[:n]
     t0 = time.time()
-    cache = Path(f"/tmp/mpc_model_{run.name}_{index}.pt")
+    cache = Path(f"/tmp/mpc_model_{run.name}_{index}_{n}.pt")  # a resumed run's buffer is fitted anew
     if cache.exists():
         model = torch.load(cache, weights_only=False)
     else:
-        model = Model(np.asarray(rows), 10, 3)
+        capacity = np.load(adir / "replay.npy", mmap_mode="r").shape[0]
+        model = Model(ReplayBuffer(capacity, len(plan.layout), 3, path=adir / "replay.npy"), n)
         torch.save(model, cache)
     print(f"fit in {time.time() - t0:.0f} s")
     agent = load_agent(run, "fv", index)
@@ -223,14 +225,11 @@ def main(run: Path, index: int, seeds: int, horizon: int, objective: str) -> Non
     scenarios = (("from the stall", 150, 80), ("from the start", 0, 200))
     for name, lead, steps in scenarios[: int(os.environ.get("FVRS_MPC_SCENARIOS", "2"))]:
         for seed in range(seeds):
-            env = PlanShapingWrapper(sim.make_env(plan.scene, max_episode_steps=1000), plan, mode="fv")
-            obs, _ = env.reset(seed=0)
-            for _ in range(lead):
-                obs, *_ = env.step(agent.act(obs))
-            start = float(np.linalg.norm(obs[3:5] - goal[:2]))
+            env, obs, _ = stalled_env(plan, agent, lead)
+            start = box_distance(obs, goal)
             env.unwrapped.np_random = np.random.default_rng(1000 + seed)
             t0 = time.time()
-            planner = env.shaper if objective == "fv" else DistReward(goal, env.shaper.goal_tolerance)
+            planner = env.shaper if objective == "fv" else DistReward(goal)
             rng = np.random.default_rng(seed)
             final, reached, ret, ended = run_mpc(env, obs, model, planner, steps, horizon, rng, goal)
             print(
