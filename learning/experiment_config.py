@@ -18,7 +18,7 @@ from typing import Any, Literal
 from learning import config_file, rundir
 from learning.ddpg_config import DDPGConfig
 from learning.evaluation import EvalConfig
-from learning.ppo import PPOConfig
+from learning.ppo_config import PPOConfig
 from learning.strategies import ShapingConfig, parse_strategy
 from learning.training import TrainConfig
 from learning.validation import at_least, check_fields, field_label

@@ -211,6 +211,23 @@ def test_usage_errors_are_one_line(args, text):
     assert len(lines) == 1 and text in lines[0]
 
 
+def test_help_and_usage_errors_load_no_torch_ray_or_sb3():
+    """Every command's --help and a usage error answer in about a second: the heavy libraries wait."""
+    script = (
+        "import sys\n"
+        "from pipelines.cli import main\n"
+        f"for args in {[[*c, '--help'] for c in COMMANDS] + [['run', 'push', '--agents', 'many']]!r}:\n"
+        "    try:\n"
+        "        main(args)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print(sorted(m for m in ('torch', 'ray', 'stable_baselines3') if m in sys.modules))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
 def _main(capsys, *args: str) -> tuple[int, str]:
     """Run the real CLI entry point in this process: (exit code, stderr)."""
     from pipelines.cli import main
