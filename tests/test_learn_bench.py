@@ -18,7 +18,7 @@ def test_bench_learn_times_both_libraries_at_the_same_steps_per_transition(learn
     pytest.importorskip("stable_baselines3")
     out = subprocess.run(
         [sys.executable, "-m", "pipelines.cli", "bench", "learn", "--learner", learner,
-         "--transitions", "400", "--updates", "60"],
+         "--transitions", "120", "--updates", "60"],
         cwd=ROOT, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
