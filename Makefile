@@ -5,7 +5,8 @@ BIN := $(VENV)/bin
 # The suite runs on this many pytest-xdist workers (`make test TEST_WORKERS=auto`: one per core), each
 # torch process on one thread: on 2 cores the whole suite took about two thirds of its serial time (README).
 # worksteal: a worker that runs out of tests takes half of another's queue. The default (load) hands each
-# worker a fixed first chunk, and with the slow tests first (tests/conftest.py) one worker got them all.
+# worker a fixed first chunk, which with the slow tests first (tests/conftest.py does so only under worksteal)
+# gave one worker all of them.
 TEST_WORKERS ?= 2
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 

@@ -9,8 +9,9 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
 def pytest_collection_modifyitems(config, items):
-    """The tests marked slow first (a stable sort, the same on every xdist worker): the long ones start
-    early and the short ones fill the workers' last minutes, instead of one long test running alone at
-    the end. It needs ``--dist worksteal`` (the Makefile's): xdist's default hands each worker a fixed
-    first chunk of the order, which would give one worker every slow test."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """Under ``--dist worksteal`` (the Makefile's) the tests marked slow first (a stable sort, the same on
+    every xdist worker): the long ones start early and the short ones fill the workers' last minutes,
+    instead of one long test running alone at the end. Not under xdist's default scheduling, which
+    hands each worker a fixed first chunk of the order and so would give one worker every slow test."""
+    if config.getoption("dist", default="no") == "worksteal":
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)
