@@ -34,11 +34,15 @@ from typing import Any
 
 from learning import rundir
 from learning.agent_task import run_agent_task
-from sim.errors import MissingDependencyError
+from sim.errors import FvrsError, MissingDependencyError
 
 logger = logging.getLogger(__name__)
 
 Key = tuple[str, int]
+
+
+class ClusterConnectionError(FvrsError, ConnectionError):
+    """The driver could not join the Ray cluster at ``--address`` (e.g. it lacks the cluster's token)."""
 
 
 STOP_GRACE_S = 10.0  # after Ctrl-C, how long workers get to finish their rollout before they are killed
@@ -195,12 +199,24 @@ def run_ray(
 
     started = False
     if not ray.is_initialized():
+        # Ray's own log lines (its "Connecting to ..." among them) only at the level fvrs logs at.
+        quiet: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "logging_level": logger.getEffectiveLevel(),
+        }
         if address:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            try:
+                ray.init(address=address, **quiet)
+            except ConnectionError as e:  # Ray's AuthenticationError among them
+                raise ClusterConnectionError(
+                    f"--address {address}: could not join the Ray cluster: {e} Nothing was trained; "
+                    f"--resume --out {run_dir} trains the run once the cluster takes this machine"
+                ) from None
         else:
             # A short private temp dir: Ray's socket paths must stay under ~107 characters.
             tmp = tempfile.mkdtemp(prefix="fvrs-ray-")
-            ray.init(num_cpus=workers, include_dashboard=False, _temp_dir=tmp, log_to_driver=False)
+            ray.init(num_cpus=workers, _temp_dir=tmp, **quiet)
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=max_retries)(_ray_task)

@@ -155,6 +155,20 @@ def test_missing_ray_is_a_one_line_error(tmp_path):
     _one_line_error(r, "ray")
 
 
+def test_a_ray_cluster_the_driver_has_no_token_for_is_a_one_line_error(tmp_path):
+    pytest.importorskip("ray._private.authentication", reason="this Ray has no token authentication")
+    plan_file = tmp_path / "plan.npz"
+    assert _fvrs("plan", "push", "--example", "easy", "-o", str(plan_file)).returncode == 0
+    # Token authentication on, and no token: neither RAY_AUTH_TOKEN_PATH nor ~/.ray/auth_token.
+    env = {"RAY_AUTH_MODE": "token", "HOME": str(tmp_path / "home")}
+    run = tmp_path / "run"
+    r = _fvrs("train", "--plan", str(plan_file), "--executor", "ray", "--address", "127.0.0.1:6379", *TINY,
+              "--out", str(run), env=env, timeout=120)  # fmt: skip
+    _one_line_error(r, "could not join the Ray cluster")
+    assert "token" in r.stderr and f"--resume --out {run}" in r.stderr
+    assert not (run / "agents").exists()
+
+
 def test_video_without_a_vulkan_device_says_so(end_to_end_run, tmp_path):
     # An ICD list naming no driver: Vulkan finds no device, as on a machine without GPU or lavapipe.
     r = _fvrs(

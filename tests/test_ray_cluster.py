@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -182,10 +183,18 @@ def local_run(plan, tmp_path) -> Iterator[tuple[subprocess.Popen, Path]]:
 
 
 @pytest.fixture
-def cluster() -> Iterator[tuple[str, Node, Node]]:
-    """A head and a second node, one CPU each; both are stopped (every process of theirs) at the end."""
+def cluster(monkeypatch) -> Iterator[tuple[str, Node, Node]]:
+    """A head and a second node, one CPU each; both are stopped (every process of theirs) at the end.
+
+    Ray 2.61 authenticates with a token by default, and ``ray start`` makes none: as on a real
+    cluster (README, "On a Ray cluster") the nodes and the driver share one, here a file of this
+    cluster's own named by ``RAY_AUTH_TOKEN_PATH``, so that ``~/.ray`` is neither needed nor touched.
+    """
     # Ray's socket paths must stay under ~107 characters: a short temp dir, not pytest's tmp_path.
     tmp = tempfile.mkdtemp(prefix="fvrs-rc-")
+    token = Path(tmp) / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))  # the driver inherits it
     env = {**os.environ, "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}
     nodes: list[Node] = []
     try:
