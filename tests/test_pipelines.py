@@ -140,29 +140,33 @@ def test_run_errors_are_one_line(tmp_path):
     assert not (tmp_path / "r").exists() or not (tmp_path / "r" / "config.json").exists()
 
 
-def test_missing_ray_is_a_one_line_error(tmp_path):
+@pytest.fixture(scope="module")
+def easy_plan_file(tmp_path_factory) -> Path:
+    """The `easy` push's plan, made by `fvrs plan` once for the Ray error tests."""
+    plan_file = tmp_path_factory.mktemp("easy-plan") / "plan.npz"
+    assert _fvrs("plan", "push", "--example", "easy", "-o", str(plan_file)).returncode == 0
+    return plan_file
+
+
+def test_missing_ray_is_a_one_line_error(easy_plan_file, tmp_path):
     # Hide Ray from this one process, as on a machine installed without the `ray` extra.
     code = (
         "import sys; sys.modules['ray'] = None; from pipelines.cli import main; sys.exit(main(sys.argv[1:]))"
     )
-    plan_file = tmp_path / "plan.npz"
-    assert _fvrs("plan", "push", "--example", "easy", "-o", str(plan_file)).returncode == 0
     r = subprocess.run(
-        [sys.executable, "-c", code, "train", "--plan", str(plan_file), "--executor", "ray", *TINY,
+        [sys.executable, "-c", code, "train", "--plan", str(easy_plan_file), "--executor", "ray", *TINY,
          "--out", str(tmp_path / "run")],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     _one_line_error(r, "ray")
 
 
-def test_a_ray_cluster_the_driver_has_no_token_for_is_a_one_line_error(tmp_path):
+def test_a_ray_cluster_the_driver_has_no_token_for_is_a_one_line_error(easy_plan_file, tmp_path):
     pytest.importorskip("ray._private.authentication", reason="this Ray has no token authentication")
-    plan_file = tmp_path / "plan.npz"
-    assert _fvrs("plan", "push", "--example", "easy", "-o", str(plan_file)).returncode == 0
     # Token authentication on, and no token: neither RAY_AUTH_TOKEN_PATH nor ~/.ray/auth_token.
     env = {"RAY_AUTH_MODE": "token", "HOME": str(tmp_path / "home")}
     run = tmp_path / "run"
-    r = _fvrs("train", "--plan", str(plan_file), "--executor", "ray", "--address", "127.0.0.1:6379", *TINY,
+    r = _fvrs("train", "--plan", str(easy_plan_file), "--executor", "ray", "--address", "127.0.0.1:6379", *TINY,
               "--out", str(run), env=env, timeout=120)  # fmt: skip
     _one_line_error(r, "could not join the Ray cluster")
     assert "token" in r.stderr and f"--resume --out {run}" in r.stderr
