@@ -57,10 +57,12 @@ def train_one_agent(
     run = Path(run_dir)
     cfg = read_run_config(run)
     adir = rundir.agent_dir(run, strategy, index)
+    identity = rundir.agent_identity(strategy, index, cfg.seed)
     done = adir / rundir.DONE
     if done.exists():
-        if not needs_more_training(rundir.read_json(done), cfg):
-            return rundir.read_json(done)
+        record = rundir.read_done(adir, identity, who=f"agent {strategy} #{index}")
+        if not needs_more_training(record, cfg):
+            return record
         done.unlink()  # the budget was extended: continue from the checkpoint written with done.json
     if should_stop is not None and should_stop():
         raise TrainingInterrupted(f"{adir}: not started (stopping)")
@@ -93,10 +95,11 @@ def train_one_agent(
         seed=int(loop_seed.generate_state(1)[0]),
         agent_dir=adir,
         should_stop=should_stop,
+        identity=identity,
     )
     train_env.close()
     test_env.close()
-    out = rundir.read_json(done)
+    out = rundir.read_done(adir)
     logger.info(
         "%s agent %d: %d rollouts, to success %s",
         strategy,

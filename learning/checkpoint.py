@@ -177,13 +177,41 @@ def _rows_maybe_overwritten(pos: int, slack_rows: int, capacity: int) -> Any:
     return lambda lo, hi: any(lo < b and a < hi for a, b in spans)
 
 
+def _loop_problem(loop: Any) -> str:
+    """What is wrong with a checkpoint's training-loop state ("" if nothing): the values resume trusts."""
+    if not isinstance(loop, dict):
+        return f"expected a dictionary, found {type(loop).__name__}"
+    for key in ("rollouts", "transitions", "metrics_bytes"):
+        v = loop.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            return f"{key}: expected a count, found {v!r}"
+    for key in ("rollouts_to_success", "transitions_to_success"):
+        v = loop.get(key)
+        if v is not None and (
+            isinstance(v, bool)
+            or not isinstance(v, int)
+            or not 0 <= v <= loop["rollouts" if key[0] == "r" else "transitions"]
+        ):
+            return f"{key}: expected a count up to {key.split('_')[0]} or null, found {v!r}"
+    if not isinstance(loop.get("history"), list):
+        return f"history: expected a list, found {type(loop.get('history')).__name__}"
+    if isinstance(loop.get("wall_s"), bool) or not isinstance(loop.get("wall_s"), int | float):
+        return f"wall_s: expected a number, found {loop.get('wall_s')!r}"
+    return ""
+
+
 def check_agent(
-    adir: str | Path, slack_rows: int, agent: str = "", map_location: Any = "cpu"
+    adir: str | Path,
+    slack_rows: int,
+    agent: str = "",
+    map_location: Any = "cpu",
+    identity: dict[str, Any] | None = None,
 ) -> dict[str, Any] | None:
     """Load agent ``adir``'s checkpoint and check its replay buffer; ``None`` if it has no checkpoint yet.
 
     Raises a :class:`CheckpointError` naming ``agent`` (default: the directory) when the
-    checkpoint is refused or unreadable or its buffer file does not match it.
+    checkpoint is refused or unreadable, records another agent than ``identity``
+    (:func:`learning.rundir.check_identity`), or its buffer file does not match it.
     """
     adir = Path(adir)
     who = agent or f"agent {adir}"
@@ -191,6 +219,10 @@ def check_agent(
     if not path.exists():
         return None
     ck = load(path, map_location, who)
+    problem = _loop_problem(ck["loop"])
+    if problem:
+        raise CheckpointError(f"{who}: {path} has a malformed training-loop state ({problem})")
+    rundir.check_identity(ck["loop"].get("agent"), identity, path, who)
     record = ck.get("replay")
     if record is not None:
         try:

@@ -68,6 +68,7 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
         run, cfg = prepare_run(config, held)
         pending = [(s, i) for s in cfg.strategies for i in range(cfg.agents) if _pending(run, cfg, s, i)]
         if cfg.resume:
+            _say_fresh_agents(run, pending)
             check_checkpoints(run, cfg, pending)
         try:
             with provenance.recorded_session(run, cfg.device):
@@ -79,9 +80,25 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
     return run
 
 
+def _say_fresh_agents(run: Path, pending: list[tuple[str, int]]) -> None:
+    """On resume, name in one line the agents that have no directory: they train from scratch."""
+    fresh = [f"{s} #{i}" for s, i in pending if not rundir.agent_dir(run, s, i).exists()]
+    if fresh:
+        shown = ", ".join(fresh[:6]) + (f" and {len(fresh) - 6} more" if len(fresh) > 6 else "")
+        logger.warning(
+            "%s: %d agent(s) have no directory (never started, or removed): %s; they train from scratch",
+            run,
+            len(fresh),
+            shown,
+        )
+
+
 def _pending(run: Path, cfg: ExperimentConfig, strategy: str, index: int) -> bool:
-    done = rundir.agent_dir(run, strategy, index) / rundir.DONE
-    return not done.exists() or needs_more_training(rundir.read_json(done), cfg)
+    adir = rundir.agent_dir(run, strategy, index)
+    if not (adir / rundir.DONE).exists():
+        return True
+    identity = rundir.agent_identity(strategy, index, cfg.seed)
+    return needs_more_training(rundir.read_done(adir, identity, who=f"agent {strategy} #{index}"), cfg)
 
 
 def _train(

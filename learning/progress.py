@@ -51,7 +51,7 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
             rollouts, best = 0, None
             try:
                 if (adir / rundir.DONE).exists():
-                    d = rundir.read_json(adir / rundir.DONE)
+                    d = rundir.read_done(adir)
                     rollouts = int(d.get("rollouts", 0))
                     best = min((h["d_a"] for h in d.get("history", [])), default=None)
                     if needs_more_training(d, cfg):  # finished at a smaller budget; the run was extended

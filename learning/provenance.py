@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
+import logging
 import os
 import platform
 import threading
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from learning import rundir
+
+logger = logging.getLogger(__name__)
 
 SESSIONS = "sessions.json"
 HEARTBEAT_S = 30.0  # how often a training session records that it is alive
@@ -83,8 +86,18 @@ def read_sessions(run_dir: str | Path) -> list[dict[str, Any]]:
 
 
 def start_session(run_dir: str | Path, device: str = "cpu") -> int:
-    """Append this session's record to the run's ``sessions.json``; returns its index."""
+    """Append this session's record to the run's ``sessions.json``; returns its index.
+
+    A ``sessions.json`` that is not a list of records is kept, renamed to
+    ``sessions.unreadable-<time>.json`` (with a warning naming it), and a new one is started:
+    the earlier records are never silently dropped.
+    """
+    path = Path(run_dir) / SESSIONS
     sessions = read_sessions(run_dir)
+    if not sessions and path.exists() and _unreadable(path):
+        kept = path.with_name(f"sessions.unreadable-{datetime.now():%Y%m%d-%H%M%S-%f}.json")
+        path.rename(kept)
+        logger.warning("%s: not a list of session records; kept as %s, a new one starts", path, kept.name)
     sessions.append(
         {
             "started": datetime.now().isoformat(timespec="seconds"),
@@ -98,6 +111,13 @@ def start_session(run_dir: str | Path, device: str = "cpu") -> int:
     )
     rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
     return len(sessions) - 1
+
+
+def _unreadable(path: Path) -> bool:
+    try:
+        return not isinstance(rundir.read_json(path), list)
+    except (OSError, ValueError):
+        return True
 
 
 def end_session(run_dir: str | Path, index: int, interrupted: bool = False) -> None:

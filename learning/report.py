@@ -28,8 +28,7 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
-from learning.config_file import read_config_file
-from learning.experiment_config import ExperimentConfig
+from learning.experiment_config import ExperimentConfig, stored_run_config
 from learning.provenance import read_sessions, sessions_note, wall_time_s
 from learning.results import (
     AgentResult,
@@ -74,9 +73,7 @@ def write_report(
     run = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run
     # As written by the run (paths as stored); a ConfigError names a missing, malformed or unknown field.
-    cfg = ExperimentConfig.from_dict(
-        read_config_file(run / rundir.CONFIG), where=str(run / rundir.CONFIG)
-    ).with_task_defaults()
+    cfg = stored_run_config(run)
     results = load_results(run, include_running=include_running)
     everyone = [r for lst in results.values() for r in lst]
     grid = rollout_grid(everyone)

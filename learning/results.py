@@ -15,9 +15,8 @@ from typing import Any
 import numpy as np
 
 from learning import rundir
-from learning.config_file import read_config_file
 from learning.evaluation import EvalRecord
-from learning.experiment_config import ExperimentConfig
+from learning.experiment_config import stored_run_config
 
 
 @dataclass
@@ -159,16 +158,16 @@ def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str
     agents still running (or killed), from their metrics so far.
     """
     run_dir = Path(run_dir)
-    path = run_dir / rundir.CONFIG
-    # A ConfigError names a missing or malformed file, or a field of the wrong type.
-    cfg = ExperimentConfig.from_dict(read_config_file(path), where=str(path)).with_task_defaults()
+    cfg = stored_run_config(run_dir)
     out: dict[str, list[AgentResult]] = {}
     for strategy in cfg.strategies:
         lst = []
         for i in range(cfg.agents):
             adir = rundir.agent_dir(run_dir, strategy, i)
             if (adir / rundir.DONE).exists():
-                lst.append(AgentResult.from_dict(strategy, i, rundir.read_json(adir / rundir.DONE)))
+                identity = rundir.agent_identity(strategy, i, cfg.seed)
+                done = rundir.read_done(adir, identity, who=f"agent {strategy} #{i}")
+                lst.append(AgentResult.from_dict(strategy, i, done))
             elif include_running and (adir / rundir.METRICS).exists():
                 lines = rundir.read_jsonl(adir / rundir.METRICS)
                 evals = [x for x in lines if x.get("type") == "eval"]

@@ -22,7 +22,7 @@ import numpy as np
 from learning import rundir
 from learning.config_file import option_name
 from learning.ddpg_config import ARM_SCALE_SETTINGS
-from learning.experiment_config import ExperimentConfig, read_run_config
+from learning.experiment_config import PLAN_HASH, ExperimentConfig, read_run_config
 from sim import PANDA_ENV_IDS
 from sim.errors import ConfigError
 
@@ -36,14 +36,18 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
     caller holds it until ``held`` closes. ``config.json`` stores the plan and the run
     directory relative to itself (``plan.npz``, ``.``), so a moved run still reads.
     """
+    if config.out:
+        _check_out_name(config.out)
     if config.resume:
         if not config.out:
             raise ConfigError("--resume needs --out RUN_DIR")
         run = Path(config.out)
         if not (run / rundir.CONFIG).is_file():
             raise ConfigError(f"{run}: not a run directory to resume (no {rundir.CONFIG})")
+        rundir.check_no_links(run)
         stored = read_run_config(run)
         resumed = resumed_config(stored, config, run)
+        check_plan_hash(run)
         with rundir.writing(run):
             held.enter_context(rundir.locked(run))
             if resumed.train.rollouts != stored.train.rollouts:
@@ -65,6 +69,7 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
         raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
     with rundir.writing(run):
         run.mkdir(parents=True, exist_ok=True)
+        rundir.check_no_links(run)
         held.enter_context(rundir.locked(run))
         if (run / rundir.CONFIG).exists():  # written while we waited for the directory
             raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
@@ -83,8 +88,49 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
 
 
 def _stored_dict(config: ExperimentConfig) -> dict[str, Any]:
-    """``config`` as ``config.json`` holds it: the plan and the run directory relative to the run."""
-    return config.to_dict() | {"plan": rundir.PLAN, "out": ".", "resume": False, "restart_broken": False}
+    """``config`` as ``config.json`` holds it: the plan and the run directory relative to the run, and
+    the SHA-256 of the run's plan file (:func:`check_plan_hash`)."""
+    run = Path(config.out)
+    fixed = {"plan": rundir.PLAN, "out": ".", "resume": False, "restart_broken": False}
+    return config.to_dict() | fixed | {PLAN_HASH: _sha256(run / rundir.PLAN)}
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def check_plan_hash(run: Path) -> None:
+    """Refuse a run whose ``plan.npz`` is not the file its agents were trained on (config.json's hash).
+
+    Runs written before fvrs recorded the hash pass.
+    """
+    recorded = rundir.read_json(run / rundir.CONFIG).get(PLAN_HASH)
+    if recorded is None:
+        return
+    plan = run / rundir.PLAN
+    if not plan.is_file():
+        raise ConfigError(f"{run}: {rundir.PLAN} is missing; the run's agents were trained on its plan")
+    if _sha256(plan) != recorded:
+        raise ConfigError(
+            f"{run}: {rundir.PLAN} is not the plan this run was trained on (SHA-256 {_sha256(plan)[:12]}..., "
+            f"{rundir.CONFIG} records {str(recorded)[:12]}...); put the run's own plan back, or train the new "
+            "plan in a new run"
+        )
+
+
+def _check_out_name(out: str) -> None:
+    """Refuse a run directory name that the run's files could not record (not valid UTF-8)."""
+    try:
+        out.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = out.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+        raise ConfigError(
+            f"--out {shown}: the name is not valid UTF-8, which config.json and the reports cannot record; "
+            "choose a UTF-8 name"
+        ) from None
 
 
 # What may differ from a run's config.json on --resume: where and how it runs, not what it trains.
@@ -241,7 +287,8 @@ def check_checkpoints(run: Path, cfg: ExperimentConfig, agents: list[tuple[str, 
     for s, i in agents:
         adir = rundir.agent_dir(run, s, i)
         try:
-            checkpoint.check_agent(adir, slack, agent=f"agent {s} #{i}")
+            identity = rundir.agent_identity(s, i, cfg.seed)
+            checkpoint.check_agent(adir, slack, agent=f"agent {s} #{i}", identity=identity)
         except checkpoint.CheckpointError as e:
             if not cfg.restart_broken:
                 broken.append(str(e))

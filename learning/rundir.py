@@ -18,11 +18,18 @@ Layout of ``RUN_DIR``::
 Every file that is replaced is written to a temporary file in the same directory,
 flushed to disk and renamed over the old one, so a reader (or a resumed run after
 ``kill -9``) sees the old or the new version, never half of one.
+
+A run directory is shared, copied and resumed on other machines, so nothing in it is
+trusted to point elsewhere: :func:`check_no_links` refuses a run that holds a symbolic
+link anywhere below it before fvrs writes into it, and the files fvrs appends to or
+truncates in place (``run.lock``, ``metrics.jsonl``) are opened with ``O_NOFOLLOW``
+(:func:`open_in_run`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
@@ -76,6 +83,55 @@ def atomic_torch_save(path: str | Path, obj: Any) -> Path:
     return Path(path)
 
 
+class UnsafeRunDirError(ConfigError):
+    """A run directory holds a symbolic link, through which fvrs would write outside the run."""
+
+
+def check_no_links(path: str | Path, run_dir: str | Path | None = None) -> None:
+    """Raise :class:`UnsafeRunDirError` if ``path`` is, or holds anywhere below it, a symbolic link.
+
+    fvrs writes only regular files inside a run directory; a link (to a file or a folder,
+    planted by whoever shared the run) would make it write, truncate or lock a file
+    outside it. Messages name links relative to ``run_dir`` (default: ``path``). A run
+    directory given on the command line is checked below itself: that one link the user named.
+    """
+    top = Path(path)
+    run = Path(run_dir) if run_dir is not None else top
+    if top != run and top.is_symlink():
+        raise _link_error(run, top)
+    for folder, dirs, files in os.walk(top):  # os.walk does not descend into links to folders
+        for name in dirs + files:
+            if (Path(folder) / name).is_symlink():
+                raise _link_error(run, Path(folder) / name)
+
+
+def _link_error(run: Path, path: Path) -> UnsafeRunDirError:
+    try:
+        shown: Path | str = path.relative_to(run)
+    except ValueError:
+        shown = path
+    return UnsafeRunDirError(
+        f"{run}: {shown} is a symbolic link (to {os.readlink(path)}); fvrs writes only regular files inside "
+        "a run directory: replace the link by a copy of its target, or remove it"
+    )
+
+
+def open_in_run(path: str | Path, flags: int, mode: str) -> Any:
+    """``open`` for a file fvrs modifies in place inside a run: never through a link (``O_NOFOLLOW``).
+
+    ``flags`` are ``os.open``'s (``O_CREAT`` and the like; ``O_NOFOLLOW`` is added), ``mode``
+    the file object's (``"ab"``, ``"r+"``). A link is an :class:`UnsafeRunDirError`.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o666)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise _link_error(path.parent, path) from None
+        raise
+    return os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"}))
+
+
 class RunLockedError(FvrsError):
     """Another process is running the experiment in this run directory."""
 
@@ -89,7 +145,7 @@ def locked(run_dir: str | Path) -> Iterator[Path]:
     (:mod:`learning.executors`), so they never train on after the lock is released.
     """
     path = Path(run_dir) / LOCK
-    f = open(path, "a+", encoding="utf-8")  # noqa: SIM115 - closed below, which releases the lock
+    f = open_in_run(path, os.O_RDWR | os.O_CREAT, "r+")  # closed below, which releases the lock
     try:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -145,6 +201,86 @@ def check_new_run_dir(run_dir: str | Path) -> None:
 
 def read_json(path: str | Path) -> Any:
     return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+class RunFileError(ConfigError):
+    """A file of a run directory that is malformed, or that belongs to another agent."""
+
+
+def check_identity(recorded: Any, expected: dict[str, Any] | None, where: str | Path, who: str) -> None:
+    """Raise :class:`RunFileError` if an agent's file at ``where`` records another agent than ``expected``.
+
+    ``recorded`` is the file's ``agent`` entry (strategy, index, seed); files written before
+    fvrs recorded it (``None``) pass. Swapped or copied agent directories are caught here,
+    so that a report never pairs one agent's results with another's seed.
+    """
+    if expected is None or recorded is None or recorded == expected:
+        return
+    found = (
+        recorded
+        if not isinstance(recorded, dict)
+        else ", ".join(f"{k} {recorded.get(k)!r}" for k in expected)
+    )
+    want = ", ".join(f"{k} {v!r}" for k, v in expected.items())
+    raise RunFileError(
+        f"{who}: {where} belongs to another agent ({found}; this directory is {want}); agent directories "
+        "were moved or swapped: put each back where it belongs"
+    )
+
+
+def agent_identity(strategy: str, index: int, seed: int) -> dict[str, Any]:
+    """What an agent's checkpoint and ``done.json`` record of whose they are."""
+    return {"strategy": strategy, "index": index, "seed": seed}
+
+
+def read_done(adir: str | Path, identity: dict[str, Any] | None = None, who: str = "") -> dict[str, Any]:
+    """An agent's ``done.json``, checked: a one-line :class:`RunFileError` for a malformed file or another agent's.
+
+    ``identity``: see :func:`check_identity`.
+    """
+    path = Path(adir) / DONE
+    who = who or f"agent {Path(adir)}"
+    hint = "delete it and --resume retrains the agent from its checkpoint"
+    try:
+        done = read_json(path)
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise RunFileError(f"{who}: {path} is unreadable ({type(e).__name__}: {e}); {hint}") from None
+    problem = _done_problem(done)
+    if problem:
+        raise RunFileError(f"{who}: {path} is not an agent's result ({problem}); {hint}")
+    check_identity(done.get("agent"), identity, path, who)
+    return done
+
+
+def _count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _done_problem(done: Any) -> str:
+    """What is wrong with a ``done.json``'s content ("" if nothing)."""
+    if not isinstance(done, dict):
+        return f"expected a JSON object, found {type(done).__name__}"
+    for key in ("rollouts", "transitions"):
+        if not _count(done.get(key)):
+            return f"{key}: expected a count, found {done.get(key)!r}"
+    for key in ("rollouts_to_success", "transitions_to_success"):
+        if done.get(key) is not None and not _count(done[key]):
+            return f"{key}: expected a count or null, found {done[key]!r}"
+    history = done.get("history")
+    if not isinstance(history, list):
+        return f"history: expected a list of evaluations, found {type(history).__name__}"
+    for i, h in enumerate(history):
+        if not isinstance(h, dict) or not _count(h.get("rollouts")) or not _count(h.get("transitions")):
+            return f"history[{i}]: expected an evaluation with rollouts and transitions counts, found {h!r}"
+        if not _number(h.get("d_a")) or not _number(h.get("success_rate", 0.0)):
+            return f"history[{i}]: expected numbers d_a and success_rate, found {h.get('d_a')!r}, {h.get('success_rate')!r}"
+        if not isinstance(h.get("distances", []), list) or not all(map(_number, h.get("distances", []))):
+            return f"history[{i}].distances: expected a list of numbers, found {h.get('distances')!r}"
+    return ""
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:

@@ -141,6 +141,7 @@ def train_agent(
     seed: int = 0,
     agent_dir: str | Path | None = None,
     should_stop: Callable[[], bool] | None = None,
+    identity: dict[str, Any] | None = None,
 ) -> TrainResult:
     """Train ``algo`` in ``train_env`` (shaped rewards), testing it in ``test_env`` (terminates on success).
 
@@ -149,7 +150,9 @@ def train_agent(
     ``done.json`` is written when the agent finishes. ``should_stop`` is asked before
     every rollout: when it returns True the loop checkpoints and raises
     :class:`TrainingInterrupted` (a Ctrl-C of the experiment). A success distance left to the task
-    (``evaluation.success_distance`` ``None``) is the task's of ``test_env``'s scene.
+    (``evaluation.success_distance`` ``None``) is the task's of ``test_env``'s scene. ``identity``
+    (e.g. strategy, index and seed) is stored in the checkpoint and ``done.json``; a checkpoint
+    of another identity is refused on resume (:func:`learning.checkpoint.check_identity`).
     """
     train = train or TrainConfig()
     evaluation = (evaluation or EvalConfig()).for_task(scene_task(test_env))
@@ -171,6 +174,7 @@ def train_agent(
     metrics = None
     if adir is not None:
         adir.mkdir(parents=True, exist_ok=True)
+        rundir.check_no_links(adir, run_dir=adir.parent)
         ckpt_path = adir / rundir.CHECKPOINT
         metrics_path = adir / rundir.METRICS
         if ckpt_path.exists():
@@ -178,7 +182,9 @@ def train_agent(
             # 1 + k rows per transition).
             rows = getattr(algo, "rows_per_transition", 1)
             slack = train.checkpoint_every * train.max_rollout_steps * rows
-            ck = checkpoint_file.check_agent(adir, slack, map_location=getattr(algo, "device", "cpu"))
+            ck = checkpoint_file.check_agent(
+                adir, slack, map_location=getattr(algo, "device", "cpu"), identity=identity
+            )
             assert ck is not None
             algo.load_state_dict(ck["algo"])
             loop = ck["loop"]
@@ -192,13 +198,12 @@ def train_agent(
             )
             history = [EvalRecord.from_dict(h) for h in loop["history"]]
             wall_before = loop["wall_s"]
-            # Lines appended after the checkpoint (up to the rollout in progress at the kill) are dropped.
-            with open(metrics_path, "ab") as f:
-                f.truncate(loop["metrics_bytes"])
+            cut_metrics(metrics_path, loop["metrics_bytes"])
             logger.info("%s: resumed after %d rollouts", adir, rollouts)
         else:
             metrics_path.unlink(missing_ok=True)
-        metrics = open(metrics_path, "ab")  # noqa: SIM115 - closed in the finally below
+        # closed in the finally below
+        metrics = rundir.open_in_run(metrics_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, "ab")
     writer = _tensorboard(adir, rollouts) if adir is not None and train.tensorboard else None
     t0 = time.perf_counter()
 
@@ -238,6 +243,8 @@ def train_agent(
             "wall_s": wall_before + time.perf_counter() - t0,
             "metrics_bytes": metrics.tell(),
         }
+        if identity is not None:
+            loop["agent"] = identity
         algo_state = algo.state_dict()  # flushes a file-backed buffer, whose rows replay_record vouches for
         replay = checkpoint_file.replay_record(getattr(algo, "buffer", None))
         checkpoint_file.save(adir / rundir.CHECKPOINT, {"algo": algo_state, "loop": loop, "replay": replay})
@@ -296,13 +303,36 @@ def train_agent(
         )
         if adir is not None:
             checkpoint()
-            rundir.atomic_write_json(adir / rundir.DONE, result.to_dict())
+            done_record = result.to_dict() | ({"agent": identity} if identity is not None else {})
+            rundir.atomic_write_json(adir / rundir.DONE, done_record)
         return result
     finally:
         if metrics is not None:
             metrics.close()
         if writer is not None:
             writer.close()
+
+
+def cut_metrics(path: Path, recorded_bytes: int) -> None:
+    """Cut ``metrics.jsonl`` back to the ``recorded_bytes`` a checkpoint recorded, and to its last complete line.
+
+    Lines appended after the checkpoint (up to the rollout in progress at a kill) are
+    dropped. A file shorter than the record (truncated since, or torn) is cut to its last
+    complete line instead of being padded with NUL bytes, and a record beyond the file's
+    size never extends it.
+    """
+    size = path.stat().st_size if path.is_file() else 0
+    with rundir.open_in_run(path, os.O_RDWR | os.O_CREAT, "r+b") as f:
+        keep = f.read(min(recorded_bytes, size)).rfind(b"\n") + 1  # a torn last record goes too
+        f.truncate(keep)
+    if keep < recorded_bytes:
+        logger.warning(
+            "%s: %d bytes where the checkpoint recorded %d; cut back to its last complete record (%d bytes)",
+            path,
+            size,
+            recorded_bytes,
+            keep,
+        )
 
 
 def _tensorboard(adir: Path, purge_step: int) -> Any:

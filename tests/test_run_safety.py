@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import signal
@@ -209,6 +210,9 @@ def test_an_agent_error_is_reported_even_when_its_error_file_cannot_be_written(f
     adir = rundir.agent_dir(run, "fv", 0)
     (adir / rundir.DONE).unlink()
     (run / rundir.PLAN).write_bytes(b"not a plan any more")
+    cfg_json = json.loads((run / rundir.CONFIG).read_text())  # the file the run records: the agent reads it
+    cfg_json["plan_sha256"] = hashlib.sha256(b"not a plan any more").hexdigest()
+    (run / rundir.CONFIG).write_text(json.dumps(cfg_json))
     (adir / "error.txt").mkdir()  # the error file cannot be written
     cfg = dataclasses.replace(tiny_config(Path(""), run, strategies=("fv",), workers=1), resume=True, plan="")
     with pytest.raises(AgentFailedError, match="PlanError") as e:
@@ -225,3 +229,205 @@ def test_train_config_is_checked_by_train_agent_too():
 
     with pytest.raises(ValueError, match="train.checkpoint_every"):
         train_agent(None, None, None, TrainConfig(checkpoint_every=0))  # type: ignore[arg-type]
+
+
+# -- a shared run directory: links, torn and swapped files, values read from files ---------------------
+def _one_line_error(r: subprocess.CompletedProcess, *words: str) -> None:
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    for w in words:
+        assert w in r.stderr, r.stderr
+
+
+def _report(run: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*FVRS, "report", str(run), *extra], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [rundir.LOCK, f"{rundir.AGENTS}/fv/000/{rundir.METRICS}"])
+def test_a_link_in_a_run_directory_is_refused_and_its_target_is_untouched(finished_run, tmp_path, name):
+    run = _copy(finished_run, tmp_path / "run")
+    outside = tmp_path / "outside.txt"
+    outside.write_text("someone else's file\n")
+    link = run / name
+    link.unlink(missing_ok=True)
+    link.symlink_to(outside)
+    (rundir.agent_dir(run, "fv", 0) / rundir.DONE).unlink()
+
+    r = _resume(run)
+    _one_line_error(r, "is a symbolic link", name)
+    assert outside.read_text() == "someone else's file\n"
+
+
+def test_files_modified_in_place_are_never_opened_through_a_link(tmp_path):
+    outside = tmp_path / "outside.txt"
+    outside.write_text("keep\n")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / rundir.LOCK).symlink_to(outside)
+    with pytest.raises(rundir.UnsafeRunDirError, match="run.lock is a symbolic link"):
+        with rundir.locked(tmp_path / "run"):
+            pass
+    with pytest.raises(rundir.UnsafeRunDirError):
+        rundir.open_in_run(tmp_path / "run" / rundir.LOCK, os.O_WRONLY | os.O_APPEND, "ab")
+    assert outside.read_text() == "keep\n"
+    # a linked agent directory: everything fvrs would write below it would land outside the run
+    (tmp_path / "run" / rundir.LOCK).unlink()
+    agents = tmp_path / "run" / rundir.AGENTS / "fv"
+    agents.mkdir(parents=True)
+    (agents / "000").symlink_to(tmp_path, target_is_directory=True)
+    with pytest.raises(rundir.UnsafeRunDirError, match="agents/fv/000 is a symbolic link"):
+        rundir.check_no_links(tmp_path / "run")
+
+
+def _edit_checkpoint(adir: Path, **loop) -> None:
+    ck = checkpoint.load(adir / rundir.CHECKPOINT)
+    ck["loop"].update(loop)
+    checkpoint.save(adir / rundir.CHECKPOINT, ck)
+
+
+def _rollout_records(adir: Path) -> list[int]:
+    return [x["rollouts"] for x in rundir.read_jsonl(adir / rundir.METRICS) if x["type"] == "rollout"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damage", ["metrics_bytes_1e12", "torn_last_line"])
+def test_a_resumed_agent_keeps_only_complete_metrics_records(finished_run, tmp_path, damage):
+    run = _copy(finished_run, tmp_path / "run")
+    adir = rundir.agent_dir(run, "fv", 0)
+    metrics = adir / rundir.METRICS
+    size = metrics.stat().st_size
+    (adir / rundir.DONE).unlink()
+    if damage == "metrics_bytes_1e12":
+        _edit_checkpoint(adir, metrics_bytes=10**12)
+    else:  # the file lost its end after the checkpoint: the last record is torn
+        os.truncate(metrics, size - 7)
+    budget = rundir.read_json(run / rundir.CONFIG)["train"]["rollouts"]
+
+    r = _resume(run, "--rollouts", str(budget + 3))
+    assert r.returncode == 0, r.stderr
+    data = metrics.read_bytes()
+    assert b"\0" not in data and len(data) < size + 10_000  # no sparse or padded file
+    assert all(json.loads(line) for line in data.decode().splitlines())  # every line is a whole record
+    records = _rollout_records(adir)
+    assert records[-3:] == [budget + 1, budget + 2, budget + 3]
+
+
+@pytest.mark.slow
+def test_a_checkpoint_value_of_the_wrong_type_is_a_one_line_error(finished_run, tmp_path):
+    run = _copy(finished_run, tmp_path / "run")
+    adir = rundir.agent_dir(run, "fv", 0)
+    (adir / rundir.DONE).unlink()
+    _edit_checkpoint(adir, metrics_bytes=-5)
+    _one_line_error(_resume(run), "agent fv #0", "metrics_bytes: expected a count, found -5", "--restart-broken")
+
+
+@pytest.mark.slow
+def test_a_resume_runs_where_the_command_says_not_where_a_shared_config_points(finished_run, tmp_path):
+    run = _copy(finished_run, tmp_path / "run")
+    cfg = json.loads((run / rundir.CONFIG).read_text())
+    # a host nobody here runs Ray on: connecting would hang in Ray's retries or fail
+    (run / rundir.CONFIG).write_text(json.dumps(cfg | {"executor": "ray", "address": "192.0.2.1:6379"}))
+    (rundir.agent_dir(run, "fv", 1) / rundir.DONE).unlink()
+    t0 = time.time()
+    r = subprocess.run(
+        [*FVRS, "train", "--resume", "--out", str(run), "--no-progress"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "trained with --executor ray --address 192.0.2.1:6379" in r.stderr
+    assert "this resume runs on --executor local" in r.stderr
+    assert time.time() - t0 < 170 and (rundir.agent_dir(run, "fv", 1) / rundir.DONE).exists()
+
+
+@pytest.mark.slow
+def test_a_swapped_plan_file_is_refused_on_resume(finished_run, tmp_path):
+    run = _copy(finished_run, tmp_path / "run")
+    assert len(rundir.read_json(run / rundir.CONFIG)["plan_sha256"]) == 64
+    short_push_plan(goal_x=0.4).save(run / rundir.PLAN)  # the same task, another plan
+    (rundir.agent_dir(run, "fv", 0) / rundir.DONE).unlink()
+    _one_line_error(_resume(run), "plan.npz is not the plan this run was trained on")
+
+
+@pytest.mark.slow
+def test_swapped_agent_directories_are_refused_by_resume_and_report(finished_run, tmp_path):
+    run = _copy(finished_run, tmp_path / "run")
+    a, b = rundir.agent_dir(run, "fv", 0), rundir.agent_dir(run, "fv", 1)
+    a.rename(a.with_name("tmp"))
+    b.rename(a)
+    a.with_name("tmp").rename(b)
+    _one_line_error(_report(run), "belongs to another agent", "index 1")
+    _one_line_error(_resume(run), "belongs to another agent")
+    (a / rundir.DONE).unlink()  # the checkpoints carry the identity too
+    (b / rundir.DONE).unlink()
+    _one_line_error(_resume(run, "--rollouts", "8"), "checkpoint.pt belongs to another agent")
+
+
+@pytest.mark.slow
+def test_a_garbage_sessions_file_is_kept_and_a_deleted_agent_is_named(finished_run, tmp_path):
+    import shutil
+
+    from learning import provenance
+
+    run = _copy(finished_run, tmp_path / "run")
+    (run / provenance.SESSIONS).write_text("{garbage")
+    shutil.rmtree(rundir.agent_dir(run, "fv", 1))
+    r = _resume(run)
+    assert r.returncode == 0, r.stderr
+    kept = list(run.glob("sessions.unreadable-*.json"))
+    assert len(kept) == 1 and kept[0].read_text() == "{garbage", r.stderr
+    assert "kept as sessions.unreadable-" in r.stderr
+    assert "1 agent(s) have no directory (never started, or removed): fv #1" in r.stderr
+    assert len(provenance.read_sessions(run)) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("content", ["{not json", "[]", '{"rollouts": "six", "history": []}', "null"])
+def test_a_malformed_done_file_is_a_one_line_error_for_report_and_resume(finished_run, tmp_path, content):
+    run = _copy(finished_run, tmp_path / "run")
+    (rundir.agent_dir(run, "fv", 1) / rundir.DONE).write_text(content)
+    _one_line_error(_report(run), "agent fv #1", "done.json")
+    _one_line_error(_resume(run), "agent fv #1", "done.json")
+
+
+@pytest.mark.slow
+def test_report_into_a_file_or_an_unwritable_place_is_a_one_line_error(finished_run, tmp_path):
+    run = _copy(finished_run, tmp_path / "run")
+    existing = tmp_path / "existing.md"
+    existing.write_text("mine\n")
+    _one_line_error(_report(run, "-o", str(existing)), "is a file")
+    _one_line_error(_report(run, "-o", str(existing / "sub")), "cannot write the report")
+    assert existing.read_text() == "mine\n"
+
+
+def test_report_in_a_read_only_run_directory_is_a_one_line_error(finished_run, tmp_path, capsys, monkeypatch):
+    from cli_helpers import fvrs_in_process
+
+    from sim import atomic_file
+
+    run = _copy(finished_run, tmp_path / "run")
+
+    def read_only(*args, **kwargs):  # what a read-only mount answers (root ignores mode bits)
+        raise PermissionError(13, "Permission denied", str(run / ".summary.x.tmp.json"))
+
+    monkeypatch.setattr(atomic_file.tempfile, "mkstemp", read_only)
+    code, _, err = fvrs_in_process(capsys, "report", str(run))
+    assert code == 2 and err.strip().count("\n") == 0 and "Permission denied" in err, err
+    assert "-o DIR" in err
+
+
+def test_a_run_directory_name_that_is_not_utf8_is_refused_before_anything_is_written(plan_file, tmp_path):
+    out = os.fsencode(tmp_path) + b"/run-\xff"
+    r = subprocess.run(
+        [*FVRS, "train", "--plan", str(plan_file), "--agents", "1", "--rollouts", "1", "--out", out],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    _one_line_error(r, "not valid UTF-8")
+    assert not os.path.exists(out)

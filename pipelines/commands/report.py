@@ -32,7 +32,17 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / rundir.CONFIG).is_file():
         raise ConfigError(f"{run_dir}: not a run directory (no {rundir.CONFIG})")
-    paths = write_report(run_dir, args.out, include_running=not args.finished_only)
+    out = Path(args.out) if args.out is not None else run_dir
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"-o {out}: is a file; give a directory for the report's files")
+    try:
+        paths = write_report(run_dir, out, include_running=not args.finished_only)
+    except OSError as e:  # a read-only run directory, a full disk: nothing half-written (atomic writes)
+        where = "-o " + str(out) if args.out is not None else str(out)
+        raise ConfigError(
+            f"{where}: cannot write the report ({e.strerror or type(e).__name__}: {e.filename or out})"
+            + ("; give a writable directory with -o DIR" if args.out is None else "")
+        ) from None
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0
