@@ -66,6 +66,7 @@ def train_one_agent(
         done.unlink()  # the budget was extended: continue from the checkpoint written with done.json
     if should_stop is not None and should_stop():
         raise TrainingInterrupted(f"{adir}: not started (stopping)")
+    rundir.check_no_links(adir, run_dir=run)  # before the replay buffer's memory map opens its file
     plan = Plan.load(run / rundir.PLAN)
     strat = parse_strategy(strategy, cfg.shaping)
     torch_seed, algo_seed, loop_seed = agent_seed(cfg.seed, index).spawn(3)

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from learning import rundir
+
 
 class ReplayBuffer:
     """A preallocated ring buffer of transitions (s, a, r, s', discount), float32.
@@ -27,6 +29,8 @@ class ReplayBuffer:
         self.width = 2 * obs_dim + act_dim + 2
         shape = (self.capacity, self.width)
         self.path = Path(path) if path is not None else None
+        if self.path is not None:  # a memory map follows links: never write a file outside the run through one
+            rundir.check_no_links(self.path, run_dir=self.path.parent)
         if self.path is None:
             self.data = np.zeros(shape, dtype=np.float32)
         elif self.path.exists():

@@ -246,19 +246,33 @@ def _report(run: Path, *extra: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [rundir.LOCK, f"{rundir.AGENTS}/fv/000/{rundir.METRICS}"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        rundir.LOCK,
+        *(f"{rundir.AGENTS}/fv/000/{f}" for f in (rundir.METRICS, rundir.REPLAY)),
+        f"{rundir.AGENTS}/fv/000",
+    ],
+)
 def test_a_link_in_a_run_directory_is_refused_and_its_target_is_untouched(finished_run, tmp_path, name):
+    import shutil
+
     run = _copy(finished_run, tmp_path / "run")
-    outside = tmp_path / "outside.txt"
-    outside.write_text("someone else's file\n")
+    for i in (0, 1):  # both agents are to train on
+        (rundir.agent_dir(run, "fv", i) / rundir.DONE).unlink()
     link = run / name
-    link.unlink(missing_ok=True)
+    outside = tmp_path / "outside"
+    if link.exists():  # the file or agent directory moves out of the run; a link to it replaces it
+        shutil.move(link, outside)
+    else:
+        outside.write_text("someone else's file\n")
+    before = {p: p.read_bytes() for p in [outside, *outside.rglob("*")] if p.is_file()}
     link.symlink_to(outside)
-    (rundir.agent_dir(run, "fv", 0) / rundir.DONE).unlink()
 
     r = _resume(run)
     _one_line_error(r, "is a symbolic link", name)
-    assert outside.read_text() == "someone else's file\n"
+    assert {p: p.read_bytes() for p in before} == before
+    assert sorted(before) == sorted(p for p in [outside, *outside.rglob("*")] if p.is_file())
 
 
 def test_files_modified_in_place_are_never_opened_through_a_link(tmp_path):
@@ -320,7 +334,9 @@ def test_a_checkpoint_value_of_the_wrong_type_is_a_one_line_error(finished_run, 
     adir = rundir.agent_dir(run, "fv", 0)
     (adir / rundir.DONE).unlink()
     _edit_checkpoint(adir, metrics_bytes=-5)
-    _one_line_error(_resume(run), "agent fv #0", "metrics_bytes: expected a count, found -5", "--restart-broken")
+    _one_line_error(
+        _resume(run), "agent fv #0", "metrics_bytes: expected a count, found -5", "--restart-broken"
+    )
 
 
 @pytest.mark.slow
