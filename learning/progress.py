@@ -63,11 +63,17 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
                     st = rundir.read_json(adir / rundir.STATUS)
                     rollouts = int(st.get("rollouts", 0))
                     best = st.get("best_d_a")
+                    if best is not None and (isinstance(best, bool) or not isinstance(best, int | float)):
+                        raise ValueError(f"status.json: best_d_a {best!r} is not a number")
                     p.left += max(0, p.budget - rollouts)
                 else:
                     p.left += p.budget
-            except (OSError, ValueError):
-                p.left += p.budget  # a file being replaced right now; the next poll reads it
+            except (
+                OSError,
+                ValueError,
+            ):  # a file being replaced right now (the next poll reads it), or garbage
+                rollouts, best = 0, None
+                p.left += p.budget
             p.rollouts += rollouts
             if best is not None and (p.best_d_a is None or best < p.best_d_a):
                 p.best_d_a = best

@@ -76,28 +76,43 @@ def _cpu_model() -> str:
 
 
 def read_sessions(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The session records of a run (empty for runs made before fvrs kept them)."""
+    """The session records of a run that are well formed (empty for runs made before fvrs kept them)."""
     path = Path(run_dir) / SESSIONS
     try:
         data = rundir.read_json(path)
     except (OSError, ValueError):
         return []
-    return data if isinstance(data, list) else []
+    return [s for s in data if _well_formed(s)] if isinstance(data, list) else []
+
+
+def _well_formed(session: Any) -> bool:
+    """Whether a session record has the types the report reads (times as numbers or null)."""
+    if not isinstance(session, dict):
+        return False
+    times = (session.get(k) for k in ("wall_s", "started_unix", "seen_unix"))
+    number = all(t is None or (isinstance(t, int | float) and not isinstance(t, bool)) for t in times)
+    texts = all(isinstance(session.get(k, {}), dict) for k in ("machine", "versions"))
+    return number and texts
 
 
 def start_session(run_dir: str | Path, device: str = "cpu") -> int:
     """Append this session's record to the run's ``sessions.json``; returns its index.
 
-    A ``sessions.json`` that is not a list of records is kept, renamed to
-    ``sessions.unreadable-<time>.json`` (with a warning naming it), and a new one is started:
-    the earlier records are never silently dropped.
+    A ``sessions.json`` that is not a list of well-formed records is kept, renamed to
+    ``sessions.unreadable-<time>.json`` (with a warning naming it), and the readable records
+    go on in a new one: no earlier record is dropped silently.
     """
     path = Path(run_dir) / SESSIONS
     sessions = read_sessions(run_dir)
-    if not sessions and path.exists() and _unreadable(path):
+    if path.exists() and _unreadable(path):
         kept = path.with_name(f"sessions.unreadable-{datetime.now():%Y%m%d-%H%M%S-%f}.json")
         path.rename(kept)
-        logger.warning("%s: not a list of session records; kept as %s, a new one starts", path, kept.name)
+        logger.warning(
+            "%s: not a list of well-formed session records; kept as %s, the %d readable ones go on",
+            path,
+            kept.name,
+            len(sessions),
+        )
     sessions.append(
         {
             "started": datetime.now().isoformat(timespec="seconds"),
@@ -114,10 +129,12 @@ def start_session(run_dir: str | Path, device: str = "cpu") -> int:
 
 
 def _unreadable(path: Path) -> bool:
+    """Whether ``path`` is not a list of well-formed session records (so that rewriting it would lose some)."""
     try:
-        return not isinstance(rundir.read_json(path), list)
+        data = rundir.read_json(path)
     except (OSError, ValueError):
         return True
+    return not isinstance(data, list) or not all(map(_well_formed, data))
 
 
 def end_session(run_dir: str | Path, index: int, interrupted: bool = False) -> None:

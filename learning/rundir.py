@@ -270,12 +270,25 @@ def _done_problem(done: Any) -> str:
     if not isinstance(history, list):
         return f"history: expected a list of evaluations, found {type(history).__name__}"
     for i, h in enumerate(history):
-        if not isinstance(h, dict) or not _count(h.get("rollouts")) or not _count(h.get("transitions")):
-            return f"history[{i}]: expected an evaluation with rollouts and transitions counts, found {h!r}"
-        if not _number(h.get("d_a")) or not _number(h.get("success_rate", 0.0)):
-            return f"history[{i}]: expected numbers d_a and success_rate, found {h.get('d_a')!r}, {h.get('success_rate')!r}"
-        if not isinstance(h.get("distances", []), list) or not all(map(_number, h.get("distances", []))):
-            return f"history[{i}].distances: expected a list of numbers, found {h.get('distances')!r}"
+        problem = evaluation_problem(h)
+        if problem:
+            return f"history[{i}]: {problem}"
+    return ""
+
+
+def evaluation_problem(record: Any) -> str:
+    """What is wrong with an evaluation record of ``done.json`` or ``metrics.jsonl`` ("" if nothing)."""
+    if (
+        not isinstance(record, dict)
+        or not _count(record.get("rollouts"))
+        or not _count(record.get("transitions"))
+    ):
+        return f"expected an evaluation with rollouts and transitions counts, found {record!r}"
+    if not _number(record.get("d_a")) or not _number(record.get("success_rate", 0.0)):
+        return f"expected numbers d_a and success_rate, found {record.get('d_a')!r}, {record.get('success_rate')!r}"
+    distances = record.get("distances", [])
+    if not isinstance(distances, list) or not all(map(_number, distances)):
+        return f"distances: expected a list of numbers, found {distances!r}"
     return ""
 
 
@@ -284,14 +297,19 @@ def _number(v: Any) -> bool:
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
-    """The complete lines of a JSON-lines file (a torn last line is ignored)."""
+    """The complete records of a JSON-lines file, up to the first line that is not one (a torn last line).
+
+    A line that is JSON but not an object is skipped: callers read records by key.
+    """
     out: list[dict[str, Any]] = []
     p = Path(path)
     if not p.exists():
         return out
-    for line in p.read_text(encoding="utf-8").splitlines():
+    for line in p.read_text(encoding="utf-8", errors="replace").splitlines():
         try:
-            out.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             break
+        if isinstance(record, dict):
+            out.append(record)
     return out

@@ -396,7 +396,7 @@ def test_a_garbage_sessions_file_is_kept_and_a_deleted_agent_is_named(finished_r
     assert r.returncode == 0, r.stderr
     kept = list(run.glob("sessions.unreadable-*.json"))
     assert len(kept) == 1 and kept[0].read_text() == "{garbage", r.stderr
-    assert "kept as sessions.unreadable-" in r.stderr
+    assert "kept as sessions.unreadable-" in r.stderr and "the 0 readable ones go on" in r.stderr
     assert "1 agent(s) have no directory (never started, or removed): fv #1" in r.stderr
     assert len(provenance.read_sessions(run)) == 1
 
@@ -447,3 +447,25 @@ def test_a_run_directory_name_that_is_not_utf8_is_refused_before_anything_is_wri
     )
     _one_line_error(r, "not valid UTF-8")
     assert not os.path.exists(out)
+
+
+def test_malformed_records_of_sessions_metrics_and_status_are_skipped_not_tracebacks(finished_run, tmp_path):
+    from learning.progress import read_progress
+    from learning.report import write_report
+    from learning.results import load_results
+
+    run = _copy(finished_run, tmp_path / "run")
+    (run / "sessions.json").write_text('[{"wall_s": "abc", "started_unix": "x"}, 5]')
+    adir = rundir.agent_dir(run, "fv", 1)
+    evals = [x for x in rundir.read_jsonl(adir / rundir.METRICS) if x["type"] == "eval"]
+    (adir / rundir.DONE).unlink()
+    with open(adir / rundir.METRICS, "ab") as f:
+        f.write(b'{"type": "eval", "d_a": "x", "rollouts": "q"}\n5\n\xff\xfe\n')
+    (adir / rundir.STATUS).write_text('{"rollouts": 3, "best_d_a": "y"}')
+
+    assert read_progress(run)["fv"].best_d_a == min(
+        h["d_a"] for h in rundir.read_done(rundir.agent_dir(run, "fv", 0))["history"]
+    )
+    running = load_results(run, include_running=True)["fv"][1]
+    assert not running.finished and [h.d_a for h in running.history] == [e["d_a"] for e in evals]
+    assert write_report(run)["report"].is_file()
