@@ -29,12 +29,13 @@ class ReplayBuffer:
         self.width = 2 * obs_dim + act_dim + 2
         shape = (self.capacity, self.width)
         self.path = Path(path) if path is not None else None
-        if self.path is not None:  # a memory map follows links: never write a file outside the run through one
+        # A memory map follows links: never write a file outside the run through one.
+        if self.path is not None:
             rundir.check_no_links(self.path, run_dir=self.path.parent)
         if self.path is None:
             self.data = np.zeros(shape, dtype=np.float32)
         elif self.path.exists():
-            self.data = np.load(self.path, mmap_mode="r+")
+            self.data = np.load(self.path, mmap_mode="r+", allow_pickle=False)
             if self.data.shape != shape:
                 raise ValueError(f"{self.path}: replay buffer has shape {self.data.shape}, expected {shape}")
         else:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import random
+import re
 import shutil
 import time
 from collections.abc import Callable
@@ -42,6 +43,7 @@ from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
+from learning.checkpoint import CheckpointError
 from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
 from learning.training import TrainConfig, TrainResult
 from shaping.rewards import Mode
@@ -190,18 +192,35 @@ class ProtocolCallback(BaseCallback):
 class PeerCheckpoint:
     """An SB3 peer's checkpoint in ``directory``, written after each test, so that a stopped agent continues.
 
-    A checkpoint is a folder ``ckpt-<rollouts>/`` with SB3's own files (``model.zip`` from
-    ``model.save``: networks, optimisers, counters, the last observation; ``replay.pkl`` from
-    ``save_replay_buffer``) and ``state.pt`` (:mod:`learning.checkpoint`: the protocol's tests and
-    counters and every random state the training draws from: numpy's and torch's global
-    generators, which SB3 samples minibatches, exploration noise and target noise from, Python's,
-    the action space's, the training env's and its rollout lengths', the test env's).
-    ``current.json`` names the complete one; it is replaced atomically after the folder is
-    written, so a kill leaves the previous checkpoint or the new one. The continued agent repeats
-    what the uninterrupted one does (``tests/test_peers.py``).
+    A comparison directory is shared like a run directory, so a checkpoint holds no pickle (SB3's
+    own ``model.save`` and ``save_replay_buffer`` write pickles, which run code when loaded) and
+    resuming never unpickles anything. A checkpoint is a folder ``ckpt-<rollouts>/`` of two files:
+
+    - ``state.pt`` (:mod:`learning.checkpoint`: tensors and plain values, read with
+      ``torch.load(weights_only=True)``): the policy's state dict (actor, critic and their
+      targets), both optimisers' states, SB3's counters and last observation, the
+      hyper-parameters the model was built with, the replay buffer's write position, the
+      protocol's tests and counters, and every random state the training draws from (numpy's and
+      torch's global generators, which SB3 samples minibatches, exploration noise and target noise
+      from, Python's, the action space's, the training env's and its rollout lengths', the test
+      env's);
+    - ``replay.npz``: every array of SB3's replay buffer (for ``HerReplayBuffer`` also its
+      episode starts and lengths), read with ``allow_pickle=False``.
+
+    :meth:`load` restores them into a model built afresh from the peer's own settings (as
+    :func:`train_peer` builds every peer), after checking that the checkpoint's hyper-parameters,
+    networks and array shapes are that model's; anything else (a checkpoint of an older fvrs,
+    which kept SB3's ``model.zip`` and ``replay.pkl``; a damaged or foreign file) is refused with
+    a one-line :class:`~learning.checkpoint.CheckpointError` naming the file. Old-format files
+    left in a folder are never opened. ``current.json`` names the complete folder; it is replaced
+    atomically after the folder is written, so a kill leaves the previous checkpoint or the new
+    one. The continued agent repeats what the uninterrupted one does (``tests/test_peers.py``).
     """
 
     POINTER = "current.json"
+    STATE = "state.pt"
+    REPLAY = "replay.npz"
+    FORMAT = "sb3-state-dicts-1"  # state.pt's algo.format; checkpoints of older fvrs have none
 
     def __init__(self, directory: str | Path, train_env: RolloutLengthWrapper, test_env: gym.Env) -> None:
         self.directory = Path(directory)
@@ -213,9 +232,11 @@ class PeerCheckpoint:
         return _current_checkpoint(self.directory)
 
     def exists(self) -> bool:
+        """Whether ``directory`` holds a complete checkpoint (a CheckpointError if its pointer is bad)."""
         return self._current() is not None
 
     def save(self, model: Any, callback: ProtocolCallback) -> None:
+        """Write the checkpoint of ``model`` and ``callback`` after the test just done, then point to it."""
         import torch
 
         from learning import checkpoint, rundir
@@ -223,12 +244,19 @@ class PeerCheckpoint:
         folder = self.directory / f"ckpt-{callback.rollouts:06d}"
         shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir(parents=True)
-        model.save(folder / "model.zip")
-        model.save_replay_buffer(folder / "replay.pkl")
+        replay = _save_replay(model.replay_buffer, folder / self.REPLAY)
         # SB3 samples from numpy's legacy global generator: its state is what must be kept.
         np_state = cast(tuple[Any, ...], np.random.get_state())  # noqa: NPY002
         state = {
             "algo": {
+                "format": self.FORMAT,
+                "hyper": _hyper_parameters(model),
+                "policy": model.policy.state_dict(),
+                "actor_optimizer": model.actor.optimizer.state_dict(),
+                "critic_optimizer": model.critic.optimizer.state_dict(),
+                "last_obs": model._last_obs,
+                "last_episode_starts": model._last_episode_starts,
+                "replay": replay,
                 "num_timesteps": model.num_timesteps,
                 "episode_num": model._episode_num,
                 "n_updates": model._n_updates,
@@ -249,7 +277,7 @@ class PeerCheckpoint:
                 "test_env": self.test_env.unwrapped.np_random.bit_generator.state,
             },
         }
-        checkpoint.save(folder / "state.pt", state)
+        checkpoint.save(folder / self.STATE, state)
         old = self._current()
         rundir.atomic_write_json(self.directory / self.POINTER, {"folder": folder.name})
         if old is not None and old != folder:
@@ -257,24 +285,66 @@ class PeerCheckpoint:
         logger.debug("%s: checkpoint after %d rollouts", self.directory, callback.rollouts)
 
     def load(self, model: Any, callback: ProtocolCallback) -> None:
-        """Restore ``model`` (built as the checkpointed one was), its buffer, ``callback`` and the RNGs."""
-        import torch
+        """Restore ``model`` (built as the checkpointed one was), its buffer, ``callback`` and the RNGs.
 
+        Raises a one-line :class:`~learning.checkpoint.CheckpointError` naming the file when a
+        file is refused (it needs unpickling, or is of an older fvrs), unreadable, or does not
+        fit ``model``.
+        """
         from learning import checkpoint
 
         folder = self._current()
         assert folder is not None
-        st = checkpoint.load(folder / "state.pt", agent=str(self.directory))
-        model.set_parameters(str(folder / "model.zip"), exact_match=True, device="cpu")
-        model.load_replay_buffer(folder / "replay.pkl", truncate_last_traj=False)
-        from stable_baselines3.common.save_util import load_from_zip_file
-
-        data, _, _ = load_from_zip_file(folder / "model.zip", device="cpu", load_data=True)
-        assert data is not None
-        model.env.reset()  # the wrappers need a reset before a step; the state is the saved one below
-        model._last_obs = data["_last_obs"]
-        model._last_episode_starts = data["_last_episode_starts"]
+        path = folder / self.STATE
+        st = checkpoint.load(path, agent=str(self.directory))
         algo, loop = st["algo"], st["loop"]
+        found = algo.get("format") if isinstance(algo, dict) else None
+        if found is None:
+            raise CheckpointError(
+                f"{path}: an SB3 peer checkpoint of an older fvrs, which kept SB3's model.zip and replay.pkl "
+                f"(pickles, which can run code): refused to load them; remove {self.directory} to train this "
+                "agent again from scratch"
+            )
+        if found != self.FORMAT:
+            raise CheckpointError(
+                f"{path}: algo.format: expected {self.FORMAT!r}, found {found!r}; remove {self.directory} to "
+                "train this agent again from scratch"
+            )
+        try:
+            self._restore(model, callback, folder, algo, loop)
+        except CheckpointError:
+            raise
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError, RuntimeError) as e:
+            raise CheckpointError(
+                f"{path}: a malformed SB3 peer checkpoint ({type(e).__name__}: {_one_line(e)})"
+            ) from None
+        logger.info("%s: resumed after %d rollouts", self.directory, callback.rollouts)
+
+    def _restore(
+        self, model: Any, callback: ProtocolCallback, folder: Path, algo: dict[str, Any], loop: dict[str, Any]
+    ) -> None:
+        import torch
+
+        path = folder / self.STATE
+        _check_same(path, "hyper", algo["hyper"], _hyper_parameters(model))
+        modules = [
+            ("policy", model.policy),
+            ("actor_optimizer", model.actor.optimizer),
+            ("critic_optimizer", model.critic.optimizer),
+        ]
+        for name, target in modules:
+            try:
+                target.load_state_dict(algo[name])
+            except (RuntimeError, ValueError, KeyError, TypeError, IndexError) as e:
+                raise CheckpointError(
+                    f"{path}: {name}: does not fit this peer's networks ({type(e).__name__}: {_one_line(e)})"
+                ) from None
+        _load_replay(model.replay_buffer, folder / self.REPLAY, algo["replay"], path)
+        fresh = model.env.reset()  # the wrappers need a reset before a step; the state is the saved one below
+        _check_observation(path, "last_obs", algo["last_obs"], fresh)
+        _check_observation(path, "last_episode_starts", algo["last_episode_starts"], np.ones(1, dtype=bool))
+        model._last_obs = algo["last_obs"]
+        model._last_episode_starts = algo["last_episode_starts"]
         model.num_timesteps = int(algo["num_timesteps"])
         model._episode_num = int(algo["episode_num"])
         model._n_updates = int(algo["n_updates"])
@@ -289,13 +359,17 @@ class PeerCheckpoint:
         np.random.set_state(  # noqa: NPY002
             (str(kind), np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss), float(cached_gaussian))
         )
-        torch.set_rng_state(loop["torch"])
+        rng = loop["torch"]
+        if not isinstance(rng, torch.Tensor) or rng.dtype != torch.uint8:
+            raise CheckpointError(
+                f"{path}: loop.torch: expected torch's RNG state (a uint8 tensor), found {rng!r}"
+            )
+        torch.set_rng_state(rng)
         random.setstate(_tuples(loop["python"]))
         model.action_space.np_random.bit_generator.state = loop["action_space"]
         self.train_env.unwrapped.np_random.bit_generator.state = loop["train_env"]
         self.train_env.load_state(loop["lengths"])
         self.test_env.unwrapped.np_random.bit_generator.state = loop["test_env"]
-        logger.info("%s: resumed after %d rollouts", self.directory, callback.rollouts)
 
     def wall_s(self) -> float:
         """Wall time of this agent's training over every session."""
@@ -305,15 +379,36 @@ class PeerCheckpoint:
         shutil.rmtree(self.directory, ignore_errors=True)
 
 
+_FOLDER_NAME = re.compile(r"ckpt-[0-9]{6,}")  # the folders PeerCheckpoint.save writes
+_KEY_SEP = ":"  # replay.npz names the arrays of a dict of observations "observations:<key>"
+_BUFFER_COUNTERS = ("pos", "full")  # the buffer's scalars that change as it fills (the others are settings)
+
+
 def _current_checkpoint(directory: Path) -> Path | None:
-    """The complete checkpoint folder ``current.json`` in ``directory`` names, if any."""
+    """The complete checkpoint folder ``current.json`` in ``directory`` names, if any.
+
+    The pointer must name a folder of ``directory`` as :meth:`PeerCheckpoint.save` names them: a
+    crafted one pointing elsewhere (which a later save would also remove) is a CheckpointError.
+    """
     pointer = directory / PeerCheckpoint.POINTER
     if not pointer.is_file():
         return None
     from learning import rundir
 
-    folder = directory / str(rundir.read_json(pointer)["folder"])
-    return folder if (folder / "state.pt").is_file() else None
+    try:
+        data = rundir.read_json(pointer)
+    except (OSError, ValueError) as e:  # JSON and Unicode errors are ValueErrors
+        raise CheckpointError(f"{pointer}: unreadable ({type(e).__name__}: {_one_line(e)})") from None
+    name = data.get("folder") if isinstance(data, dict) else None
+    if not isinstance(name, str) or not _FOLDER_NAME.fullmatch(name):
+        raise CheckpointError(
+            f"{pointer}: folder: expected the name of a checkpoint folder in {directory} (ckpt-NNNNNN), "
+            f"found {name!r}"
+        )
+    folder = directory / name
+    if folder.is_symlink():
+        raise CheckpointError(f"{pointer}: folder: {folder} is a symbolic link, not a checkpoint folder")
+    return folder if (folder / PeerCheckpoint.STATE).is_file() else None
 
 
 def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
@@ -323,8 +418,184 @@ def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
     folder = _current_checkpoint(Path(directory))
     if folder is None:
         return []
-    st = checkpoint.load(folder / "state.pt", agent=str(directory))
-    return [EvalRecord.from_dict(h) for h in st["loop"]["history"]]
+    path = folder / PeerCheckpoint.STATE
+    st = checkpoint.load(path, agent=str(directory))
+    try:
+        return [EvalRecord.from_dict(h) for h in st["loop"]["history"]]
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(
+            f"{path}: loop.history: expected the agent's tests ({type(e).__name__}: {_one_line(e)})"
+        ) from None
+
+
+def _one_line(e: BaseException) -> str:
+    """``e``'s message on one line (torch's state-dict errors take several), at most 300 characters."""
+    text = " ".join(str(e).split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def _hyper_parameters(model: Any) -> dict[str, Any]:
+    """What a checkpoint records of how ``model`` was built, so that it is loaded only into a model built the same."""
+    return {
+        "policy": type(model.policy).__name__,
+        "replay_buffer": type(model.replay_buffer).__name__,
+        "learning_rate": float(model.learning_rate) if not callable(model.learning_rate) else "schedule",
+        "buffer_size": int(model.buffer_size),
+        "learning_starts": int(model.learning_starts),
+        "batch_size": int(model.batch_size),
+        "tau": float(model.tau),
+        "gamma": float(model.gamma),
+        "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
+        "gradient_steps": int(model.gradient_steps),
+        "policy_delay": int(model.policy_delay),
+        "target_policy_noise": float(model.target_policy_noise),
+        "target_noise_clip": float(model.target_noise_clip),
+    }
+
+
+def _check_same(path: Path, where: str, saved: Any, built: dict[str, Any]) -> None:
+    """A CheckpointError naming ``path`` and the field unless the checkpoint's ``saved`` values are ``built``."""
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{path}: {where}: expected a table of values, found {type(saved).__name__}")
+    for key in sorted(set(saved) | set(built)):
+        if saved.get(key) != built.get(key):
+            raise CheckpointError(
+                f"{path}: {where}.{key}: this peer is built with {built.get(key)!r}, the checkpoint's agent "
+                f"was trained with {saved.get(key)!r}"
+            )
+
+
+def _buffer_arrays(buffer: Any) -> dict[str, np.ndarray]:
+    """Every array of an SB3 replay buffer by name (a dict of observations gives ``observations:<key>``).
+
+    They are the buffer's own arrays, not copies. A buffer that holds Python objects is a
+    ConfigError: a checkpoint would need pickling to keep them.
+    """
+    out: dict[str, np.ndarray] = {}
+    for name, value in vars(buffer).items():
+        if isinstance(value, np.ndarray):
+            found = {name: value}
+        elif isinstance(value, dict) and value and all(isinstance(v, np.ndarray) for v in value.values()):
+            found = {f"{name}{_KEY_SEP}{k}": v for k, v in value.items()}
+        else:
+            continue
+        for key, arr in found.items():
+            if arr.dtype.hasobject:
+                # HerReplayBuffer keeps the env's info dicts only with copy_info_dict; otherwise this array
+                # holds the empty dicts its constructor made, as a fresh buffer's does.
+                if name == "infos" and not getattr(buffer, "copy_info_dict", False):
+                    continue
+                raise ConfigError(
+                    f"{type(buffer).__name__}.{key} holds Python objects, which a peer checkpoint cannot keep "
+                    "without pickling (HerReplayBuffer: leave copy_info_dict off)"
+                )
+            out[key] = arr
+    return out
+
+
+def _buffer_settings(buffer: Any) -> dict[str, Any]:
+    """The buffer's plain settings (sizes, flags, HER's strategy), checked on load against the built one."""
+    import enum
+
+    out: dict[str, Any] = {}
+    for name, value in vars(buffer).items():
+        if name in _BUFFER_COUNTERS:
+            continue
+        if isinstance(value, enum.Enum):
+            out[name] = value.name
+        elif type(value) in (int, float, bool, str):
+            out[name] = value
+    return out
+
+
+def _save_replay(buffer: Any, path: Path) -> dict[str, Any]:
+    """Write every array of ``buffer`` to ``path`` (``.npz``, no pickle); its record for ``state.pt``."""
+    from sim.atomic_file import atomic_open
+
+    arrays = _buffer_arrays(buffer)
+    with atomic_open(path, "wb") as f:
+        np.savez(f, allow_pickle=False, **arrays)
+    return {"pos": int(buffer.pos), "full": bool(buffer.full), "settings": _buffer_settings(buffer)}
+
+
+def _load_replay(buffer: Any, path: Path, record: Any, state_path: Path) -> None:
+    """Fill ``buffer`` (built as the checkpointed one was) from ``path`` and its ``record`` in ``state_path``."""
+    import zipfile
+
+    if not isinstance(record, dict):
+        raise CheckpointError(
+            f"{state_path}: replay: expected a table of values, found {type(record).__name__}"
+        )
+    _check_same(state_path, "replay.settings", record.get("settings"), _buffer_settings(buffer))
+    pos, full = record.get("pos"), record.get("full")
+    if type(pos) is not int or not 0 <= pos < buffer.buffer_size or type(full) is not bool:
+        raise CheckpointError(
+            f"{state_path}: replay: expected a write position in 0..{buffer.buffer_size - 1} and a full flag, "
+            f"found pos {pos!r}, full {full!r}"
+        )
+    expected = _buffer_arrays(buffer)
+    unreadable = (OSError, EOFError, KeyError, zipfile.BadZipFile)
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path} is missing; it holds the checkpoint's replay buffer") from None
+    except ValueError as e:  # numpy's refusal of a pickle, among others
+        raise _replay_error(path, e) from None
+    except unreadable as e:
+        raise CheckpointError(f"{path} is unreadable ({type(e).__name__}: {_one_line(e)})") from None
+    if not isinstance(loaded, np.lib.npyio.NpzFile):
+        raise CheckpointError(
+            f"{path}: expected an .npz archive of the replay buffer's arrays, found one array"
+        )
+    with loaded as z:
+        names = set(z.files)
+        missing, extra = sorted(set(expected) - names), sorted(names - set(expected))
+        if missing:
+            raise CheckpointError(
+                f"{path}: no array {missing[0]!r}; the {type(buffer).__name__} needs {', '.join(sorted(expected))}"
+            )
+        if extra:
+            raise CheckpointError(
+                f"{path}: an array {extra[0]!r} that the {type(buffer).__name__} does not have "
+                f"(it has {', '.join(sorted(expected))})"
+            )
+        for name, target in expected.items():
+            try:
+                arr = z[name]
+            except ValueError as e:  # an object array: numpy refuses it without allow_pickle
+                raise _replay_error(path, e) from None
+            except unreadable as e:
+                raise CheckpointError(
+                    f"{path}: array {name!r} is unreadable ({type(e).__name__}: {_one_line(e)})"
+                ) from None
+            if arr.shape != target.shape or arr.dtype != target.dtype:
+                raise CheckpointError(
+                    f"{path}: {name}: expected {target.dtype} of shape {target.shape}, found {arr.dtype} "
+                    f"of shape {arr.shape}"
+                )
+            # In place: the buffer keeps the arrays it was built with.
+            np.copyto(target, arr)
+    buffer.pos, buffer.full = pos, full
+
+
+def _replay_error(path: Path, e: ValueError) -> CheckpointError:
+    if "pickle" in str(e).lower():
+        return CheckpointError(
+            f"{path} holds pickled objects (code or Python objects), not only arrays; refused to load it"
+        )
+    return CheckpointError(f"{path} is unreadable ({type(e).__name__}: {_one_line(e)})")
+
+
+def _check_observation(path: Path, name: str, saved: Any, like: Any) -> None:
+    """A CheckpointError unless ``saved`` has the structure, shapes and dtypes of the observation ``like``."""
+
+    def shape(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: shape(v) for k, v in x.items()}
+        return (x.dtype.str, x.shape) if isinstance(x, np.ndarray) else type(x).__name__
+
+    if shape(saved) != shape(like):
+        raise CheckpointError(f"{path}: algo.{name}: expected {shape(like)}, found {shape(saved)}")
 
 
 def _tuples(x: Any) -> Any:

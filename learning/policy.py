@@ -1,5 +1,10 @@
 """A trained agent, or its deterministic policy, loaded from its checkpoint in a run directory (for videos).
 
+Nothing in the run directory runs: the checkpoint is read by :func:`learning.checkpoint.load`
+(``torch.load(weights_only=True)``: tensors and plain values, anything else refused), the plan by
+:meth:`planning.plan.Plan.load` (``allow_pickle=False``), the config as JSON; a checkpoint that
+does not fit the agent the config builds is a one-line :class:`~learning.checkpoint.CheckpointError`.
+
 The policy maps the task env's own observation to an action for every strategy: a ``her``
 agent's, which acts on ``[observation | goal]``, gets the scene's goal appended.
 """
@@ -17,7 +22,7 @@ from learning import rundir
 from learning.algorithms import build_algorithm
 from learning.experiment_config import read_run_config
 from learning.strategies import parse_strategy
-from sim.errors import ConfigError
+from sim.errors import ConfigError, FvrsError
 
 
 def load_agent(run_dir: str | Path, strategy: str, index: int) -> Any:
@@ -53,6 +58,19 @@ def _restore(run: Path, strategy: str, index: int) -> tuple[Any, bool, tuple[flo
         dataclasses.replace(cfg, device="cpu"), env, rng=np.random.default_rng(0), strategy=strat
     )
     env.close()
-    state = checkpoint.load(ckpt, "cpu", agent=f"agent {strategy} #{index}")
-    algo.load_state_dict(state["algo"])
+    who = f"agent {strategy} #{index}"
+    # weights_only=True: tensors and plain values; a checkpoint that needs unpickling is refused.
+    state = checkpoint.load(ckpt, "cpu", agent=who)
+    try:
+        algo.load_state_dict(state["algo"])
+    except FvrsError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+        # e.g. networks of other sizes than the run's config.json builds (torch's message takes several lines)
+        detail = " ".join(str(e).split())
+        detail = detail if len(detail) <= 300 else detail[:297] + "..."
+        raise checkpoint.CheckpointError(
+            f"{who}: {ckpt} does not fit the {cfg.algo} agent that the run's {rundir.CONFIG} builds "
+            f"({type(e).__name__}: {detail})"
+        ) from None
     return algo, strat.shaped, scene.goal_position

@@ -129,7 +129,7 @@ def open_in_run(path: str | Path, flags: int, mode: str) -> Any:
         if e.errno == errno.ELOOP:
             raise _link_error(path.parent, path) from None
         raise
-    return os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"}))
+    return os.fdopen(fd, mode) if "b" in mode else os.fdopen(fd, mode, encoding="utf-8")
 
 
 class RunLockedError(FvrsError):

@@ -251,7 +251,6 @@ OPTIONS = Path("peers") / "options.json"  # the options a comparison was started
 def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
     """``args`` with the options stored in ``--out`` (``--workers`` stays the caller's); any other option
     given with ``--resume`` is a ConfigError."""
-    from learning import rundir
     from sim.errors import ConfigError
 
     if not args.out:
@@ -267,8 +266,13 @@ def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
         raise ConfigError(
             f"--resume takes every option from {path} (but --fvrs-run, --workers); leave out {names}"
         )
-    stored = rundir.read_json(path)
-    fvrs_run = stored["fvrs_run"]
+    stored = _read_json_file(path)
+    try:
+        fvrs_run, options, peers = stored["fvrs_run"], dict(stored["options"]), list(stored["peers"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(
+            f"{path}: expected the comparison's options, fvrs_run and peers ({type(e).__name__}: {e})"
+        ) from None
     if args.fvrs_run is not None:
         if fvrs_run is None:
             raise ConfigError(
@@ -276,16 +280,28 @@ def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
                 "it takes no other run's"
             )
         fvrs_run = args.fvrs_run  # checked against the comparison's protocol and plan in run()
-    values = {k: ",".join(v) if isinstance(v, list) else v for k, v in stored["options"].items()}
+    values = {k: ",".join(v) if isinstance(v, list) else v for k, v in options.items()}
     return argparse.Namespace(
         **{
             **vars(args),
             **values,
-            "peers": ",".join(stored["peers"]),
+            "peers": ",".join(str(m) for m in peers),
             "fvrs_run": fvrs_run,
             "replaced_fvrs_run": fvrs_run != stored["fvrs_run"],
         }
     )
+
+
+def _read_json_file(path: Path) -> Any:
+    """The content of a JSON file of the comparison (plain JSON: nothing in it runs); a ConfigError naming
+    it when it is unreadable or malformed."""
+    from learning import rundir
+    from sim.errors import ConfigError
+
+    try:
+        return rundir.read_json(path)
+    except (OSError, ValueError) as e:  # JSON and Unicode errors are ValueErrors
+        raise ConfigError(f"{path}: unreadable or malformed JSON ({type(e).__name__}: {e})") from None
 
 
 def _peer_methods(text: str) -> list[str]:
@@ -477,7 +493,7 @@ def _train_peers(
     for t in list(tasks):  # agents of an earlier session of this comparison (--resume) are kept
         kept = out / "peers" / t[0] / f"{t[1]:03d}.json"
         if kept.is_file():
-            done[(t[0], t[1])] = rundir.read_json(kept)
+            done[(t[0], t[1])] = _finished_peer(kept)
             tasks.remove(t)
     if done:
         print(f"  {len(done)} peer agent(s) already finished, kept", flush=True)
@@ -510,6 +526,27 @@ def _train_peers(
             agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d))
         records[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
     return records
+
+
+def _finished_peer(path: Path) -> dict[str, Any]:
+    """A finished peer agent's result (``peers/<method>/<i>.json``, plain JSON); a ConfigError naming the file
+    when it is not one, with what to do."""
+    from learning.results import AgentResult
+    from sim.errors import ConfigError
+
+    d = _read_json_file(path)
+    try:
+        if not isinstance(d, dict):
+            raise TypeError(f"expected a table of the agent's result, found {type(d).__name__}")
+        if not isinstance(d.get("settings"), dict):
+            raise TypeError(f"settings: expected a table, found {type(d.get('settings')).__name__}")
+        AgentResult.from_dict("peer", 0, d)  # every field it reads is of the right kind
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(
+            f"{path}: not a finished peer agent's result ({type(e).__name__}: {e}); remove it to train the agent "
+            "again"
+        ) from None
+    return d
 
 
 def _init_worker() -> None:
