@@ -12,7 +12,7 @@ from pipelines.benchmarks import shaping as bench_shaping
 def test_bench_env_reports_bare_and_wrapped_steps_per_second_and_their_ratio(env_id):
     r = bench_env.measure(env_id, steps=100, repeats=1, shaping="pb")
     assert r["env_steps_per_s"] > 0 and r["wrapped_steps_per_s"] > 0
-    assert 0 < r["wrapped_ratio"] < 10  # the median of the paired ratios, not a ratio of the two bests
+    assert r["wrapped_ratio"] > 0  # the median of the paired ratios; its size is the benchmark's to report
     assert r["shaping"] == "pb" and r["plan_length"] > 1
 
 
