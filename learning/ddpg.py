@@ -27,6 +27,7 @@ from learning.buffers import ReplayBuffer, RunningNormalizer
 from learning.ddpg_config import DDPGConfig
 from learning.networks import Actor, Critic, FlatAdam, MLPPass, flat_grads_, flatten_
 from learning.novelty import VisitCounts
+from learning.validation import DivergedError, learning_rate_hint
 from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -43,6 +44,8 @@ PARAM_NOISE_BISECTIONS = 6
 SIL_HORIZON = 50
 SIL_BATCH_FRACTION = 0.25
 SIL_SCORING_CHUNK = 8192  # rows per critic pass when scoring the buffer's returns
+# Rewards beyond this blame a divergence on the reward scale: a TD error of 1e19 squares past float32.
+HUGE_REWARD = 1e9
 
 
 def n_step_targets(
@@ -568,10 +571,49 @@ class DDPG:
                         cl, al = step(idx, soft_update=True)
                     critic_losses.append(cl)
                     actor_losses.append(al)
-        return {
+        stats = {
             "critic_loss": float(torch.stack(critic_losses).mean()),
             "actor_loss": float(torch.stack(actor_losses).mean()),
         }
+        self._check_finite(stats, len(critic_losses))
+        return stats
+
+    def _check_finite(self, stats: dict[str, float], steps: int) -> None:
+        """Raise DivergedError if an update's mean losses ``stats`` (over its ``steps`` gradient steps) or
+        the weights it left are not finite. Once per update, not per step: the mean of the losses is
+        non-finite if any step's is, the stats are on the CPU already, and the sum of the flat weights
+        (non-finite if any weight is, or if they are past 1e38 together: diverged too) catches a last
+        step that diverged after its loss was taken (a sum: ~10x cheaper than isfinite().all())."""
+        critic, actor = stats["critic_loss"], stats["actor_loss"]
+        if math.isfinite(critic) and math.isfinite(actor) and math.isfinite(float(self._params.sum())):
+            return
+        if not math.isfinite(critic):
+            what = f"the critic loss became {critic}"
+        elif not math.isfinite(actor):
+            what = f"the actor loss became {actor}"
+        else:
+            actor_sum = float(sum(p.detach().double().sum() for p in self.actor.parameters()))
+            net = "actor" if not math.isfinite(actor_sum) or abs(actor_sum) > 1e38 else "critic"
+            what = f"the {net}'s weights became non-finite"
+        first = self.gradient_steps - steps + 1
+        raise DivergedError(
+            f"{what} at rollout {self.updates} (gradient steps {first}-{self.gradient_steps}); "
+            f"{self._divergence_hint()}"
+        )
+
+    def _divergence_hint(self) -> str:
+        """What to change: the reward scale when the stored rewards are huge (their squares overflow the
+        critic's float32 loss), else the learning rates."""
+        size = len(self.buffer)
+        if size:
+            rewards = self.buffer.split(self.buffer.data[:size])[2]
+            peak = float(np.max(np.abs(rewards)))
+            if not peak <= HUGE_REWARD:
+                return (
+                    f"the stored rewards reach {peak:.3g}: lower the strategy's reward scale (e.g. pb's K) "
+                    "in a new run"
+                )
+        return learning_rate_hint(self.config)
 
     def _mix_goal_rows(self, all_idx: np.ndarray) -> None:
         """Goal replay: the first ``goal_replay`` x batch_size rows of every minibatch in ``all_idx``

@@ -19,6 +19,7 @@ from learning.validation import (
     DISCOUNT,
     FRACTION,
     LAYER_SIZES,
+    LEARNING_RATE,
     NON_NEGATIVE,
     POSITIVE,
     at_least,
@@ -52,14 +53,20 @@ class DDPGConfig:
         default=(64, 64),
         metadata={
             "help": "actor hidden layer sizes; 2x64 because the 10-D state needs no more and on a CPU the net "
-            "is the cost (2x256 is ~10x slower per update); authors: 9x100,50,30,20,10"
+            "is the cost (2x256 is ~10x slower per update); authors: 9x100,50,30,20,10; empty (''): "
+            "a linear actor"
         },
     )
     critic_hidden: tuple[int, ...] = field(
-        default=(64, 64), metadata={"help": "critic hidden layer sizes (authors: 6x100,50,20,10)"}
+        default=(64, 64),
+        metadata={"help": "critic hidden layer sizes (authors: 6x100,50,20,10; empty (''): a linear critic)"},
     )
-    actor_lr: float = field(default=1e-3, metadata={"help": "actor learning rate (authors: 0.01, Adadelta)"})
-    critic_lr: float = field(default=1e-3, metadata={"help": "critic learning rate (authors: 3e-3, Adam)"})
+    actor_lr: float = field(
+        default=1e-3, metadata={"help": "actor learning rate, in (0, 1] (authors: 0.01, Adadelta)"}
+    )
+    critic_lr: float = field(
+        default=1e-3, metadata={"help": "critic learning rate, in (0, 1] (authors: 3e-3, Adam)"}
+    )
     actor_optimizer: Literal["adam", "adadelta"] = field(
         default="adam", metadata={"help": "actor optimiser (authors: adadelta)"}
     )
@@ -371,8 +378,8 @@ class DDPGConfig:
                 "tau": DISCOUNT,
                 "actor_hidden": LAYER_SIZES,
                 "critic_hidden": LAYER_SIZES,
-                "actor_lr": POSITIVE,
-                "critic_lr": POSITIVE,
+                "actor_lr": LEARNING_RATE,
+                "critic_lr": LEARNING_RATE,
                 "epsilon": FRACTION,
                 "random_action_scale": FRACTION,
                 "random_repeat": NON_NEGATIVE,

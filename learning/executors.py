@@ -4,7 +4,12 @@ Both take the run directory and the (strategy, index) pairs to train and return
 the failures as ``{(strategy, index): message}``. A task that raises a Python
 error fails at once (a deterministic bug would only fail again); a worker that
 dies (killed, out of memory, segfault) is restarted up to ``max_retries`` times,
-and the restarted agent continues from its last checkpoint.
+and the restarted agent continues from its last checkpoint. An agent whose training
+diverged (:class:`~learning.validation.DivergedError`: a non-finite loss, weight,
+action or reward) is never retried either, and when divergences are the only
+failures the executor raises a DivergedError naming the agent once the others have
+finished: resuming would replay the same seeds into the same divergence, so the
+caller must not suggest ``--resume``.
 
 Stopping: pool workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process
 group) and die with the process that started them (``PR_SET_PDEATHSIG`` on Linux, and
@@ -34,6 +39,7 @@ from typing import Any
 
 from learning import rundir
 from learning.agent_task import run_agent_task
+from learning.validation import DivergedError
 from sim.errors import FvrsError, MissingDependencyError
 
 logger = logging.getLogger(__name__)
@@ -107,6 +113,7 @@ def run_local(
     remaining = list(keys)
     deaths: dict[Key, int] = {}
     failures: dict[Key, str] = {}
+    diverged: dict[Key, str] = {}
     while remaining:
         broken: list[Key] = []
         pool = ProcessPoolExecutor(
@@ -131,6 +138,9 @@ def run_local(
                         fut.result()
                     except BrokenProcessPool:
                         broken.append(key)
+                    except DivergedError as e:  # deterministic: reported once all have finished
+                        diverged[key] = str(e)
+                        logger.info("agent %s #%d diverged: %s", key[0], key[1], e)
                     except Exception as e:  # the agent's own error, recorded in its error.txt
                         failures[key] = f"{type(e).__name__}: {e}"
                         logger.error("agent %s #%d failed: %s", key[0], key[1], e)
@@ -155,7 +165,20 @@ def run_local(
             logger.warning(
                 "a worker died; restarting %d unfinished agent(s) from their checkpoints", len(remaining)
             )
-    return failures
+    return _with_divergences(failures, diverged)
+
+
+def _with_divergences(failures: dict[Key, str], diverged: dict[Key, str]) -> dict[Key, str]:
+    """The failures to return, divergences among them; raise DivergedError when they are all divergences.
+
+    Alone, divergences are one line naming the first agent (not the caller's "--resume" hint: the
+    same seeds diverge again); beside other failures they are listed with them.
+    """
+    if diverged and not failures:
+        (s, i), msg = next(iter(diverged.items()))
+        more = f" (and {len(diverged) - 1} more agent(s) diverged)" if len(diverged) > 1 else ""
+        raise DivergedError(f"agent {s} #{i}: {msg}{more}")
+    return {**failures, **{key: f"{DivergedError.__name__}: {msg}" for key, msg in diverged.items()}}
 
 
 def _stop_pool(pool: ProcessPoolExecutor, stop: Any, futures: list[Future]) -> None:
@@ -219,9 +242,11 @@ def run_ray(
             ray.init(num_cpus=workers, _temp_dir=tmp, **quiet)
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=max_retries)(_ray_task)
+        # max_retries restarts dead workers only: Ray does not retry a task's exceptions (retry_exceptions).
+        remote = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_ray_task)
         refs = {remote.remote(str(Path(run_dir).resolve()), s, i): (s, i) for s, i in keys}
         failures: dict[Key, str] = {}
+        diverged: dict[Key, str] = {}
         while refs:
             try:
                 ready, _ = ray.wait(list(refs), num_returns=1, timeout=poll_s)
@@ -234,6 +259,9 @@ def run_ray(
                 try:
                     result = ray.get(ref)
                 except ray.exceptions.RayTaskError as e:
+                    if isinstance(e.cause, DivergedError):
+                        diverged[key] = str(e.cause)
+                        continue
                     failures[key] = f"{type(e.cause).__name__}: {e.cause}" if e.cause else str(e)
                     continue
                 except (ray.exceptions.WorkerCrashedError, ray.exceptions.RayError) as e:
@@ -243,7 +271,7 @@ def run_ray(
                 if not done.exists():  # a node without the shared run directory
                     rundir.atomic_write_json(done, result)
             poll()
-        return failures
+        return _with_divergences(failures, diverged)
     finally:
         if started:
             ray.shutdown()

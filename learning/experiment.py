@@ -134,6 +134,8 @@ def _train(
         (s, i), msg = next(iter(failures.items()))
         error_file = rundir.agent_dir(run, s, i) / ERROR_FILE
         see = f" (see {error_file})" if error_file.is_file() else ""
-        raise AgentFailedError(
-            f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg}{see}", f"rerun with --resume --out {run}"
+        diverged = any(m.startswith("DivergedError: ") for m in failures.values())
+        hint = f"rerun with --resume --out {run}" + (
+            " (the diverged agents would diverge again: start a new run for them)" if diverged else ""
         )
+        raise AgentFailedError(f"{len(failures)} agent(s) failed, e.g. {s} #{i}: {msg}{see}", hint)

@@ -189,6 +189,7 @@ class ExperimentConfig:
 
 
 PATH_FIELDS = ("plan", "out")  # relative to the config file's directory when read from one
+PLAN_HASH = "plan_sha256"  # config.json's SHA-256 of the run's plan file: a fact of the run, not a setting
 
 
 def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> ExperimentConfig:
@@ -197,11 +198,21 @@ def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> 
     Relative paths in the file (``plan``, ``out``) are taken relative to the file's directory.
     """
     data = config_file.read_config_file(path)
+    data.pop(PLAN_HASH, None)
     for name in PATH_FIELDS:
         value = data.get(name)
         if isinstance(value, str) and value and not Path(value).is_absolute():
             data[name] = os.path.normpath(Path(path).parent / value)
     return ExperimentConfig.from_dict(data, where=str(path), base=base)
+
+
+def stored_run_config(run_dir: str | Path) -> ExperimentConfig:
+    """A run's ``config.json`` as the run wrote it (paths as stored, relative to the run), with the task's defaults."""
+    path = Path(run_dir) / rundir.CONFIG
+    data = config_file.read_config_file(path)
+    data.pop(PLAN_HASH, None)
+    # A ConfigError names a missing or malformed file, or a field of the wrong type.
+    return ExperimentConfig.from_dict(data, where=str(path)).with_task_defaults()
 
 
 def read_run_config(run_dir: str | Path) -> ExperimentConfig:

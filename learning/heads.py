@@ -58,6 +58,7 @@ from learning.buffers import ReplayBuffer
 from learning.ddpg import DDPG, rollout_rows
 from learning.ddpg_config import DDPGConfig
 from learning.novelty import VisitCounts
+from learning.validation import DivergedError
 from sim.errors import ConfigError
 from sim.goal_env import sparse_goal_reward
 from sim.layout import OBJ_POS, POSITIONS
@@ -280,8 +281,12 @@ class HeadsDDPG:
         ``handoff`` (the step the novelty head took over at in that rollout; -1: a rollout that did
         not start with a return).
         """
-        stats = [h.update(new_transitions) for h in self.heads]
-        own = self.hindsight.agent.update(new_transitions) if self.hindsight is not None else {}
+        stats = [_head_update(k, h, new_transitions) for k, h in enumerate(self.heads)]
+        own = (
+            _head_update(len(self.heads), self.hindsight.agent, new_transitions)
+            if self.hindsight is not None
+            else {}
+        )
         reset = None
         if self.config.reset_every > 0 and self.updates % self.config.reset_every == 0:
             reset = self.reset_next()
@@ -317,7 +322,10 @@ class HeadsDDPG:
         turn = (self.updates // self.config.reset_every - 1) % k
         head = turn if turn != self.tested else (turn + 1) % k
         self.heads[head].reset()
-        self.heads[head].train_steps(self.config.reset_updates)
+        try:
+            self.heads[head].train_steps(self.config.reset_updates)
+        except DivergedError as e:
+            raise DivergedError(f"head {head}, re-learning after its reset: {e}") from None
         return head
 
     def state_dict(self) -> dict[str, Any]:
@@ -461,6 +469,14 @@ class HindsightHead:
 
     def load_state_dict(self, st: dict[str, Any], rng_state: dict[str, Any]) -> None:
         self.agent.load_state_dict({**st, "rng": rng_state})
+
+
+def _head_update(k: int, head: DDPG, new_transitions: int) -> dict[str, float]:
+    """Head ``k``'s :meth:`DDPG.update`; a divergence names the head."""
+    try:
+        return head.update(new_transitions)
+    except DivergedError as e:
+        raise DivergedError(f"head {k}: {e}") from None
 
 
 def _mean_plus_spread(q: torch.Tensor, c: float) -> torch.Tensor:

@@ -22,6 +22,7 @@ from torch import nn
 
 from learning.networks import MLP
 from learning.ppo_config import PPOConfig
+from learning.validation import DivergedError, learning_rate_hint
 
 __all__ = ["PPO", "PPOConfig"]
 
@@ -105,7 +106,29 @@ class PPO:
         self.pending = []
         self.updates += 1
         pl, vl = torch.stack([p for p, _ in losses]), torch.stack([v for _, v in losses])
-        return {"policy_loss": float(pl.mean()), "value_loss": float(vl.mean())}
+        stats = {"policy_loss": float(pl.mean()), "value_loss": float(vl.mean())}
+        self._check_finite(stats, len(losses))
+        return stats
+
+    def _check_finite(self, stats: dict[str, float], steps: int) -> None:
+        """Raise DivergedError if an update's mean losses ``stats`` (over ``steps`` minibatch steps) or the
+        weights it left are not finite: once per update, on numbers already on the CPU."""
+        nets = {"policy": self.policy, "value": self.value}
+        # A sum per tensor: non-finite if any weight is (or they overflow together, diverged too).
+        bad = [
+            name
+            for name, net in nets.items()
+            if not all(math.isfinite(float(p.detach().sum())) for p in net.parameters())
+        ]
+        losses = {"policy": stats["policy_loss"], "value": stats["value_loss"]}
+        if all(math.isfinite(v) for v in losses.values()) and not bad:
+            return
+        broken = [f"the {name} loss became {v}" for name, v in losses.items() if not math.isfinite(v)]
+        what = broken[0] if broken else f"the {bad[0]} network's weights became non-finite"
+        raise DivergedError(
+            f"{what} at PPO update {self.updates} ({steps} minibatch steps); "
+            f"{learning_rate_hint(self.config)}"
+        )
 
     @torch.no_grad()
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

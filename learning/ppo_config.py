@@ -11,6 +11,7 @@ from learning.validation import (
     DISCOUNT,
     FRACTION,
     LAYER_SIZES,
+    LEARNING_RATE,
     NON_NEGATIVE,
     POSITIVE,
     at_least,
@@ -33,10 +34,15 @@ class PPOConfig:
         default=0.015, metadata={"help": "fixed std of the Gaussian policy (paper: 0.015)"}
     )
     hidden: tuple[int, ...] = field(
-        default=(64, 64), metadata={"help": "policy and value hidden layer sizes"}
+        default=(64, 64),
+        metadata={"help": "policy and value hidden layer sizes (empty (''): linear networks)"},
     )
-    actor_lr: float = field(default=3e-4, metadata={"help": "policy learning rate (Barhate's PPO: 3e-4)"})
-    critic_lr: float = field(default=1e-3, metadata={"help": "value learning rate (Barhate's PPO: 1e-3)"})
+    actor_lr: float = field(
+        default=3e-4, metadata={"help": "policy learning rate, in (0, 1] (Barhate's PPO: 3e-4)"}
+    )
+    critic_lr: float = field(
+        default=1e-3, metadata={"help": "value learning rate, in (0, 1] (Barhate's PPO: 1e-3)"}
+    )
     steps_per_update: int = field(
         default=2048,
         metadata={"help": "collect at least this many transitions between updates (Barhate: 4000)"},
@@ -63,8 +69,8 @@ class PPOConfig:
                 "clip": DISCOUNT,
                 "action_std": POSITIVE,
                 "hidden": LAYER_SIZES,
-                "actor_lr": POSITIVE,
-                "critic_lr": POSITIVE,
+                "actor_lr": LEARNING_RATE,
+                "critic_lr": LEARNING_RATE,
                 "steps_per_update": at_least(1),
                 "epochs": at_least(1),
                 "minibatch_size": at_least(1),

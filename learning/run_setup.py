@@ -23,6 +23,7 @@ from learning import rundir
 from learning.config_file import option_name
 from learning.ddpg_config import ARM_SCALE_SETTINGS
 from learning.experiment_config import PLAN_HASH, ExperimentConfig, read_run_config
+from learning.resources import check_resources
 from sim import PANDA_ENV_IDS
 from sim.errors import ConfigError
 
@@ -48,6 +49,7 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
         stored = read_run_config(run)
         resumed = resumed_config(stored, config, run)
         check_plan_hash(run)
+        check_resources(resumed)
         with rundir.writing(run):
             held.enter_context(rundir.locked(run))
             if resumed.train.rollouts != stored.train.rollouts:
@@ -56,6 +58,7 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
         return run, resumed
 
     config.validate()  # again: fields may have been assigned since the config was built
+    check_resources(config)
     if config.device.startswith("cuda"):
         import torch
 

@@ -25,7 +25,7 @@ import numpy as np
 from learning import checkpoint as checkpoint_file
 from learning import rundir
 from learning.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
-from learning.validation import at_least, check_fields
+from learning.validation import DivergedError, at_least, check_fields, learning_rate_hint
 
 logger = logging.getLogger(__name__)
 
@@ -103,12 +103,26 @@ class TrainResult:
 
 
 def collect_rollout(env: Any, algo: Algorithm, steps: int) -> dict[str, Any]:
-    """One rollout of at most ``steps`` steps from the env's fixed start with the exploring policy."""
+    """One rollout of at most ``steps`` steps from the env's fixed start with the exploring policy.
+
+    A non-finite exploring action (the env is not stepped with it) or reward raises
+    :class:`~learning.validation.DivergedError`: the same seeds would diverge the same way again.
+    """
     obs, _ = env.reset()
     obs_l, act_l, rew_l, next_l, term_l = [], [], [], [], []
     sparse = 0.0
-    for _ in range(steps):
+    for step in range(steps):
         action = algo.explore(obs)
+        if not np.isfinite(action).all():  # ~1 us beside a physics step; the env would refuse it anyway
+            if not np.isfinite(obs).all():
+                raise DivergedError(
+                    f"the env's observation is not finite at step {step}: {np.asarray(obs).tolist()}"
+                )
+            raise DivergedError(
+                f"the exploring action became {np.asarray(action).tolist()} at step {step} of a training "
+                "rollout (the policy's weights are not finite); "
+                + learning_rate_hint(getattr(algo, "config", None))
+            )
         next_obs, reward, terminated, truncated, info = env.step(action)
         obs_l.append(obs)
         act_l.append(action)
@@ -119,10 +133,22 @@ def collect_rollout(env: Any, algo: Algorithm, steps: int) -> dict[str, Any]:
         obs = next_obs
         if terminated or truncated:
             break
+    with np.errstate(over="ignore"):  # an overflow is the error below, not a warning
+        rewards = np.asarray(rew_l, dtype=np.float32)
+    if not np.isfinite(rewards).all():
+        step = int(np.flatnonzero(~np.isfinite(rewards))[0])
+        if np.isfinite(rew_l[step]):  # finite in float64, beyond float32's 3.4e38
+            raise DivergedError(
+                f"the training reward {float(rew_l[step]):.3g} at step {step} of a rollout does not fit a "
+                "float32; lower the strategy's reward scale (e.g. pb's K) in a new run"
+            )
+        raise DivergedError(
+            f"the env's training reward became {float(rew_l[step])} at step {step} of a rollout"
+        )
     return {
         "obs": np.asarray(obs_l, dtype=np.float32),
         "actions": np.asarray(act_l, dtype=np.float32),
-        "rewards": np.asarray(rew_l, dtype=np.float32),
+        "rewards": rewards,
         "next_obs": np.asarray(next_l, dtype=np.float32),
         "terminated": np.asarray(term_l, dtype=np.float32),
         # the last transition ends the rollout; PPO bootstraps from V(next_obs[-1]) unless terminated

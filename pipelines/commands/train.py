@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -81,9 +82,14 @@ def config_from_args(args: argparse.Namespace):
     With ``--resume`` the run's own ``config.json`` takes the defaults' place, so the options
     given are exactly what differs from it (:func:`learning.run_setup.resumed_config` applies
     the safe changes and refuses the others).
+
+    Before anything is written, a run that cannot fit this machine (memory, the run directory's
+    disk) is refused here, for ``fvrs train`` and ``fvrs run``, new or resumed
+    (:func:`learning.resources.check_resources`).
     """
     from learning import rundir
     from learning.experiment_config import ExperimentConfig, config_from_file, read_run_config
+    from learning.resources import check_resources
 
     def layered(base: ExperimentConfig) -> ExperimentConfig:
         if args.preset:
@@ -94,8 +100,25 @@ def config_from_args(args: argparse.Namespace):
 
     cfg = layered(ExperimentConfig())
     if cfg.resume and cfg.out and (Path(cfg.out) / rundir.CONFIG).is_file():
-        cfg = dataclasses.replace(layered(read_run_config(cfg.out)), resume=True, out=cfg.out)
+        stored = read_run_config(cfg.out)
+        # Where a resume runs is this command's choice, never the shared config.json's: a run dir
+        # naming a remote Ray cluster must not make --resume connect to it unasked.
+        cfg = dataclasses.replace(
+            layered(stored), resume=True, out=cfg.out, executor=cfg.executor, address=cfg.address
+        )
+        if (stored.executor, stored.address) != (cfg.executor, cfg.address):
+            command = getattr(args, "command", "train")
+            print(
+                f"fvrs {command}: the run was trained with {_where(stored)}; this resume runs on "
+                f"{_where(cfg)} (name --executor/--address to change that)",
+                file=sys.stderr,
+            )
+    check_resources(cfg, task=getattr(args, "task", None))  # fvrs run's task is its positional argument
     return cfg
+
+
+def _where(cfg) -> str:
+    return f"--executor {cfg.executor}" + (f" --address {cfg.address}" if cfg.address else "")
 
 
 def print_outcome(run_dir: Path) -> None:
