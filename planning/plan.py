@@ -29,6 +29,7 @@ read it anywhere.
 from __future__ import annotations
 
 import json
+import math
 import os
 import zipfile
 from dataclasses import dataclass, field
@@ -366,6 +367,14 @@ class Plan:
             raise PlanError(f"{where}: {e}") from None
         if scene.task != task:
             raise PlanError(f"{where}: scene is for task {scene.task!r} but the plan says {task!r}")
+        # The plan's times are the scene's control steps (Plan.control_step_s reads the scene's); a copy that
+        # disagrees (negative, or another step) means the file was edited or mixed up.
+        step = meta["control_step_s"]
+        if not (math.isfinite(step) and math.isclose(step, scene.control.step_s, rel_tol=1e-9)):
+            raise PlanError(
+                f"{where}: metadata field control_step_s: expected the scene's control.step_s "
+                f"{scene.control.step_s:g} s, got {step!r}"
+            )
         if states.dtype.kind not in "fiu":
             raise PlanError(f"{where}: states must be numeric, got dtype {states.dtype}")
         plan = cls(

@@ -51,9 +51,9 @@ class PandaTabletopEnv(TaskEnv):
 
     Reward: 1.0 when the object's centre lies within ``goal_tolerance`` of the goal (3-D),
     else 0.0; ``info`` has ``distance``, ``is_success`` and ``noise``. Episodes are truncated
-    with ``info["truncation_reason"]`` if the object leaves the table or the physics yields
-    non-finite values. Bad actions (wrong shape, NaN, inf) raise ``InvalidActionError`` (a
-    ``ValueError``) and nothing is stepped.
+    with ``info["truncation_reason"]`` if the object leaves the table, sinks below the table top
+    (``sim.task_env.BELOW_TABLE``) or the physics yields non-finite values. Bad actions (wrong
+    shape, NaN, inf) raise ``InvalidActionError`` (a ``ValueError``) and nothing is stepped.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -22,7 +22,7 @@ from sim.layout import TASKS
 from sim.panda_layout import PANDA_TASKS, SPHERE_TASK, check_panda_task
 from sim.panda_robot import FINGER_OPEN, MOUNT_CLEARANCE, PAD_HALF_SIZE
 from sim.scene import (
-    NON_NEGATIVE,
+    FRICTION,
     POSITIVE,
     BoxObject,
     Control,
@@ -31,6 +31,7 @@ from sim.scene import (
     Table,
     Workspace,
     check_ee_start_in_workspace,
+    check_goal_tolerance,
     check_object_on_table,
     check_step_fits_workspace,
     control_with,
@@ -42,6 +43,9 @@ from sim.scene import (
 # is a length in the sphere tasks' settings scales with it too: the shaping width sigma and the success
 # distance of the evaluation (``length_scale``); dimensionless settings (K, gamma, noise) do not.
 PANDA_SCALE: Final = 0.25
+# More damped least-squares steps per control step buy nothing (two leave 0.08 mm to the target, see
+# PandaArm) and each costs a Jacobian; a bound keeps a plan file's value from stalling every step.
+MAX_IK_ITERATIONS: Final = 10
 
 
 @dataclass(frozen=True)
@@ -82,16 +86,22 @@ class PandaArm:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         b = self.base_xyz
-        if not (isinstance(b, tuple | list) and len(b) == 3 and all(isinstance(v, int | float) for v in b)):
-            raise ConfigError(f"arm.base_xyz: expected 3 numbers (m), got {b!r}")
+        if not (
+            isinstance(b, tuple | list)
+            and len(b) == 3
+            and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in b)
+        ):
+            raise ConfigError(f"arm.base_xyz: expected 3 finite numbers (m), got {b!r}")
         for name in ("stiffness", "damping", "force_limit", "finger_stiffness", "finger_damping"):
             require_number(f"arm.{name}", getattr(self, name), POSITIVE)
         require_number("arm.finger_force_limit", self.finger_force_limit, POSITIVE)
-        require_number("arm.friction", self.friction, NON_NEGATIVE)
+        require_number("arm.friction", self.friction, FRICTION)
         require_number("arm.ik_damping", self.ik_damping, POSITIVE)
         n = self.ik_iterations
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ConfigError(f"arm.ik_iterations: expected an integer >= 1, got {n!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_IK_ITERATIONS:
+            raise ConfigError(
+                f"arm.ik_iterations: expected an integer from 1 to {MAX_IK_ITERATIONS}, got {n!r}"
+            )
         require_number(
             "arm.joint_margin", self.joint_margin, ("a margin in [0, 0.1) rad", lambda v: 0 <= v < 0.1)
         )
@@ -297,8 +307,17 @@ class PandaScene:
                     f"object.radius {self.object.radius} + grasp.radius_xy {self.grasp.radius_xy}: the open "
                     f"fingers stand {FINGER_OPEN} m either side of the hand's axis, so the disk would not fit between"
                 )
+            # The pads beside the disk's side: the end effector (between the pads) within its height.
+            half = self.object.height / 2
+            g = self.grasp
+            for name, v in (("min_dz", g.min_dz), ("max_dz", g.max_dz)):
+                if not -half - 1e-12 <= v <= half + 1e-12:
+                    raise ConfigError(
+                        f"grasp.{name}: expected a height in [{-half:g}, {half:g}] m from the disk's centre (the pads "
+                        f"beside its side), got {v!r}"
+                    )
         require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0 <= v <= 1))
-        require_number("goal_tolerance", self.goal_tolerance, POSITIVE)
+        check_goal_tolerance(self.goal_tolerance, self.object)
         ws, ex = self.workspace, self.example
         check_step_fits_workspace(self.control, ws)
         check_ee_start_in_workspace(ex, ws)

@@ -10,10 +10,48 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Final
 
 from sim.errors import ConfigError
 from sim.layout import check_task
+
+# The physics settings the contact solver holds: physics substeps per control step, and how long and how
+# far (the end effector's motion) one physics step may be. Measured with the stress runs of
+# tests/test_physics_stress.py with these bounds lifted (`python tests/test_physics_stress.py --substeps
+# 1,4,5,6,7,8,10 --seeds 20 --steps 2500`): 50,000 random steps a setting (half uniform, half aimed at the
+# object's top, noise on) and the 3,072 scripted descents onto the object. The objects' worst sink into the
+# table (mm, wholly over it) by substeps of the default 0.5 s, 0.1 m control step:
+#
+#   substeps        1     4     5     6     7     8     10
+#   push          275    15    10   8.6   5.0   4.8   2.3   (1: 89 episodes ended with the box under the table top)
+#   pick-place    193   162   168   9.0   4.6   2.5   1.9   (1, 4, 5: 605, 18 and 1 episodes; launched at 1.1-1.9 m/s)
+#
+# Both the step's length and the end effector's motion per step matter (20,000 random steps each): 8
+# substeps of a 1 s control step (0.125 s each) let the disk fall through (407 mm); 4 substeps of a 0.25 s step (0.0625 s, but 25 mm of
+# motion each) sank it 17 mm; half the motion (max_step 0.05) in 4 substeps of 0.5 s still let it fall
+# through. 8 substeps is the fewest at which every run stays within half the stress tests' 10 mm, so the
+# bound is the default's step in 8 substeps: at most MAX_PHYSICS_STEP_S and MAX_SUBSTEP_MOVE_M a physics
+# step, and at least MIN_SUBSTEPS substeps, for the Panda too. Its force-limited arm sinks its objects less
+# (`--tasks panda-push,panda-pick-place --substeps 1,2,4,8,10 --seeds 2`, 5,000 random steps a setting: the
+# box 11, 5.0, 2.7, 0.5 and 0.4 mm, the disk 28, 0.8, 0.1, 1.6 and 3.0 mm), but its 5 cm box sinks 10x the
+# default's at 2 substeps, and one bound for every scene is the simpler rule. Making few substeps hold
+# failed (1, 4 and 5 substeps, 10,000 random steps and the descents each): SAPIEN's scene-wide enable_ccd
+# changed no value, and 50 position and 10 velocity solver iterations (the default 10 and 1) still let
+# objects sink under the table top at 1, 4 and 5 substeps (the disk 99 mm at 5) and launched the box at
+# 5.3 m/s: the kinematic end effector squeezes the object against the static table, both of infinite mass.
+MIN_SUBSTEPS: Final = 8
+MAX_PHYSICS_STEP_S: Final = 0.0625  # s: the default 0.5 s control step in MIN_SUBSTEPS
+# m of end-effector motion per axis and physics step: the default 0.1 m in MIN_SUBSTEPS
+MAX_SUBSTEP_MOVE_M: Final = 0.0125
+# More substeps cost time and buy nothing: a push has converged at 10 (within 0.5 % of 40,
+# tests/test_envs.py), each substep costs the same (about 0.05 ms for the sphere, 0.3 ms for the Panda), and
+# 10**9 of them would hang training. 50 is the authors' 0.01 s physics step (README), 5x the default's cost.
+MAX_SUBSTEPS: Final = 50
+# Object positions are observed within +-OBS_BOUND m (sim.task_env), so a table may be at most twice that.
+OBS_BOUND: Final = 10.0
+# A box table's contact pushes an object that has sunk more than half its thickness out through the bottom
+# (PhysX separates along the shallower side); objects sink up to 5 mm at the allowed settings, so 2 cm.
+MIN_TABLE_THICKNESS: Final = 0.02
 
 
 @dataclass(frozen=True)
@@ -27,9 +65,21 @@ class Table:
 
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
-        for name in ("size_x", "size_y", "thickness"):
-            require_number(f"table.{name}", getattr(self, name), POSITIVE_M)
-        require_number("table.friction", self.friction, NON_NEGATIVE)
+        for name in ("size_x", "size_y"):
+            require_number(
+                f"table.{name}",
+                getattr(self, name),
+                (
+                    f"a length in (0, {2 * OBS_BOUND:g}] m (the observed positions' range)",
+                    lambda v: 0 < v <= 2 * OBS_BOUND,
+                ),
+            )
+        require_number(
+            "table.thickness",
+            self.thickness,
+            (f"a thickness of at least {MIN_TABLE_THICKNESS} m", lambda v: v >= MIN_TABLE_THICKNESS),
+        )
+        require_number("table.friction", self.friction, FRICTION)
 
     @property
     def half_size(self) -> tuple[float, float, float]:
@@ -53,7 +103,7 @@ class BoxObject:
         for name in ("size_x", "size_y", "size_z"):
             require_number(f"object.{name}", getattr(self, name), POSITIVE_M)
         require_number("object.mass_kg", self.mass_kg, POSITIVE)
-        require_number("object.friction", self.friction, NON_NEGATIVE)
+        require_number("object.friction", self.friction, FRICTION)
         if self.kind != "box":
             raise ConfigError(f"object.kind: expected 'box', got {self.kind!r}")
 
@@ -103,7 +153,7 @@ class DiskObject:
         for name in ("radius", "height"):
             require_number(f"object.{name}", getattr(self, name), POSITIVE_M)
         require_number("object.mass_kg", self.mass_kg, POSITIVE)
-        require_number("object.friction", self.friction, NON_NEGATIVE)
+        require_number("object.friction", self.friction, FRICTION)
         if self.kind != "disk":
             raise ConfigError(f"object.kind: expected 'disk', got {self.kind!r}")
 
@@ -141,7 +191,7 @@ class EndEffector:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         require_number("ee.radius", self.radius, POSITIVE_M)
-        require_number("ee.friction", self.friction, NON_NEGATIVE)
+        require_number("ee.friction", self.friction, FRICTION)
 
 
 @dataclass(frozen=True)
@@ -152,6 +202,10 @@ class Control:
     step; the commanded displacement is spread evenly over them. 10 substeps hold
     the box displacement of a push within 0.5 % of the converged value with no
     visible penetration (``fvrs bench env`` and ``tests/test_envs.py::test_default_substeps_are_converged``).
+    The contact solver holds from ``MIN_SUBSTEPS`` (8) to ``MAX_SUBSTEPS`` (50) substeps, physics steps of at
+    most ``MAX_PHYSICS_STEP_S`` (0.0625 s) and ``MAX_SUBSTEP_MOVE_M`` (0.0125 m of motion an axis); with fewer
+    or longer ones the objects sink through the table (the measurements are at those constants;
+    ``tests/test_physics_stress.py`` runs every allowed substep setting).
     """
 
     step_s: float = 0.5
@@ -161,9 +215,26 @@ class Control:
     def validate(self) -> None:
         """Raise a ConfigError naming the first field that is no usable value."""
         require_number("control.step_s", self.step_s, ("a positive number of seconds", lambda v: v > 0))
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ConfigError(f"control.substeps: expected an integer >= 1, got {self.substeps!r}")
+        n = self.substeps
+        if isinstance(n, bool) or not isinstance(n, int) or not MIN_SUBSTEPS <= n <= MAX_SUBSTEPS:
+            raise ConfigError(
+                f"control.substeps: expected an integer from {MIN_SUBSTEPS} to {MAX_SUBSTEPS} (with fewer physics "
+                f"substeps per control step the objects sink through the table; more only cost time), got {n!r}"
+            )
         require_number("control.max_step", self.max_step, POSITIVE_M)
+        # A little slack for round-off: the default's 0.5 s and 0.1 m in 8 substeps are the bounds themselves.
+        if self.step_s > MAX_PHYSICS_STEP_S * n * (1 + 1e-9):
+            raise ConfigError(
+                f"control.step_s: expected at most {MAX_PHYSICS_STEP_S * n:g} s with {n} substeps (physics steps "
+                f"of at most {MAX_PHYSICS_STEP_S} s; longer ones let the objects sink through the table), "
+                f"got {self.step_s!r}"
+            )
+        if self.max_step > MAX_SUBSTEP_MOVE_M * n * (1 + 1e-9):
+            raise ConfigError(
+                f"control.max_step: expected at most {MAX_SUBSTEP_MOVE_M * n:g} m with {n} substeps (the end "
+                f"effector moving at most {MAX_SUBSTEP_MOVE_M} m a physics step; farther lets the objects sink "
+                f"through the table), got {self.max_step!r}"
+            )
 
     @property
     def dt_s(self) -> float:
@@ -190,7 +261,8 @@ class Workspace:
     z: tuple[float, float] = (0.065, 1.0)
 
     def validate(self) -> None:
-        """Raise a ConfigError unless every axis is a (low, high) pair of finite numbers with low < high."""
+        """Raise a ConfigError unless every axis is a (low, high) pair of finite numbers with low < high and
+        the lowest z is not below the table top (z = 0)."""
         for axis in ("x", "y", "z"):
             b = getattr(self, axis)
             if not (
@@ -202,6 +274,12 @@ class Workspace:
                 raise ConfigError(
                     f"workspace.{axis}: expected (low, high) finite bounds in metres with low < high, got {b!r}"
                 )
+        # x and y may reach beyond the table (the authors' +-1.7): the end effector moves in the air there.
+        if self.z[0] < 0.0:
+            raise ConfigError(
+                f"workspace.z: expected a lowest z >= 0 (the end effector's centre not below the table top), "
+                f"got {self.z!r}"
+            )
 
     @property
     def low(self) -> tuple[float, float, float]:
@@ -378,16 +456,36 @@ class Scene:
         if self.task == "pick-place" and self.grasp is None:
             raise ConfigError("grasp: the pick-place task needs a grasp region, got none")
         require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
-        require_number("goal_tolerance", self.goal_tolerance, POSITIVE_M)
+        check_goal_tolerance(self.goal_tolerance, self.object)
+        if self.grasp is not None:
+            self._check_grasp_region(self.grasp)
         ex = self.example
         check_step_fits_workspace(self.control, self.workspace)
         check_ee_start_in_workspace(ex, self.workspace)
-        for what, xy in (("object start", ex.object_start), ("goal", ex.goal)):
+        for what, name, xy in (("object start", "object_start", ex.object_start), ("goal", "goal", ex.goal)):
             check_object_on_table(what, xy, self.object, self.table)
+            check_object_in_workspace(name, xy, self.workspace)
         d = sphere_object_distance(self, ex.ee_start, ex.object_start)
         if d <= 0.0:
             raise ConfigError(
                 f"end-effector start {ex.ee_start} overlaps the object at {ex.object_start} (signed distance {d:.3f})"
+            )
+
+    def _check_grasp_region(self, g: Grasp) -> None:
+        """Raise a ConfigError unless the grasp region lies on the disk's top: within its radius, and up to
+        one end-effector radius above the height at which the end effector rests on the top (which must be
+        inside, or the end effector, stopped there, could never grasp)."""
+        o = self.object
+        if isinstance(o, DiskObject) and g.radius_xy > o.radius:
+            raise ConfigError(
+                f"grasp.radius_xy: expected at most the disk's radius {o.radius:g} m (the region lies on its top), "
+                f"got {g.radius_xy!r}"
+            )
+        low, high = self.top_contact_height, self.top_contact_height + self.ee.radius
+        if not low < g.max_dz <= high:
+            raise ConfigError(
+                f"grasp.max_dz: expected a height in ({low:g}, {high:g}] m above the object's centre (above the "
+                f"end effector resting on its top, within one end-effector radius), got {g.max_dz!r}"
             )
 
     @classmethod
@@ -535,6 +633,29 @@ def check_object_on_table(
         )
 
 
+def check_object_in_workspace(name: str, xy: tuple[float, ...], workspace: Workspace) -> None:
+    """Raise a ConfigError unless the object's centre at ``xy`` (the example's field ``name``, ``object_start``
+    or ``goal``) lies within the workspace's x and y bounds, where the end effector reaches it."""
+    ws = workspace
+    x, y = xy
+    if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]):
+        raise ConfigError(
+            f"example.{name}: expected a point within workspace.x {ws.x} and workspace.y {ws.y} (where the end "
+            f"effector reaches the object), got ({x}, {y})"
+        )
+
+
+def check_goal_tolerance(tolerance: Any, obj: BoxObject | DiskObject) -> None:
+    """Raise a ConfigError unless ``tolerance`` (the success distance) is positive and at most the object's
+    footprint radius: a success is the object over its goal, not anywhere on the table."""
+    r = obj.footprint_radius
+    require_number(
+        "goal_tolerance",
+        tolerance,
+        (f"a distance in (0, {r:g}] m (the object's footprint radius)", lambda v: 0 < v <= r),
+    )
+
+
 def _vec(v: Any, n: int, name: str) -> tuple[float, ...]:
     try:
         out = tuple(float(x) for x in v)
@@ -570,6 +691,9 @@ def validate(scene: Scene) -> None:
 POSITIVE = ("a positive finite number", lambda v: v > 0)
 POSITIVE_M = ("a positive finite number of metres", lambda v: v > 0)
 NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
+# Frictionless contacts are refused too: the press angle (Scene.press_angle_rad) and the pushes the
+# planner plans assume that the table holds the object back.
+FRICTION = ("a positive finite friction coefficient", lambda v: v > 0)
 
 
 def _is_finite_number(v: Any) -> bool:

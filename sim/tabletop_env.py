@@ -44,8 +44,8 @@ class TabletopEnv(TaskEnv):
     Reward: 1.0 when the object's centre lies within ``goal_tolerance`` of the goal
     (3-D), else 0.0. ``info`` has ``distance``, ``is_success`` and ``noise`` (whether
     the step's action was replaced). Episodes are truncated cleanly, with
-    ``info["truncation_reason"]``, if the object leaves the table or the physics
-    yields non-finite values.
+    ``info["truncation_reason"]``, if the object leaves the table, sinks below the
+    table top (``sim.task_env.BELOW_TABLE``) or the physics yields non-finite values.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}

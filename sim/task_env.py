@@ -22,6 +22,7 @@ import sapien
 
 from sim.errors import InvalidActionError
 from sim.layout import OBJ_POS, OBJ_QUAT
+from sim.scene import OBS_BOUND
 
 if TYPE_CHECKING:
     from sim.builder import PhysicsScene
@@ -32,7 +33,12 @@ if TYPE_CHECKING:
 SETTLE_STEPS = (
     20  # physics steps that let the object (and an arm) come to rest before the start state is stored
 )
-OBS_BOUND = 10.0  # observation bound of object positions; an object beyond it has long left the table
+# Why an episode was truncated, info["truncation_reason"]. An object whose centre lies below the table top
+# while over the table has sunk (at least half of it) through the table: a physics failure, told apart from
+# an object pushed off the table's edge (whose centre leaves the table's extent before it can fall).
+LEFT_TABLE = "object left the table"
+BELOW_TABLE = "object sank below the table top"
+NON_FINITE = "physics returned non-finite values"
 
 
 def check_displacement(action: Any, max_step: float) -> tuple[float, float, float]:
@@ -63,7 +69,9 @@ class TaskEnv(gym.Env):
     Reward: 1.0 when the object's centre lies within ``goal_tolerance`` of the goal (3-D),
     else 0.0. ``info`` has ``distance``, ``is_success`` and ``noise`` (whether the step's
     action was replaced). Episodes are truncated, with ``info["truncation_reason"]``, if the
-    object leaves the table or the physics yields non-finite values.
+    physics yields non-finite values (:data:`NON_FINITE`), the object sinks below the table top
+    while over the table (:data:`BELOW_TABLE`, and ``info["object_below_table"]`` is True) or it
+    leaves the table (:data:`LEFT_TABLE`).
     """
 
     task: str = ""
@@ -104,6 +112,9 @@ class TaskEnv(gym.Env):
             scene = self._scene_type.from_dict(scene)
         if scene.task != self.task:
             raise ValueError(f"scene is for task {scene.task!r}, this env is {self.task!r}")
+        # A scene built by hand (or with dataclasses.replace) is checked here, as make_scene and from_dict
+        # check theirs: out-of-range physics settings would let the objects sink through the table.
+        scene.validate()
         self.desc = scene
         self.terminate_on_success = bool(terminate_on_success)
         self.render_mode = render_mode
@@ -207,11 +218,16 @@ class TaskEnv(gym.Env):
         truncated = False
         if not all(map(math.isfinite, obs)):
             obs, truncated = self._last_obs, True
-            info["truncation_reason"] = "physics returned non-finite values"
+            info["truncation_reason"] = NON_FINITE
             self._logger.warning("physics returned non-finite values; episode truncated")
+        elif self._object_below_table(obs):
+            truncated = True
+            info["truncation_reason"] = BELOW_TABLE
+            info["object_below_table"] = True
+            self._logger.warning("the object sank below the table top at %s; episode truncated", obs[OBJ_POS])
         elif self._object_left_table(obs):
             truncated = True
-            info["truncation_reason"] = "object left the table"
+            info["truncation_reason"] = LEFT_TABLE
         self._last_obs = obs
         reward = 1.0 if info["is_success"] else 0.0
         terminated = bool(self.terminate_on_success and info["is_success"])
@@ -232,6 +248,11 @@ class TaskEnv(gym.Env):
     def _info(self, obs: list[float], noise: bool) -> dict:
         d = math.dist(obs[OBJ_POS], self._goal)
         return {"distance": d, "is_success": d < self.desc.goal_tolerance, "noise": bool(noise)}
+
+    def _object_below_table(self, obs: list[float]) -> bool:
+        """Whether the object's centre lies below the table top (z = 0) within the table's extent."""
+        x, y, z = obs[OBJ_POS]
+        return bool(z < 0.0 and abs(x) < self._half_table[0] and abs(y) < self._half_table[1])
 
     def _object_left_table(self, obs: list[float]) -> bool:
         x, y, z = obs[OBJ_POS]

@@ -7,6 +7,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -23,6 +24,7 @@ from sim.layout import (
     PUSH_LAYOUT,
 )
 from sim.scene import make_scene
+from sim.task_env import BELOW_TABLE, LEFT_TABLE
 
 ENV_IDS = ["fvrs/Push-v0", "fvrs/PickPlace-v0"]
 
@@ -231,7 +233,24 @@ def test_box_pushed_off_the_table_truncates_cleanly():
         assert np.all(np.isfinite(obs))
         if truncated:
             break
-    assert truncated and info["truncation_reason"] == "object left the table"
+    assert truncated and info["truncation_reason"] == LEFT_TABLE and "object_below_table" not in info
+
+
+@pytest.mark.parametrize("task", ["push", "pick-place"])
+def test_an_object_below_the_table_top_truncates_with_its_own_reason(task):
+    # Where tunnelling leaves it: under the table, its centre within the table's extent.
+    env = sim.make_env(make_scene(task, "paper", noise_p=0.0))
+    env.reset(seed=0)
+    u = env.unwrapped
+    x, y, _ = u.physics.obj.pose.p.tolist()
+    # Held there (kinematic): the table's contact would push a dynamic object back up within the step.
+    sunk = sapien.Pose([x, y, -0.03])
+    u.physics.obj_body.set_kinematic(True)
+    u.physics.obj.set_pose(sunk)
+    u.physics.obj_body.set_kinematic_target(sunk)
+    obs, _, _, truncated, info = env.step([0.0, 0.0, 0.0])
+    assert truncated and info["truncation_reason"] == BELOW_TABLE and info["object_below_table"] is True
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
 
 
 @pytest.mark.parametrize(
@@ -256,6 +275,6 @@ def test_unknown_example_names_the_choices():
 
 def test_scene_description_round_trips_through_a_dict():
     for task in ("push", "pick-place"):
-        scene = make_scene(task, "paper", substeps=7)
+        scene = make_scene(task, "paper", substeps=9)
         assert sim.Scene.from_dict(scene.to_dict()) == scene
         assert dataclasses.replace(scene, noise_p=0.0).noise_p == 0.0

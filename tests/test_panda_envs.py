@@ -10,6 +10,7 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -36,6 +37,7 @@ from sim.panda_layout import (
 )
 from sim.panda_robot import INSTALL_HINT, ArmKinematics, have_robot_files
 from sim.panda_scene import PANDA_EXAMPLES, PandaScene, make_panda_scene
+from sim.task_env import BELOW_TABLE
 
 pytestmark = pytest.mark.skipif(not have_robot_files(), reason=INSTALL_HINT)
 
@@ -316,9 +318,26 @@ def test_custom_start_and_goal_and_make_env_from_a_scene():
         make_panda_scene("panda-pick-place", None, ee_start=(0.0, 0.0, 0.1), object_start=(0.0, 0.1))
 
 
+@pytest.mark.parametrize("env_id", PANDA_IDS)
+def test_an_object_below_the_table_top_truncates_with_its_own_reason(env_id):
+    # Where tunnelling would leave it: under the table, its centre within the table's extent.
+    env = gym.make(env_id, noise_p=0.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    x, y, _ = u.physics.obj.pose.p.tolist()
+    # Held there (kinematic): the table's contact would push a dynamic object back up within the step.
+    sunk = sapien.Pose([x, y, -0.03])
+    u.physics.obj_body.set_kinematic(True)
+    u.physics.obj.set_pose(sunk)
+    u.physics.obj_body.set_kinematic_target(sunk)
+    obs, _, _, truncated, info = env.step([0.0, 0.0, 0.0])
+    assert truncated and info["truncation_reason"] == BELOW_TABLE and info["object_below_table"] is True
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+
+
 def test_panda_scene_round_trips_through_a_dict():
     for task in ("panda-push", "panda-pick-place"):
-        scene = make_panda_scene(task, "paper", substeps=7)
+        scene = make_panda_scene(task, "paper", substeps=9)
         assert PandaScene.from_dict(scene.to_dict()) == scene
     bad = make_panda_scene("panda-push").to_dict()
     bad["arm"]["stiffness"] = -1.0
