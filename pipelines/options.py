@@ -42,7 +42,10 @@ def add_scene_arguments(
         "--noise", type=float, default=None, help="probability of a random step (default 0.1)"
     )
     parser.add_argument(
-        "--substeps", type=int, default=None, help="physics substeps per control step (default 10)"
+        "--substeps",
+        type=int,
+        default=None,
+        help="physics substeps per control step, 8 to 50 (default 10; fewer let objects sink through the table)",
     )
 
 
