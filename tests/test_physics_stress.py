@@ -1,7 +1,7 @@
 """Stress tests of the envs' physics: no action sequence pushes an object through the table or launches it.
 
 A kinematic end effector has unlimited force, so an agent that finds a way to press the
-object into the table gets a box or disk that sinks and then shoots up (issue 10). These
+object into the table gets a box or disk that sinks and then shoots up. These
 tests drive both tasks with thousands of random and adversarial steps (descending onto the
 object's top, edges and corners from many offsets, pressing down while pushing sideways)
 and check every control step.

@@ -1,4 +1,4 @@
-"""Check issue 9's goals on the committed final runs (run: python docs/results/check_goals.py [RESULTS_DIR]).
+"""Check the reproduction's eight goals (docs/learner-study.md) on the committed final runs (run: python docs/results/check_goals.py [RESULTS_DIR]).
 
 Reads ``<task>-<example>/summary.json`` under RESULTS_DIR (default: this folder) and prints, per
 goal, the measured figure and whether it holds; examples not run yet are listed as missing.
