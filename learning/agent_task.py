@@ -31,6 +31,16 @@ logger = logging.getLogger(__name__)
 ERROR_FILE = "error.txt"  # in the agent's directory: the traceback of the error that made it fail
 
 
+def make_goal_env(scene: Any, **kwargs: Any) -> Any:
+    """The env HER's agents train and test in: ``scene``'s goal-conditioned env, flat
+    (:class:`learning.her.GoalInObservation`). ``kwargs``: :func:`sim.make_env`'s
+    (``terminate_on_success``, ``max_episode_steps``)."""
+    import sim
+    from learning.her import GoalInObservation
+
+    return GoalInObservation(sim.make_env(scene, goal_conditioned=True, **kwargs))
+
+
 def agent_seed(seed: int, index: int) -> np.random.SeedSequence:
     """The seed sequence of agent ``index``: child ``index`` of ``SeedSequence(seed)``."""
     return np.random.SeedSequence(seed, spawn_key=(index,))
@@ -80,8 +90,6 @@ def train_one_agent(
         train_env = PlanShapingWrapper(base, plan, **strat.wrapper_kwargs(algo_gamma))
         test_env = sim.make_env(plan.scene, terminate_on_success=True, max_episode_steps=test_steps)
     else:  # her: the sparse reward, the task's fixed goal appended to the observation
-        from learning.her import make_goal_env
-
         train_env = make_goal_env(plan.scene, terminate_on_success=False, max_episode_steps=train_steps)
         test_env = make_goal_env(plan.scene, terminate_on_success=True, max_episode_steps=test_steps)
     algo = build_algorithm(

@@ -41,16 +41,7 @@ def build_algorithm(
             if her:
                 assert strategy is not None
                 goals = (env.get_wrapper_attr("columns"), strategy.her_k)
-            return HeadsDDPG(
-                obs_dim,
-                act_dim,
-                act_limit,
-                ddpg,
-                rng=rng,
-                buffer_path=buffer_path,
-                her=goals,
-                goal=task_goal(env),
-            )
+            return HeadsDDPG(obs_dim, act_dim, act_limit, ddpg, rng=rng, buffer_path=buffer_path, her=goals)
         if her:
             from learning.her import HindsightDDPG
 
@@ -67,11 +58,3 @@ def build_algorithm(
     from learning.ppo import PPO
 
     return PPO(obs_dim, act_dim, act_limit, dataclasses.replace(cfg.ppo, device=cfg.device), rng=rng)
-
-
-def task_goal(env: Any) -> tuple[np.ndarray, float] | None:
-    """The goal of an fvrs task env's object (world frame, m) and its tolerance; None for another env."""
-    scene = getattr(env.unwrapped, "desc", None)
-    if scene is None or not hasattr(scene, "goal_position"):
-        return None
-    return np.asarray(scene.goal_position, dtype=np.float64), float(scene.goal_tolerance)

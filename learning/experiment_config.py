@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from learning import config_file, rundir
-from learning.ddpg_config import DDPGConfig
+from learning.ddpg_config import DDPGConfig, drop_removed_options
 from learning.evaluation import EvalConfig
 from learning.ppo_config import PPOConfig
 from learning.strategies import ShapingConfig, parse_strategy
@@ -179,11 +179,6 @@ class ExperimentConfig:
                 raise ConfigError(
                     f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
                 )
-            if her and self.ddpg.hindsight_goals:
-                raise ConfigError(
-                    f"{label}: {s} is goal-conditioned already; ddpg.hindsight_goals gives the shaped "
-                    f"strategies a goal-conditioned head (set it to 0 to run {s})"
-                )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
 
@@ -197,7 +192,7 @@ def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> 
 
     Relative paths in the file (``plan``, ``out``) are taken relative to the file's directory.
     """
-    data = config_file.read_config_file(path)
+    data = _without_removed_options(config_file.read_config_file(path), str(path))
     data.pop(PLAN_HASH, None)
     for name in PATH_FIELDS:
         value = data.get(name)
@@ -206,10 +201,21 @@ def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> 
     return ExperimentConfig.from_dict(data, where=str(path), base=base)
 
 
+def _without_removed_options(data: dict[str, Any], where: str, strict: bool = True) -> dict[str, Any]:
+    """A config file's content without the learner options removed from fvrs
+    (:func:`learning.ddpg_config.drop_removed_options`)."""
+    ddpg = data.get("ddpg")
+    if not isinstance(ddpg, dict):
+        return data
+    return {**data, "ddpg": drop_removed_options(ddpg, where, strict)}
+
+
 def stored_run_config(run_dir: str | Path) -> ExperimentConfig:
-    """A run's ``config.json`` as the run wrote it (paths as stored, relative to the run), with the task's defaults."""
+    """A run's ``config.json`` as the run wrote it (paths as stored, relative to the run), with the task's
+    defaults; learner options removed from fvrs are left out whatever their value (a report needs no
+    learner: the study's runs of those options still report)."""
     path = Path(run_dir) / rundir.CONFIG
-    data = config_file.read_config_file(path)
+    data = _without_removed_options(config_file.read_config_file(path), str(path), strict=False)
     data.pop(PLAN_HASH, None)
     # A ConfigError names a missing or malformed file, or a field of the wrong type.
     return ExperimentConfig.from_dict(data, where=str(path)).with_task_defaults()

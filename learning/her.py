@@ -17,11 +17,9 @@ even a rollout that misses the goal teaches the critic something.
   t..T-1 of the same rollout, so (1 + k) T rows per rollout. A relabelled row's reward is the
   task's sparse reward recomputed for its goal by the goal env's ``compute_reward``, the one
   definition the env's own reward uses.
-- **n-step targets** (``--ddpg.n-step``) are relabelled consistently: a relabelled row's
-  return is ``sum_i<m gamma^i r(achieved_{t+i}, g)`` for its own goal g, bootstrapped from
-  ``[s_{t+m} | g]`` with discount ``gamma^m``, where m and the discount are exactly the real
-  row's (:func:`learning.ddpg.n_step_targets`). Termination is taken as goal-independent: the
-  training env never terminates on success.
+- **TD targets** of a relabelled row bootstrap from ``[s_{t+1} | g]`` with the real row's
+  discount: termination is taken as goal-independent (the training env never terminates on
+  success).
 - **Learner.** Everything else is the other strategies' DDPG (hyper-parameters, epsilon-greedy
   exploration, gradient steps per real transition, the fast hand-written update, which only
   sees a wider input). ``buffer_size`` and ``learning_starts`` count real transitions, as SB3's
@@ -40,7 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from learning.ddpg import DDPG, n_step_targets
+from learning.ddpg import DDPG
 from learning.ddpg_config import DDPGConfig
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -102,16 +100,6 @@ class GoalInObservation(gym.ObservationWrapper):
         return np.concatenate([observation["observation"], observation["desired_goal"]]).astype(np.float32)
 
 
-def make_goal_env(scene: Any, **kwargs: Any) -> GoalInObservation:
-    """The env HER's agents train and test in: ``scene``'s goal-conditioned env, flat.
-
-    ``kwargs``: :func:`sim.make_env`'s (``terminate_on_success``, ``max_episode_steps``).
-    """
-    import sim
-
-    return GoalInObservation(sim.make_env(scene, goal_conditioned=True, **kwargs))
-
-
 def task_policy(act: Callable[[np.ndarray], np.ndarray], goal: Any) -> Callable[[np.ndarray], np.ndarray]:
     """A goal-conditioned policy as a policy of the task's own observation: ``act([obs | goal])``."""
     g = np.asarray(goal, dtype=np.float32)
@@ -124,13 +112,12 @@ def relabel_future(
     columns: GoalColumns,
     rng: np.random.Generator,
     gamma: float,
-    n_step: int = 1,
 ) -> dict[str, np.ndarray]:
     """HER's "future" relabelling of one rollout: k rows per transition, goals achieved later in it.
 
     Row i relabels transition ``step[i]`` (each t appears k times, in order) with the goal
     ``achieved_{goal_step[i]}``, the achieved goal after step ``goal_step[i]``, drawn uniformly from
-    ``step[i]..T-1``. Returns ``obs``, ``actions``, ``returns``, ``next_obs``, ``discount`` (the
+    ``step[i]..T-1``. Returns ``obs``, ``actions``, ``rewards``, ``next_obs``, ``discount`` (the
     arguments of :meth:`learning.ddpg.DDPG.store`) and ``step``, ``goal_step``.
     """
     obs, next_obs = rollout["obs"], rollout["next_obs"]
@@ -139,23 +126,18 @@ def relabel_future(
     goal_step = rng.integers(step, steps) if len(step) else step.copy()
     achieved = np.asarray(next_obs[:, columns.achieved], dtype=np.float64)  # after each step
     goals = achieved[goal_step]
-    # The bootstrap step and discount of each real row (n-step truncation and termination), for any goal.
-    _, last, discount = n_step_targets(
-        np.zeros(steps), np.arange(steps), rollout["terminated"], gamma, n_step
-    )
-    last = last[step]
-    returns = np.zeros(len(step))
-    for i in range(n_step):
-        live = step + i <= last
-        returns[live] += gamma**i * columns.compute_reward(achieved[step[live] + i], goals[live])
+    # The real rows' discounts (0 after a terminal step), for any goal.
+    discount = np.where(np.asarray(rollout["terminated"], dtype=bool), 0.0, gamma).astype(np.float32)
+    # 0.0 + r: a reward of -0.0 is stored as +0.0, as it was when rows were sums of rewards.
+    rewards = np.zeros(len(step)) + columns.compute_reward(achieved[step], goals)
     new_obs = obs[step].copy()
     new_obs[:, columns.desired] = goals
-    new_next = next_obs[last].copy()
+    new_next = next_obs[step].copy()
     new_next[:, columns.desired] = goals
     return {
         "obs": new_obs,
         "actions": rollout["actions"][step],
-        "returns": returns.astype(np.float32),
+        "rewards": rewards.astype(np.float32),
         "next_obs": new_next,
         "discount": discount[step],
         "step": step,
@@ -169,14 +151,14 @@ def store_relabelled(
     k: int,
     columns: GoalColumns,
     rng: np.random.Generator,
-    config: DDPGConfig,
+    gamma: float,
 ) -> None:
     """Pass a rollout's k future-goal copies of each step (:func:`relabel_future`) to ``store``
     (:meth:`learning.ddpg.DDPG.store`'s arguments); nothing for k = 0 or an empty rollout."""
     if k == 0 or len(rollout["obs"]) == 0:
         return
-    rel = relabel_future(rollout, k, columns, rng, config.gamma, config.n_step)
-    store(rel["obs"], rel["actions"], rel["returns"], rel["next_obs"], rel["discount"])
+    rel = relabel_future(rollout, k, columns, rng, gamma)
+    store(rel["obs"], rel["actions"], rel["rewards"], rel["next_obs"], rel["discount"])
 
 
 class HindsightDDPG(DDPG):
@@ -211,6 +193,6 @@ class HindsightDDPG(DDPG):
         super().__init__(obs_dim, act_dim, act_limit, rows, rng=rng, buffer_path=buffer_path)
 
     def observe_rollout(self, rollout: dict[str, np.ndarray]) -> None:
-        """Store the rollout as it happened (DDPG's n-step targets), then k relabelled copies of each step."""
+        """Store the rollout as it happened, then k relabelled copies of each step."""
         super().observe_rollout(rollout)
-        store_relabelled(self.store, rollout, self.k, self.columns, self.rng, self.config)
+        store_relabelled(self.store, rollout, self.k, self.columns, self.rng, self.config.gamma)

@@ -334,13 +334,7 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones).
-
-    With ``prior_scale`` > 0, Q is the trained network plus ``prior_scale`` x a fixed network of the
-    same shape with random initial weights (Osband et al. 2018's randomized prior function), which
-    sees the action divided by ``act_limit`` so that it varies with the action as much as with the
-    state. The prior's weights are buffers: in ``state_dict()``, not in ``parameters()``, so no
-    optimiser or target update touches them (a target critic loads its online critic's)."""
+    """Action value (s, a) -> Q; ``params`` evaluates it with other weights (the actor's loss uses detached ones)."""
 
     def __init__(
         self,
@@ -349,26 +343,12 @@ class Critic(nn.Module):
         hidden: tuple[int, ...],
         layernorm: bool = False,
         action_scale: float = 1.0,
-        prior_scale: float = 0.0,
-        act_limit: float = 1.0,
     ) -> None:
         super().__init__()
         self.net = MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm)
         self.action_scale = action_scale  # the network sees action * action_scale
-        self.prior_scale = prior_scale
-        self.prior_action_scale = 1.0 / act_limit
-        self._prior_names: list[str] = []
-        if prior_scale > 0:  # built after the trained net: a seed gives the same trained net either way
-            for k, w in enumerate(MLP([obs_dim + act_dim, *hidden, 1], layernorm=layernorm).frozen_params()):
-                self.register_buffer(f"prior_{k}", w.clone())
-                self._prior_names.append(f"prior_{k}")
 
     def forward(
         self, obs: torch.Tensor, act: torch.Tensor, params: list[torch.Tensor] | None = None
     ) -> torch.Tensor:
-        q = self.net(torch.cat([obs, act * self.action_scale], dim=-1), params).squeeze(-1)
-        if self._prior_names:
-            prior = [getattr(self, n) for n in self._prior_names]
-            x = torch.cat([obs, act * self.prior_action_scale], dim=-1)
-            q = q + self.prior_scale * self.net(x, prior).squeeze(-1)
-        return q
+        return self.net(torch.cat([obs, act * self.action_scale], dim=-1), params).squeeze(-1)

@@ -668,38 +668,19 @@ def check_method(method: str) -> Mode | None:
     return PEER_METHODS[method]
 
 
-def train_peer(
-    method: str,
+def _peer_model(
+    mode: Mode | None,
     plan: Any,
-    *,
-    index: int = 0,
-    seed: int = 0,
-    train: TrainConfig | None = None,
-    evaluation: EvalConfig | None = None,
-    settings: PeerSettings | None = None,
-    on_test: Callable[[EvalRecord], None] | None = None,
-    checkpoint_dir: str | Path | None = None,
-) -> PeerOutcome:
-    """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
-
-    ``train`` gives the rollout budget and the range of rollout lengths, ``evaluation`` the
-    tests (both as for fvrs's agents); one ``seed`` drives everything (:func:`peer_seeds`).
-    The ``td3-fv``/``-pb``/``-none`` peers are shaped with ``plan``; ``td3-her`` uses only its
-    scene. ``on_test`` is called with each test's :class:`EvalRecord`. Runs on the CPU.
-
-    ``checkpoint_dir``: where the agent keeps a :class:`PeerCheckpoint` after each test; if one is
-    there, training continues from it (and the folder is removed once the agent has finished).
-    """
+    train: TrainConfig,
+    evaluation: EvalConfig,
+    settings: PeerSettings,
+    seeds: dict[str, int],
+) -> tuple[Any, Any, Any, float | None]:
+    """:func:`train_peer`'s SB3 TD3 model, its training and test envs and the shaped reward's width
+    (None for HER)."""
     import sim
     from shaping import PlanShapingWrapper
 
-    mode = check_method(method)
-    train = train or TrainConfig()
-    evaluation = evaluation or EvalConfig()
-    train.validate()
-    evaluation.validate()
-    settings = settings or PeerSettings()
-    seeds = peer_seeds(seed, index)
     her = mode is None
 
     base = sim.make_env(
@@ -746,6 +727,40 @@ def train_peer(
         verbose=0,
         **kwargs,
     )
+    return model, train_env, test_env, sigma
+
+
+def train_peer(
+    method: str,
+    plan: Any,
+    *,
+    index: int = 0,
+    seed: int = 0,
+    train: TrainConfig | None = None,
+    evaluation: EvalConfig | None = None,
+    settings: PeerSettings | None = None,
+    on_test: Callable[[EvalRecord], None] | None = None,
+    checkpoint_dir: str | Path | None = None,
+) -> PeerOutcome:
+    """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
+
+    ``train`` gives the rollout budget and the range of rollout lengths, ``evaluation`` the
+    tests (both as for fvrs's agents); one ``seed`` drives everything (:func:`peer_seeds`).
+    The ``td3-fv``/``-pb``/``-none`` peers are shaped with ``plan``; ``td3-her`` uses only its
+    scene. ``on_test`` is called with each test's :class:`EvalRecord`. Runs on the CPU.
+
+    ``checkpoint_dir``: where the agent keeps a :class:`PeerCheckpoint` after each test; if one is
+    there, training continues from it (and the folder is removed once the agent has finished).
+    """
+    mode = check_method(method)
+    train = train or TrainConfig()
+    evaluation = evaluation or EvalConfig()
+    train.validate()
+    evaluation.validate()
+    settings = settings or PeerSettings()
+    seeds = peer_seeds(seed, index)
+    her = mode is None
+    model, train_env, test_env, sigma = _peer_model(mode, plan, train, evaluation, settings, seeds)
     ckpt = PeerCheckpoint(checkpoint_dir, train_env, test_env) if checkpoint_dir is not None else None
     callback = ProtocolCallback(test_env, train, evaluation, on_test, ckpt)
     resumed = ckpt is not None and ckpt.exists()

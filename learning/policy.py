@@ -43,7 +43,7 @@ def _restore(run: Path, strategy: str, index: int) -> tuple[Any, bool, tuple[flo
     """The restored agent, whether its strategy is shaped (else it acts on [state | goal]) and the goal."""
     import sim
     from learning import checkpoint
-    from learning.her import make_goal_env
+    from learning.agent_task import make_goal_env
     from planning.plan import Plan
 
     cfg = read_run_config(run)

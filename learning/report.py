@@ -108,6 +108,7 @@ def write_report(
     rundir.atomic_write_json(out / SUMMARY_JSON, summary)
     paths["summary"] = out / SUMMARY_JSON
     md = _markdown(cfg, plan, results, tables, running, sessions, has_plan_png="plan" in paths)
+    md += _removed_options_note(run)
     rundir.atomic_write(out / REPORT_MD, md.encode())
     paths["report"] = out / REPORT_MD
     return paths
@@ -364,6 +365,22 @@ def _learner_lines(cfg: ExperimentConfig, algo: str) -> list[str]:
         f"{algo.upper()} on {cfg.device}: {shown}.",
         "",
     ]
+
+
+def _removed_options_note(run: Path) -> str:
+    """A paragraph naming the learner options the run used that fvrs has removed since ("" if none)."""
+    from learning.config_file import read_config_file
+    from learning.ddpg_config import REMOVED_AFTER, removed_settings
+
+    ddpg = read_config_file(run / rundir.CONFIG).get("ddpg")
+    removed = removed_settings(ddpg) if isinstance(ddpg, dict) else {}
+    if not removed:
+        return ""
+    shown = ", ".join(f"ddpg.{k} {_value(v)}" for k, v in sorted(removed.items()))
+    return (
+        f"\nThis run also used learner options that fvrs removed after commit {REMOVED_AFTER} ({shown}); "
+        "the learner above is without them: rerun that commit to repeat the run.\n"
+    )
 
 
 def _value(v: Any) -> str:

@@ -21,13 +21,10 @@ The estimate (bytes; float32 = 4 bytes):
   buffer is the working set of the page cache; a buffer larger than the memory would make each
   gradient step wait for ~batch-size random disk reads, a run 100-1000x slower that never ends.
 - **Networks**: parameters x 4 bytes x 5 (the weights, their gradients, the target networks and
-  Adam's or Adadelta's two moments) for the actor and the critic(s) of every head (a prior
-  critic adds its fixed network twice); PPO's policy and value x 4 (no targets). On a CUDA
+  Adam's or Adadelta's two moments) for the actor and the critic of every head; PPO's policy and value x 4 (no targets). On a CUDA
   device they count against the GPU's memory instead of the machine's.
-- **Tables** in memory, per buffer row: prioritised replay's float64 priorities (per head), the
-  bootstrap masks (a byte per head), self-imitation's float32 returns, goal replay's flags,
-  novelty's int64 cells; the goal-conditioned head's (``hindsight_goals``) own buffer lives in
-  memory too. Twice: a checkpoint copies them. PPO's collected transitions, thrice (the pending
+- **Tables** in memory, per buffer row: the bootstrap masks (a byte per head) and goal replay's
+  flags. Twice: a checkpoint copies them. PPO's collected transitions, thrice (the pending
   rollouts, their concatenation and its tensors).
 - **Checkpoints**: the networks without gradients, the tables and in-memory buffers, twice on
   disk (the new file is written next to the old one, then renamed over it).
@@ -111,40 +108,19 @@ def ddpg_needs(c: DDPGConfig, obs_dim: int, act_dim: int, her_k: int = 0, device
         obs_dim += GOAL_DIM
     rows = c.buffer_size * (1 + her_k)
     width = 2 * obs_dim + act_dim + 2
-    hindsight = 1 if c.heads > 1 and c.hindsight_goals > 0 else 0
-    heads = c.heads - hindsight  # the heads on the shared buffer
     per_row = 0  # bytes of in-memory tables per row of the shared buffer
-    if c.prioritized_alpha > 0:
-        per_row += 8 * heads
     if c.heads > 1 and c.bootstrap_p < 1:
-        per_row += heads
-    if c.self_imitation > 0:
-        per_row += 4
+        per_row += c.heads
     if c.goal_replay > 0:
         per_row += 1
-    if c.heads > 1 and c.novelty > 0:
-        per_row += 8
     tables = rows * per_row
-    if hindsight:  # its own buffer, in memory, of 1 + hindsight_goals rows per transition
-        h_rows = c.buffer_size * (1 + c.hindsight_goals)
-        tables += h_rows * (2 * (obs_dim + GOAL_DIM) + act_dim + 2) * FLOAT
-        tables += h_rows * 8 if c.prioritized_alpha > 0 else 0
-
-    def networks(obs: int) -> tuple[int, int]:
-        actor = mlp_parameters([obs, *c.actor_hidden, act_dim])
-        actor += 2 * act_dim if c.actor_output == "layernorm" else 0
-        critic = mlp_parameters([obs + act_dim, *c.critic_hidden, 1])
-        return actor, critic * (2 if c.twin_critics else 1)
-
-    actor, critic = networks(obs_dim)
-    actor_all, critic_all = heads * actor, heads * critic
-    if hindsight:
-        h_actor, h_critic = networks(obs_dim + GOAL_DIM)
-        actor_all, critic_all = actor_all + h_actor, critic_all + h_critic
-    fixed = 2 * critic_all if c.prior_scale > 0 else 0  # each critic's prior, and its target's copy
+    actor = mlp_parameters([obs_dim, *c.actor_hidden, act_dim])
+    actor += 2 * act_dim if c.actor_output == "layernorm" else 0
+    critic = mlp_parameters([obs_dim + act_dim, *c.critic_hidden, 1])
+    actor_all, critic_all = c.heads * actor, c.heads * critic
     trained = actor_all + critic_all
-    net_bytes = (trained * NETWORK_COPIES + fixed) * FLOAT
-    ckpt = 2 * ((trained * CHECKPOINT_NETWORK_COPIES + fixed) * FLOAT + tables)
+    net_bytes = trained * NETWORK_COPIES * FLOAT
+    ckpt = 2 * (trained * CHECKPOINT_NETWORK_COPIES * FLOAT + tables)
     hidden = "actor_hidden" if actor_all >= critic_all else "critic_hidden"
     return [
         Need(

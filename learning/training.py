@@ -184,159 +184,202 @@ def train_agent(
     evaluation = (evaluation or EvalConfig()).for_task(scene_task(test_env))
     train.validate()
     evaluation.validate()
-    success_distance = evaluation.success_distance
-    assert success_distance is not None  # for_task set it
-    seeds = np.random.SeedSequence(seed).spawn(3)
-    rng = np.random.default_rng(seeds[0])
-    train_env.reset(seed=int(seeds[1].generate_state(1)[0]))
-    test_env.reset(seed=int(seeds[2].generate_state(1)[0]))
+    loop = _TrainingLoop(algo, train_env, test_env, train, evaluation, seed, identity)
+    try:
+        if agent_dir is not None:
+            loop.open_agent_dir(Path(agent_dir))
+        return loop.run(should_stop)
+    finally:
+        loop.close()
 
-    adir = Path(agent_dir) if agent_dir is not None else None
-    history: list[EvalRecord] = []
-    rollouts = transitions = 0
-    rollouts_to_success: int | None = None
-    transitions_to_success: int | None = None
-    wall_before = 0.0
-    metrics = None
-    if adir is not None:
+
+class _TrainingLoop:
+    """One agent's training loop (:func:`train_agent`): its counters, test history, metrics file and
+    checkpoints."""
+
+    def __init__(
+        self,
+        algo: Algorithm,
+        train_env: Any,
+        test_env: Any,
+        train: TrainConfig,
+        evaluation: EvalConfig,
+        seed: int,
+        identity: dict[str, Any] | None,
+    ) -> None:
+        self.algo, self.train_env, self.test_env = algo, train_env, test_env
+        self.train, self.evaluation, self.identity = train, evaluation, identity
+        assert evaluation.success_distance is not None  # for_task set it
+        self.success_distance = evaluation.success_distance
+        seeds = np.random.SeedSequence(seed).spawn(3)
+        self.rng = np.random.default_rng(seeds[0])
+        train_env.reset(seed=int(seeds[1].generate_state(1)[0]))
+        test_env.reset(seed=int(seeds[2].generate_state(1)[0]))
+        self.adir: Path | None = None
+        self.history: list[EvalRecord] = []
+        self.rollouts = self.transitions = 0
+        self.rollouts_to_success: int | None = None
+        self.transitions_to_success: int | None = None
+        self.wall_before = 0.0
+        self.metrics: Any = None
+        self.writer: Any = None
+        self.t0 = time.perf_counter()
+
+    def open_agent_dir(self, adir: Path) -> None:
+        """Resume from ``adir``'s checkpoint if there is one, and open its metrics file (and TensorBoard)."""
+        self.adir = adir
         adir.mkdir(parents=True, exist_ok=True)
         rundir.check_no_links(adir, run_dir=adir.parent)
-        ckpt_path = adir / rundir.CHECKPOINT
         metrics_path = adir / rundir.METRICS
-        if ckpt_path.exists():
-            # Rows the rollouts after the last checkpoint may have written before a kill (HER stores
-            # 1 + k rows per transition).
-            rows = getattr(algo, "rows_per_transition", 1)
-            slack = train.checkpoint_every * train.max_rollout_steps * rows
-            ck = checkpoint_file.check_agent(
-                adir, slack, map_location=getattr(algo, "device", "cpu"), identity=identity
-            )
-            assert ck is not None
-            algo.load_state_dict(ck["algo"])
-            loop = ck["loop"]
-            rng.bit_generator.state = loop["rng"]
-            train_env.unwrapped.np_random.bit_generator.state = loop["train_env_rng"]
-            test_env.unwrapped.np_random.bit_generator.state = loop["test_env_rng"]
-            rollouts, transitions = loop["rollouts"], loop["transitions"]
-            rollouts_to_success, transitions_to_success = (
-                loop["rollouts_to_success"],
-                loop["transitions_to_success"],
-            )
-            history = [EvalRecord.from_dict(h) for h in loop["history"]]
-            wall_before = loop["wall_s"]
-            cut_metrics(metrics_path, loop["metrics_bytes"])
-            logger.info("%s: resumed after %d rollouts", adir, rollouts)
+        if (adir / rundir.CHECKPOINT).exists():
+            self._resume(adir, metrics_path)
         else:
             metrics_path.unlink(missing_ok=True)
-        # closed in the finally below
-        metrics = rundir.open_in_run(metrics_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, "ab")
-    writer = _tensorboard(adir, rollouts) if adir is not None and train.tensorboard else None
-    t0 = time.perf_counter()
+        # closed by close()
+        self.metrics = rundir.open_in_run(metrics_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, "ab")
+        if self.train.tensorboard:
+            self.writer = _tensorboard(adir, self.rollouts)
+        self.t0 = time.perf_counter()
 
-    def log(record: dict[str, Any]) -> None:
-        if metrics is not None:
-            metrics.write((json.dumps(record) + "\n").encode())
+    def _resume(self, adir: Path, metrics_path: Path) -> None:
+        # Rows the rollouts after the last checkpoint may have written before a kill (HER stores
+        # 1 + k rows per transition).
+        rows = getattr(self.algo, "rows_per_transition", 1)
+        slack = self.train.checkpoint_every * self.train.max_rollout_steps * rows
+        ck = checkpoint_file.check_agent(
+            adir, slack, map_location=getattr(self.algo, "device", "cpu"), identity=self.identity
+        )
+        assert ck is not None
+        self.algo.load_state_dict(ck["algo"])
+        loop = ck["loop"]
+        self.rng.bit_generator.state = loop["rng"]
+        self.train_env.unwrapped.np_random.bit_generator.state = loop["train_env_rng"]
+        self.test_env.unwrapped.np_random.bit_generator.state = loop["test_env_rng"]
+        self.rollouts, self.transitions = loop["rollouts"], loop["transitions"]
+        self.rollouts_to_success = loop["rollouts_to_success"]
+        self.transitions_to_success = loop["transitions_to_success"]
+        self.history = [EvalRecord.from_dict(h) for h in loop["history"]]
+        self.wall_before = loop["wall_s"]
+        cut_metrics(metrics_path, loop["metrics_bytes"])
+        logger.info("%s: resumed after %d rollouts", adir, self.rollouts)
 
-    def test() -> bool:
-        nonlocal rollouts_to_success, transitions_to_success
-        d_a, rate, dists = evaluate(algo.act, test_env, evaluation.episodes, evaluation.max_steps)
-        rec = EvalRecord(rollouts, transitions, d_a, rate, dists)
-        history.append(rec)
-        log({"type": "eval", **rec.to_dict()})
-        if writer is not None:
-            writer.add_scalar("eval/d_a", d_a, rollouts)
-            writer.add_scalar("eval/success_rate", rate, rollouts)
-        success = consistently_successful(d_a, success_distance)
-        if success and rollouts_to_success is None:
-            rollouts_to_success, transitions_to_success = rollouts, transitions
-        logger.debug("rollout %d: d_a = %.3f", rollouts, d_a)
+    def close(self) -> None:
+        if self.metrics is not None:
+            self.metrics.close()
+        if self.writer is not None:
+            self.writer.close()
+
+    def log(self, record: dict[str, Any]) -> None:
+        if self.metrics is not None:
+            self.metrics.write((json.dumps(record) + "\n").encode())
+
+    def test(self) -> bool:
+        """Test the deterministic policy; returns whether it is consistently successful."""
+        ev = self.evaluation
+        d_a, rate, dists = evaluate(self.algo.act, self.test_env, ev.episodes, ev.max_steps)
+        rec = EvalRecord(self.rollouts, self.transitions, d_a, rate, dists)
+        self.history.append(rec)
+        self.log({"type": "eval", **rec.to_dict()})
+        if self.writer is not None:
+            self.writer.add_scalar("eval/d_a", d_a, self.rollouts)
+            self.writer.add_scalar("eval/success_rate", rate, self.rollouts)
+        success = consistently_successful(d_a, self.success_distance)
+        if success and self.rollouts_to_success is None:
+            self.rollouts_to_success, self.transitions_to_success = self.rollouts, self.transitions
+        logger.debug("rollout %d: d_a = %.3f", self.rollouts, d_a)
         return success
 
-    def checkpoint() -> None:
+    def checkpoint(self) -> None:
+        """Save the agent and the loop's state, and the agent's status (nothing without an agent dir)."""
+        adir, metrics = self.adir, self.metrics
         if adir is None or metrics is None:
             return
         metrics.flush()
         os.fsync(metrics.fileno())
         loop = {
-            "rng": rng.bit_generator.state,
-            "train_env_rng": train_env.unwrapped.np_random.bit_generator.state,
-            "test_env_rng": test_env.unwrapped.np_random.bit_generator.state,
-            "rollouts": rollouts,
-            "transitions": transitions,
-            "rollouts_to_success": rollouts_to_success,
-            "transitions_to_success": transitions_to_success,
-            "history": [h.to_dict() for h in history],
-            "wall_s": wall_before + time.perf_counter() - t0,
+            "rng": self.rng.bit_generator.state,
+            "train_env_rng": self.train_env.unwrapped.np_random.bit_generator.state,
+            "test_env_rng": self.test_env.unwrapped.np_random.bit_generator.state,
+            "rollouts": self.rollouts,
+            "transitions": self.transitions,
+            "rollouts_to_success": self.rollouts_to_success,
+            "transitions_to_success": self.transitions_to_success,
+            "history": [h.to_dict() for h in self.history],
+            "wall_s": self.wall_before + time.perf_counter() - self.t0,
             "metrics_bytes": metrics.tell(),
         }
-        if identity is not None:
-            loop["agent"] = identity
-        algo_state = algo.state_dict()  # flushes a file-backed buffer, whose rows replay_record vouches for
-        replay = checkpoint_file.replay_record(getattr(algo, "buffer", None))
+        if self.identity is not None:
+            loop["agent"] = self.identity
+        algo_state = (
+            self.algo.state_dict()
+        )  # flushes a file-backed buffer, whose rows replay_record vouches for
+        replay = checkpoint_file.replay_record(getattr(self.algo, "buffer", None))
         checkpoint_file.save(adir / rundir.CHECKPOINT, {"algo": algo_state, "loop": loop, "replay": replay})
-        best = min((h.d_a for h in history), default=None)
-        last = history[-1].d_a if history else None
+        best = min((h.d_a for h in self.history), default=None)
+        last = self.history[-1].d_a if self.history else None
         rundir.atomic_write_json(
             adir / rundir.STATUS,
-            {"rollouts": rollouts, "transitions": transitions, "best_d_a": best, "d_a": last},
+            {"rollouts": self.rollouts, "transitions": self.transitions, "best_d_a": best, "d_a": last},
         )
 
-    try:
-        done = rollouts_to_success is not None and evaluation.halt_on_success
-        if rollouts == 0 and not history and evaluation.at_start:
-            done = test() and evaluation.halt_on_success
-            checkpoint()
-        while not done and rollouts < train.rollouts:
-            if should_stop is not None and should_stop():
-                checkpoint()
-                raise TrainingInterrupted(f"{adir or 'agent'}: stopped after {rollouts} rollouts")
-            steps = int(rng.integers(train.min_rollout_steps, train.max_rollout_steps + 1))
-            rollout = collect_rollout(train_env, algo, steps)
-            n = len(rollout["rewards"])
-            algo.observe_rollout(rollout)
-            stats = algo.update(n)
-            rollouts += 1
-            transitions += n
-            log(
-                {
-                    "type": "rollout",
-                    "rollouts": rollouts,
-                    "transitions": transitions,
-                    "steps": n,
-                    "return": float(rollout["rewards"].sum()),
-                    "sparse_return": rollout["sparse_return"],
-                    "final_distance": rollout["final_distance"],
-                    **stats,
-                }
-            )
-            if writer is not None:
-                writer.add_scalar("train/return", float(rollout["rewards"].sum()), rollouts)
-                writer.add_scalar("train/final_distance", rollout["final_distance"], rollouts)
-                for k, v in stats.items():
-                    writer.add_scalar(f"train/{k}", v, rollouts)
-            tested = rollouts % evaluation.every == 0 or rollouts == train.rollouts
-            if tested:
-                done = test() and evaluation.halt_on_success
-            if tested or done or rollouts % train.checkpoint_every == 0:
-                checkpoint()
-        result = TrainResult(
-            history=history,
-            rollouts=rollouts,
-            transitions=transitions,
-            rollouts_to_success=rollouts_to_success,
-            transitions_to_success=transitions_to_success,
-            wall_s=wall_before + time.perf_counter() - t0,
+    def rollout(self) -> None:
+        """One training rollout of a random length, stored, learnt from and logged."""
+        train = self.train
+        steps = int(self.rng.integers(train.min_rollout_steps, train.max_rollout_steps + 1))
+        rollout = collect_rollout(self.train_env, self.algo, steps)
+        n = len(rollout["rewards"])
+        self.algo.observe_rollout(rollout)
+        stats = self.algo.update(n)
+        self.rollouts += 1
+        self.transitions += n
+        self.log(
+            {
+                "type": "rollout",
+                "rollouts": self.rollouts,
+                "transitions": self.transitions,
+                "steps": n,
+                "return": float(rollout["rewards"].sum()),
+                "sparse_return": rollout["sparse_return"],
+                "final_distance": rollout["final_distance"],
+                **stats,
+            }
         )
-        if adir is not None:
-            checkpoint()
-            done_record = result.to_dict() | ({"agent": identity} if identity is not None else {})
-            rundir.atomic_write_json(adir / rundir.DONE, done_record)
+        if self.writer is not None:
+            self.writer.add_scalar("train/return", float(rollout["rewards"].sum()), self.rollouts)
+            self.writer.add_scalar("train/final_distance", rollout["final_distance"], self.rollouts)
+            for k, v in stats.items():
+                self.writer.add_scalar(f"train/{k}", v, self.rollouts)
+
+    def run(self, should_stop: Callable[[], bool] | None) -> TrainResult:
+        """Roll out, test and checkpoint until the budget is spent (or success halts it)."""
+        ev, train = self.evaluation, self.train
+        done = self.rollouts_to_success is not None and ev.halt_on_success
+        if self.rollouts == 0 and not self.history and ev.at_start:
+            done = self.test() and ev.halt_on_success
+            self.checkpoint()
+        while not done and self.rollouts < train.rollouts:
+            if should_stop is not None and should_stop():
+                self.checkpoint()
+                raise TrainingInterrupted(f"{self.adir or 'agent'}: stopped after {self.rollouts} rollouts")
+            self.rollout()
+            tested = self.rollouts % ev.every == 0 or self.rollouts == train.rollouts
+            if tested:
+                done = self.test() and ev.halt_on_success
+            if tested or done or self.rollouts % train.checkpoint_every == 0:
+                self.checkpoint()
+        result = TrainResult(
+            history=self.history,
+            rollouts=self.rollouts,
+            transitions=self.transitions,
+            rollouts_to_success=self.rollouts_to_success,
+            transitions_to_success=self.transitions_to_success,
+            wall_s=self.wall_before + time.perf_counter() - self.t0,
+        )
+        if self.adir is not None:
+            self.checkpoint()
+            done_record = result.to_dict() | ({"agent": self.identity} if self.identity is not None else {})
+            rundir.atomic_write_json(self.adir / rundir.DONE, done_record)
         return result
-    finally:
-        if metrics is not None:
-            metrics.close()
-        if writer is not None:
-            writer.close()
 
 
 def cut_metrics(path: Path, recorded_bytes: int) -> None:

@@ -1,12 +1,16 @@
-"""Shared helpers of the learning tests: a one-short-push plan and tiny experiment configs."""
+"""Shared helpers of the learning tests: a one-short-push plan, tiny experiment configs and the
+autograd reference of DDPG's hand-written gradient step."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from learning.ddpg import DDPG
 from learning.evaluation import EvalConfig
 from learning.experiment import ExperimentConfig
 from learning.training import TrainConfig
@@ -42,3 +46,36 @@ def tiny_config(plan_path: Path, out: Path, **kw) -> ExperimentConfig:
         eval=EvalConfig(every=3, episodes=2, max_steps=30),
     )
     return dataclasses.replace(cfg, **kw)
+
+
+def autograd_gradient_step(
+    agent: DDPG, idx: np.ndarray, soft_update: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The reference for :meth:`learning.ddpg.DDPG._gradient_step`: one DDPG step on rows ``idx``
+    through autograd, any actor output. The actor ascends Q through detached critic weights, so one
+    backward pass gives the critic's gradient from its TD loss and the actor's from -Q alone: the
+    actor uses the critic from before this step's critic update, as the hand-written step does."""
+    rows = torch.from_numpy(agent.buffer.sample_rows(idx)).to(agent.device)
+    obs, act, rew, next_obs, discount = agent.buffer.split(rows)
+    obs, next_obs = agent._norm(obs), agent._norm(next_obs)
+    with torch.no_grad():
+        target = rew + discount * agent.critic_target(next_obs, agent.actor_target(next_obs))
+    critic_loss = torch.nn.functional.mse_loss(agent.critic(obs, act), target)
+    z = agent.actor.net(obs)
+    actor_loss = -agent.critic(obs, agent.actor.squash(z), agent.critic.net.frozen_params()).mean()
+    if agent.config.preact_penalty > 0:
+        actor_loss = actor_loss + agent.config.preact_penalty * z.square().mean()
+    agent._grads.zero_()  # backward() adds into the parameters' .grad, views of this tensor
+    (critic_loss + actor_loss).backward()
+    for opt in agent.optimizers:
+        opt.step()
+    if soft_update:
+        agent._soft_update()
+    agent.gradient_steps += 1
+    return critic_loss.detach(), actor_loss.detach()
+
+
+def use_autograd(agent: DDPG) -> DDPG:
+    """``agent`` with its gradient steps taken by :func:`autograd_gradient_step`."""
+    agent._gradient_step = functools.partial(autograd_gradient_step, agent)  # type: ignore[method-assign]
+    return agent

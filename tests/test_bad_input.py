@@ -58,7 +58,6 @@ def _one_line_error(capsys) -> str:
         ("--ddpg.critic-hidden", "-5", "ddpg.critic_hidden"),
         ("--ddpg.batch-size", "0", "ddpg.batch_size (--ddpg.batch-size): expected an integer >= 1, got 0"),
         ("--ddpg.buffer-size", "0", "ddpg.buffer_size"),
-        ("--ddpg.n-step", "0", "ddpg.n_step"),
         ("--ppo.clip", "0", "ppo.clip"),
         ("--ppo.action-std", "0", "ppo.action_std"),
         ("--train.checkpoint-every", "0", "train.checkpoint_every (--train.checkpoint-every): expected an integer >= 1"),

@@ -91,8 +91,6 @@ def test_heads_share_the_goal_rows_draw_them_within_their_masks_and_checkpoint_t
 def test_goal_replay_is_validated():
     with pytest.raises(ConfigError, match="goal_replay"):
         DDPGConfig(goal_replay=1.5).validate()
-    with pytest.raises(ConfigError, match="set buffer_epochs and prioritized_alpha to 0"):
+    with pytest.raises(ConfigError, match="set buffer_epochs to 0"):
         DDPGConfig(goal_replay=0.25, buffer_epochs=2.0).validate()
-    with pytest.raises(ConfigError, match="set buffer_epochs and prioritized_alpha to 0"):
-        DDPGConfig(goal_replay=0.25, prioritized_alpha=0.6).validate()
     DDPGConfig(goal_replay=0.25).validate()

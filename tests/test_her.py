@@ -1,5 +1,5 @@
 """HER as a strategy: relabelled transitions carry goals from their rollout's future and the sparse
-reward recomputed for them, n-step targets stay consistent, and HER learns a sparse task."""
+reward recomputed for them, TD targets bootstrap under their own goal, and HER learns a sparse task."""
 
 from __future__ import annotations
 
@@ -13,10 +13,11 @@ import torch
 from learning_helpers import short_push_plan
 from point_env import PointReachGoalEnv
 
+from learning.agent_task import make_goal_env
 from learning.ddpg_config import DDPGConfig
 from learning.evaluation import EvalConfig
 from learning.experiment_config import ExperimentConfig
-from learning.her import GoalInObservation, HindsightDDPG, make_goal_env, relabel_future, task_policy
+from learning.her import GoalInObservation, HindsightDDPG, relabel_future, task_policy
 from learning.strategies import HER_K, parse_strategy
 from learning.training import TrainConfig, collect_rollout, train_agent
 from sim.errors import ConfigError
@@ -114,25 +115,15 @@ def test_relabelled_goals_are_achieved_later_in_the_same_rollout(push_rollout):
     assert max(later) > 0 and min(later) == 0  # from later steps, the transition's own included
 
 
-def test_n_step_targets_are_relabelled_consistently(push_rollout):
+def test_relabelled_rows_bootstrap_from_the_next_state_under_their_own_goal(push_rollout):
     env, _, rollout = push_rollout
-    steps, n, gamma = len(rollout["obs"]), 3, 0.9
-    rel = relabel_future(rollout, K, env.columns, np.random.default_rng(1), gamma, n)
-    reward = env.columns.compute_reward
+    gamma = 0.9
+    rel = relabel_future(rollout, K, env.columns, np.random.default_rng(1), gamma)
     achieved = rollout["next_obs"][:, OBJ_POS].astype(np.float64)
     for i, (t, j) in enumerate(zip(rel["step"], rel["goal_step"], strict=True)):
-        assert t <= j < steps
-        g = achieved[j]
-        m = min(n, steps - t)  # a rollout's last rows bootstrap sooner, as the real ones do
-        ret = sum(gamma**h * float(reward(achieved[t + h], g)) for h in range(m))
-        assert rel["returns"][i] == pytest.approx(ret, abs=1e-6)
-        np.testing.assert_array_equal(rel["next_obs"][i, :10], rollout["next_obs"][t + m - 1, :10])
-        np.testing.assert_array_equal(rel["next_obs"][i, 10:], g.astype(np.float32))
-        assert rel["discount"][i] == pytest.approx(gamma**m)
-    # Through the agent: the real rows keep DDPG's n-step targets, the relabelled rows these.
-    agent = _her_agent(env, n_step=n)
-    agent.observe_rollout(rollout)
-    assert len(agent.buffer) == (1 + K) * steps
+        np.testing.assert_array_equal(rel["next_obs"][i, :10], rollout["next_obs"][t, :10])
+        np.testing.assert_array_equal(rel["next_obs"][i, 10:], achieved[j].astype(np.float32))
+        assert rel["discount"][i] == pytest.approx(gamma)  # the training env never terminates
 
 
 def test_k_zero_stores_the_real_rollout_only(push_rollout):

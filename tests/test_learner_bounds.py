@@ -238,8 +238,8 @@ def _filled(agent, env, rollouts: int = 3) -> None:
 
 @pytest.mark.parametrize(
     "kw",
-    [{}, {"actor_output": "layernorm"}, {"twin_critics": True}, {"heads": 3, "bootstrap_p": 0.5}],
-    ids=["fast", "autograd", "td3", "heads"],
+    [{}, {"actor_output": "layernorm"}, {"heads": 3, "bootstrap_p": 0.5}],
+    ids=["tanh", "layernorm-actor", "heads"],
 )
 def test_a_diverging_ddpg_update_raises_diverged_error_naming_the_rollout_and_the_learning_rates(kw):
     from learning.validation import DivergedError

@@ -97,7 +97,7 @@ def test_the_shaped_reward_compares_the_sphere_coordinates_of_a_panda_state_neve
 
 
 def test_her_sees_the_panda_state_then_the_goal_and_rewards_the_objects_centre():
-    from learning.her import make_goal_env
+    from learning.agent_task import make_goal_env
 
     scene = make_panda_scene("panda-pick-place", "second")
     env = make_goal_env(scene, max_episode_steps=5)
