@@ -797,22 +797,10 @@ def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float | N
     policy = model.policy
     out: dict[str, Any] = {
         "sb3_version": stable_baselines3.__version__,
-        "policy": type(policy).__name__,
         "net_arch": list(policy.net_arch) if isinstance(policy.net_arch, list) else policy.net_arch,
         "activation": policy.activation_fn.__name__,
-        "learning_rate": float(model.learning_rate) if not callable(model.learning_rate) else "schedule",
-        "buffer_size": int(model.buffer_size),
-        "learning_starts": int(model.learning_starts),
-        "batch_size": int(model.batch_size),
-        "tau": float(model.tau),
-        "gamma": float(model.gamma),
-        "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
-        "gradient_steps": int(model.gradient_steps),
-        "policy_delay": int(model.policy_delay),
-        "target_policy_noise": float(model.target_policy_noise),
-        "target_noise_clip": float(model.target_noise_clip),
+        **_hyper_parameters(model),
         "action_noise_sigma": settings.action_noise_sigma,
-        "replay_buffer": type(model.replay_buffer).__name__,
     }
     if her:
         out["her_n_sampled_goal"] = settings.her_n_sampled_goal

@@ -7,7 +7,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 import pytest
-import sapien
+from env_helpers import assert_a_sunk_object_truncates
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -24,7 +24,7 @@ from sim.layout import (
     PUSH_LAYOUT,
 )
 from sim.scene import make_scene
-from sim.task_env import BELOW_TABLE, LEFT_TABLE
+from sim.task_env import LEFT_TABLE
 
 ENV_IDS = ["fvrs/Push-v0", "fvrs/PickPlace-v0"]
 
@@ -241,16 +241,7 @@ def test_an_object_below_the_table_top_truncates_with_its_own_reason(task):
     # Where tunnelling leaves it: under the table, its centre within the table's extent.
     env = sim.make_env(make_scene(task, "paper", noise_p=0.0))
     env.reset(seed=0)
-    u = env.unwrapped
-    x, y, _ = u.physics.obj.pose.p.tolist()
-    # Held there (kinematic): the table's contact would push a dynamic object back up within the step.
-    sunk = sapien.Pose([x, y, -0.03])
-    u.physics.obj_body.set_kinematic(True)
-    u.physics.obj.set_pose(sunk)
-    u.physics.obj_body.set_kinematic_target(sunk)
-    obs, _, _, truncated, info = env.step([0.0, 0.0, 0.0])
-    assert truncated and info["truncation_reason"] == BELOW_TABLE and info["object_below_table"] is True
-    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+    assert_a_sunk_object_truncates(env)
 
 
 @pytest.mark.parametrize(
