@@ -40,7 +40,7 @@ from planning.panda_retime import (
     Trajectory,
 )
 from planning.plan import Plan
-from planning.planner import StageTimings, in_grasp_region, library_versions, validated
+from planning.stages import StageTimings, in_grasp_region, library_versions, validated
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.panda_robot import ARM_JOINTS, FINGER_OPEN
 from sim.panda_scene import PandaScene

@@ -10,11 +10,7 @@ boundary state).
 
 from __future__ import annotations
 
-import importlib.metadata
 import logging
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -25,6 +21,7 @@ from planning.model import KinematicModel
 from planning.motion import MotionPlanner, MotionSettings
 from planning.plan import Plan
 from planning.retime import Retimer, RetimeSettings
+from planning.stages import StageTimings, in_grasp_region, library_versions, validated
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.panda_scene import PandaScene
 from sim.scene import Scene
@@ -32,7 +29,6 @@ from sim.scene import Scene
 logger = logging.getLogger(__name__)
 
 PLANNER_NAME = "fvrs-ompl-casadi-toppra"
-_VERSIONED = ("ompl", "pin", "coal", "casadi", "toppra", "numpy")
 
 
 @dataclass(frozen=True)
@@ -195,57 +191,6 @@ class Planner:
             phases=records,
         )
         return validated(plan)
-
-
-class StageTimings:
-    """Seconds a planner spends in each stage of one plan (the plan file's ``timings_s``), and in all."""
-
-    def __init__(self, *stages: str) -> None:
-        self.seconds = dict.fromkeys(stages, 0.0)
-        self._t0 = time.perf_counter()
-
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        """Add the time spent in the ``with`` block to stage ``name``."""
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[name] += time.perf_counter() - t
-
-    def stamp(self, plan: Plan) -> float:
-        """Store the stages' times and the total since this object was made (s, to the microsecond) in
-        ``plan.timings_s``; the total."""
-        self.seconds["total"] = time.perf_counter() - self._t0
-        plan.timings_s = {k: round(v, 6) for k, v in self.seconds.items()}
-        return self.seconds["total"]
-
-
-def in_grasp_region(scene: Scene | PandaScene, ee: np.ndarray, obj: np.ndarray) -> bool:
-    """Whether the end effector at ``ee`` grasps the object at ``obj`` (world frame) by the scene's grasp rule."""
-    g = scene.grasp
-    assert g is not None
-    dx, dy, dz = (ee - obj).tolist()
-    return g.contains(dx, dy, dz)
-
-
-def validated(plan: Plan) -> Plan:
-    """``plan``, validated; a PlanningError (a planner bug, not a user error) if it is invalid."""
-    try:
-        return plan.validate("planned")
-    except Exception as e:  # a planner bug, not a user error; say so
-        raise PlanningError(f"the planner produced an invalid plan: {e}") from e
-
-
-def library_versions() -> dict[str, str]:
-    """Versions of the planning libraries (for the plan file's ``versions`` field)."""
-    out: dict[str, str] = {}
-    for name in _VERSIONED:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = "unknown"
-    return out
 
 
 def plan_scene(scene: Scene | PandaScene, seed: int = 0, settings: PlannerSettings | None = None) -> Plan:

@@ -18,7 +18,8 @@ from pipelines.commands.scripted_push import scripted_push_waypoints
 from planning.contact import ContactOptimizer
 from planning.handmade import straight_pick_place_plan, straight_push_plan
 from planning.model import KinematicModel
-from planning.planner import in_grasp_region, plan_scene
+from planning.planner import plan_scene
+from planning.stages import in_grasp_region
 from sim.layout import (
     EE,
     EE_XY,
