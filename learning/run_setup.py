@@ -13,7 +13,6 @@ import contextlib
 import dataclasses
 import logging
 import shutil
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +66,7 @@ def prepare_run(config: ExperimentConfig, held: contextlib.ExitStack) -> tuple[P
     if config.out:
         rundir.check_new_run_dir(config.out)
     plan = _resolve_plan(config)
-    run = Path(config.out) if config.out else Path("runs") / f"{plan.task}-{datetime.now():%Y%m%d-%H%M%S}"
+    run = Path(config.out) if config.out else Path("runs") / rundir.new_run_name(plan.task)
     if (run / rundir.CONFIG).exists():
         raise ConfigError(f"{run}: already holds a run; use --resume to continue it or another --out")
     with rundir.writing(run):

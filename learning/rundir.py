@@ -52,6 +52,15 @@ DONE = "done.json"
 TENSORBOARD = "tb"
 
 
+def new_run_name(prefix: str) -> str:
+    """A fresh run directory name, ``<prefix>-<date>-<time>-<6 hex digits>``: two runs started in the same
+    second (by one user, or by two sharing ``runs/``) get different names."""
+    import secrets
+    from datetime import datetime
+
+    return f"{prefix}-{datetime.now():%Y%m%d-%H%M%S}-{secrets.token_hex(3)}"
+
+
 def agent_dir(run_dir: str | Path, strategy: str, index: int) -> Path:
     """The directory of agent ``index`` (0-based) of ``strategy``."""
     return Path(run_dir) / AGENTS / strategy_slug(strategy) / f"{index:03d}"

@@ -469,3 +469,10 @@ def test_malformed_records_of_sessions_metrics_and_status_are_skipped_not_traceb
     running = load_results(run, include_running=True)["fv"][1]
     assert not running.finished and [h.d_a for h in running.history] == [e["d_a"] for e in evals]
     assert write_report(run)["report"].is_file()
+
+
+def test_default_run_names_of_runs_started_in_the_same_second_differ():
+    import re
+
+    first, second = rundir.new_run_name("push"), rundir.new_run_name("push")
+    assert re.fullmatch(r"push-\d{8}-\d{6}-[0-9a-f]{6}", first) and first != second  # 1 in 16.7 million alike

@@ -27,7 +27,6 @@ import importlib.metadata
 import os
 import shlex
 import time
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -135,7 +134,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out = (
         Path(args.out)
         if args.out
-        else Path("runs") / f"peers-{opts['task']}-{opts['example']}-{datetime.now():%Y%m%d-%H%M%S}"
+        else Path("runs") / rundir.new_run_name(f"peers-{opts['task']}-{opts['example']}")
     )
     resuming = bool(args.resume) and (out / rundir.PLAN).is_file()
     if not args.resume:

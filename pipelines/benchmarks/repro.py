@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -106,11 +105,14 @@ def run(args: argparse.Namespace) -> dict:
 
     if args.resume and not args.out:
         raise ConfigError("--resume needs --out (the run directory, or with --all its parent)")
-    stamp = f"{datetime.now():%Y%m%d-%H%M%S}"
     if not args.all:
-        out = Path(args.out) if args.out else Path("runs") / f"repro-{args.task or DEFAULTS['task']}-{stamp}"
+        out = (
+            Path(args.out)
+            if args.out
+            else Path("runs") / rundir.new_run_name(f"repro-{args.task or DEFAULTS['task']}")
+        )
         return _one(args, args.task, args.example, out)
-    parent = Path(args.out) if args.out else Path("runs") / f"repro-all-{stamp}"
+    parent = Path(args.out) if args.out else Path("runs") / rundir.new_run_name("repro-all")
     dirs = [(task, example, parent / f"{task}-{example}") for task, example in ALL_EXAMPLES]
     # A resume of --all starts the examples that never started with the settings of those that did.
     like = next((d for _, _, d in dirs if args.resume and (d / rundir.CONFIG).is_file()), None)

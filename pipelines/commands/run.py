@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
-from datetime import datetime
 from pathlib import Path
 
 from pipelines.commands.train import add_experiment_arguments, config_from_args, print_outcome
@@ -68,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
             cfg = dataclasses.replace(cfg, example=args.example)  # with a plan, checked against it
         out = Path(cfg.out) if cfg.out else None
         if out is None or (not option_given(args, "out") and (out / rundir.CONFIG).exists()):
-            fresh = Path("runs") / f"{task or 'run'}-{datetime.now():%Y%m%d-%H%M%S}"
+            fresh = Path("runs") / rundir.new_run_name(task or "run")
             if out is not None:
                 print(f"{out} holds a run already; rerunning into {fresh}")
             out = fresh
