@@ -284,11 +284,21 @@ def check_compatible(mdp: FiniteMDP, shaped: FiniteMDP) -> Compatibility:
     return Compatibility(bool(g_shaped) and g_shaped <= g, g, g_shaped)
 
 
-def fv_bound_line(plan: Plan, sigma: float | None = None) -> str:
+def fv_bound_line(plan: Plan, sigma: float | None = None, gamma: float | None = None) -> str:
     """FV-RS with this plan (Gaussian potential; ``sigma`` ``None``: the task's): Delta of Theorem 4.1 and
-    Corollary 4.1.1's bound with t0 = L."""
+    Corollary 4.1.1's bound with t0 = L, in plain words, and what it means for agents of discount ``gamma``."""
     s = fv_plan_summary(plan, sigma=sigma)
+    bound = s["gamma_lower_bound"]
+    line = (
+        f"FV-RS (sigma {s['sigma']}): Delta = {s['delta']:.4f}; Corollary 4.1.1 (t0 = L = {s['L']}) guarantees "
+        f"that FV-RS keeps the task's goal for a discount gamma~ > Delta^(1/(L-1)) = {bound:.4f}"
+    )
+    if gamma is None:
+        return line
+    if gamma > bound:
+        return f"{line}; agents of gamma {gamma} have that guarantee"
     return (
-        f"FV-RS (sigma {s['sigma']}): Delta = {s['delta']:.4f}; compatible for gamma~ > Delta^(1/(L-1)) = "
-        f"{s['gamma_lower_bound']:.4f} (Corollary 4.1.1 with t0 = L = {s['L']})"
+        f"{line}; agents of gamma {gamma} (the presets' and the paper's) lie below it, so this sufficient bound "
+        "does not cover them: their guarantee needs the appendix's step-wise bound (gamma~ > Delta^(1/(w-1)) "
+        "for a reward the agent can follow in steps of w, none for w = 1)"
     )

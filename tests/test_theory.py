@@ -102,3 +102,15 @@ def test_final_volume_is_the_recurrent_set_reached_from_the_start():
     uniform = np.full((5, 2), 0.5)
     assert final_volume(mdp, uniform) == {0, 1, 2, 3, 4}  # a random walk keeps visiting every cell
     assert optimal_final_volume(mdp) == {4}
+
+
+def test_the_plan_commands_say_in_plain_words_whether_the_agents_discount_has_the_guarantee():
+    from shaping.theory import fv_bound_line
+
+    plan = straight_plan(make_scene("push", "paper"))
+    bound = fv_plan_summary(plan)["gamma_lower_bound"]
+    below, above = fv_bound_line(plan, gamma=bound - 0.01), fv_bound_line(plan, gamma=min(1.0, bound + 1e-3))
+    assert f"agents of gamma {bound - 0.01} (the presets' and the paper's) lie below it" in below
+    assert "does not cover them" in below and "step-wise bound" in below
+    assert above.endswith("have that guarantee") and "guarantees that FV-RS keeps the task's goal" in above
+    assert "agents of gamma" not in fv_bound_line(plan)

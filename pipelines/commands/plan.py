@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learning.ddpg_config import DDPGConfig
     from planning.planner import plan_scene
     from planning.summary import summary_lines
     from shaping.theory import fv_bound_line
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     with writing_file(output, "-o"):
         out = plan.save(output)
     print(f"wrote {out}")
-    for line in [*summary_lines(plan), fv_bound_line(plan)]:
+    for line in [*summary_lines(plan), fv_bound_line(plan, gamma=DDPGConfig().gamma)]:
         print(line)
     if plot is not None:
         from planning.plot import plot_top_view

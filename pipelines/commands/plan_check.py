@@ -22,13 +22,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learning.ddpg_config import DDPGConfig
     from planning.plan import Plan
     from planning.summary import summary_lines
     from shaping.theory import fv_bound_line
 
     plan = Plan.load(args.file)
     print(f"{args.file}: valid plan")
-    for line in [*summary_lines(plan), fv_bound_line(plan)]:
+    for line in [*summary_lines(plan), fv_bound_line(plan, gamma=DDPGConfig().gamma)]:
         print(line)
     if args.replay:
         from planning.replay import replay_open_loop
