@@ -52,7 +52,22 @@ class FvrsArgumentParser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {message}{self._did_you_mean(message)} (see {self.prog} --help)\n")
+
+    def _did_you_mean(self, message: str) -> str:
+        """``; did you mean X?`` for a mistyped subcommand, choice or option ("" when nothing is close)."""
+        import difflib
+        import re
+
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            typed, known = choice.group(1), re.findall(r"'([^']*)'", choice.group(2))
+        else:
+            options = [s for a in self._actions for s in a.option_strings if s.startswith("--")]
+            typed = next((t for t in message.split() if t.startswith("--") and t not in options), "")
+            typed, known = typed.split("=", 1)[0], options
+        close = difflib.get_close_matches(typed, known, n=1, cutoff=0.75) if typed else []
+        return f"; did you mean {close[0]}?" if close else ""
 
 
 def _add_global_options(parser: argparse.ArgumentParser, default: object) -> None:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_helpers import fvrs_in_process
 
 from pipelines.cli import build_parser
 
@@ -357,3 +358,22 @@ def test_example_help_lists_the_names_of_each_task():
     assert "push: paper, easy, hard; pick-place: paper, second" in _help_texts(["plan"])["--example"]
     push_only = _help_texts(["scripted-push"])["--example"]
     assert "push: paper, easy, hard" in push_only and "second" not in push_only
+
+
+@pytest.mark.parametrize(
+    ("argv", "suggestion"),
+    [
+        (["trian"], "did you mean train?"),
+        (["train", "--agnets", "2"], "did you mean --agents?"),
+        (["train", "--ddpg.buffer-szie=3"], "did you mean --ddpg.buffer-size?"),
+        (["train", "--algo", "dpg"], "did you mean ddpg?"),
+    ],
+)
+def test_a_mistyped_command_option_or_choice_gets_a_did_you_mean(capsys, argv, suggestion):
+    code, _, err = fvrs_in_process(capsys, *argv)
+    assert code == 2 and err.strip().count("\n") == 0 and suggestion in err, err
+
+
+def test_an_option_like_no_other_gets_no_suggestion(capsys):
+    code, _, err = fvrs_in_process(capsys, "train", "--zzzz")
+    assert code == 2 and "did you mean" not in err and "unrecognized arguments: --zzzz" in err
