@@ -57,7 +57,9 @@ def test_every_command_explains_itself_and_every_option(path, capsys):
     with pytest.raises(SystemExit) as e:
         build_parser().parse_args([*path, "--help"])
     assert e.value.code == 0
-    assert "usage: fvrs " + " ".join(path) in capsys.readouterr().out
+    shown = capsys.readouterr().out
+    assert "usage: fvrs " + " ".join(path) in shown
+    assert "``" not in shown  # help is plain text, not a docstring's reStructuredText
     parser = _parser_for(path)
     assert parser.description, f"fvrs {' '.join(path)} has no description"
     for action in parser._actions:

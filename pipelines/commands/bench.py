@@ -11,7 +11,15 @@ import pipelines.benchmarks
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="speed benchmarks (each ends with a JSON line)", description=__doc__)
+    p = sub.add_parser(
+        "bench",
+        help="speed benchmarks (env, learn, plan, shaping, panda-env: minutes) and the comparisons (repro: the "
+        "paper's comparison, peers: fvrs against SB3 and HER; hours)",
+        description="Speed benchmarks (env, learn, plan, shaping, panda-env), each a few minutes, and the "
+        "comparisons, hours at their default budgets: repro runs the paper's comparison of FV-RS, PB-RS and no "
+        "shaping on its examples, peers compares fvrs's agents with Stable-Baselines3's TD3 and TD3+HER under "
+        "the same protocol. Each prints its figures and ends with one JSON line.",
+    )
     bsub = p.add_subparsers(dest="benchmark", metavar="NAME", required=True)
     for info in sorted(pkgutil.iter_modules(pipelines.benchmarks.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"pipelines.benchmarks.{info.name}")
