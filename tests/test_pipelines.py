@@ -222,3 +222,19 @@ def test_the_report_says_what_ran_how_and_where(end_to_end_run):
     assert "Wall time " in report and "over 1 session(s)" in report and f"{os.cpu_count()} cores" in report
     for library in ("fvrs", "torch", "sapien", "ompl", "toppra"):
         assert f"{library} " in report.split("## Where and how long")[1]
+
+
+def test_train_writes_the_report_itself_unless_told_not_to(tmp_path, capsys):
+    from cli_helpers import TINY_TRAIN_ARGS, fvrs_in_process
+    from learning_helpers import short_push_plan
+
+    plan = short_push_plan().save(tmp_path / "plan.npz")
+    tiny = ("--plan", str(plan), "--strategies", "fv", "--agents", "1", "--workers", "1", "--rollouts", "1",
+            "--eval-every", "1", "--no-progress", *TINY_TRAIN_ARGS)  # fmt: skip
+    code, out, err = fvrs_in_process(capsys, "train", *tiny, "--out", str(tmp_path / "a"))
+    assert code == 0, err
+    assert (tmp_path / "a" / "report.md").is_file() and (tmp_path / "a" / "success_fraction.png").is_file()
+    assert f"report: {tmp_path / 'a' / 'report.md'}" in out
+    code, out, err = fvrs_in_process(capsys, "train", *tiny, "--out", str(tmp_path / "b"), "--no-report")
+    assert code == 0, err
+    assert not (tmp_path / "b" / "report.md").exists() and f"the report: fvrs report {tmp_path / 'b'}" in out

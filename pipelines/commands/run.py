@@ -7,7 +7,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from pipelines.commands.train import add_experiment_arguments, config_from_args, print_outcome
+from pipelines.commands.train import add_experiment_arguments, config_from_args, print_finished
 from pipelines.config import option_given
 from pipelines.options import add_scene_arguments, scene_from_args
 from pipelines.progress import run_with_progress
@@ -45,7 +45,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learning import rundir
-    from learning.report import write_report
     from planning import plan_scene
     from sim.errors import ConfigError
 
@@ -93,9 +92,5 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(
         run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every, title="fvrs run")
     )
-    paths = write_report(run_dir, None, include_running=False)
-    print_outcome(run_dir)
-    print(f"run directory: {run_dir}")
-    for name, path in paths.items():
-        print(f"{name}: {path}")
+    print_finished(run_dir)
     return 0

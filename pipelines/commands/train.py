@@ -31,6 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(TOML/YAML/JSON); precedence: defaults < --preset < --config file < options.",
     )
     add_experiment_arguments(p)
+    p.add_argument(
+        "--no-report",
+        action="store_true",
+        help="leave out report.md, summary.json and the figures (fvrs report RUN_DIR writes them at any time)",
+    )
     p.set_defaults(func=run)
 
 
@@ -137,7 +142,18 @@ def run(args: argparse.Namespace) -> int:
     if not cfg.plan and not cfg.task and not cfg.resume:
         raise ConfigError("give --plan FILE (a plan made by `fvrs plan`), or --resume --out RUN_DIR")
     run_dir = run_with_progress(cfg, show=not args.no_progress, every_s=args.progress_every)
+    print_finished(run_dir, report=not args.no_report)
+    return 0
+
+
+def print_finished(run_dir: Path, report: bool = True) -> None:
+    """Write the run's report (unless ``report`` is False) and print the outcome and where everything is."""
+    from learning.report import write_report
+
+    paths = write_report(run_dir, None, include_running=False) if report else {}
     print_outcome(run_dir)
     print(f"run directory: {run_dir}")
-    print(f"report: fvrs report {run_dir}")
-    return 0
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    if not report:
+        print(f"the report: fvrs report {run_dir}")
