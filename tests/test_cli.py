@@ -247,7 +247,10 @@ def test_abbreviated_options_are_refused_and_point_to_the_commands_help(capsys):
     assert code == 2 and err.count("\n") == 1
     assert "unrecognized arguments: --agent 1" in err and "(see fvrs train --help)" in err
     code, err = _main(capsys, "bench", "env", "--step", "3")
-    assert code == 2 and "unrecognized arguments: --step 3 (see fvrs bench env --help)" in err
+    assert (
+        code == 2
+        and "unrecognized arguments: --step 3; did you mean --steps? (see fvrs bench env --help)" in err
+    )
 
 
 def _seeded_commands() -> list[list[str]]:
