@@ -183,19 +183,17 @@ def _loop_problem(loop: Any) -> str:
         return f"expected a dictionary, found {type(loop).__name__}"
     for key in ("rollouts", "transitions", "metrics_bytes"):
         v = loop.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        if not rundir.is_count(v):
             return f"{key}: expected a count, found {v!r}"
     for key in ("rollouts_to_success", "transitions_to_success"):
         v = loop.get(key)
         if v is not None and (
-            isinstance(v, bool)
-            or not isinstance(v, int)
-            or not 0 <= v <= loop["rollouts" if key[0] == "r" else "transitions"]
+            not rundir.is_count(v) or v > loop["rollouts" if key[0] == "r" else "transitions"]
         ):
             return f"{key}: expected a count up to {key.split('_')[0]} or null, found {v!r}"
     if not isinstance(loop.get("history"), list):
         return f"history: expected a list, found {type(loop.get('history')).__name__}"
-    if isinstance(loop.get("wall_s"), bool) or not isinstance(loop.get("wall_s"), int | float):
+    if not rundir.is_number(loop.get("wall_s")):
         return f"wall_s: expected a number, found {loop.get('wall_s')!r}"
     return ""
 

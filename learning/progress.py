@@ -63,7 +63,7 @@ def read_progress(run_dir: str | Path) -> dict[str, StrategyProgress]:
                     st = rundir.read_json(adir / rundir.STATUS)
                     rollouts = int(st.get("rollouts", 0))
                     best = st.get("best_d_a")
-                    if best is not None and (isinstance(best, bool) or not isinstance(best, int | float)):
+                    if best is not None and not rundir.is_number(best):
                         raise ValueError(f"status.json: best_d_a {best!r} is not a number")
                     p.left += max(0, p.budget - rollouts)
                 else:

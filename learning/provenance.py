@@ -77,12 +77,22 @@ def _cpu_model() -> str:
 
 def read_sessions(run_dir: str | Path) -> list[dict[str, Any]]:
     """The session records of a run that are well formed (empty for runs made before fvrs kept them)."""
-    path = Path(run_dir) / SESSIONS
+    return _read_sessions(Path(run_dir) / SESSIONS)[0]
+
+
+def _read_sessions(path: Path) -> tuple[list[dict[str, Any]], bool]:
+    """The well-formed records of ``path``, and whether the file holds anything else (so that rewriting
+    it would lose something); a missing file is no records and nothing else."""
     try:
         data = rundir.read_json(path)
+    except FileNotFoundError:
+        return [], False
     except (OSError, ValueError):
-        return []
-    return [s for s in data if _well_formed(s)] if isinstance(data, list) else []
+        return [], True
+    if not isinstance(data, list):
+        return [], True
+    sessions = [s for s in data if _well_formed(s)]
+    return sessions, len(sessions) < len(data)
 
 
 def _well_formed(session: Any) -> bool:
@@ -90,21 +100,21 @@ def _well_formed(session: Any) -> bool:
     if not isinstance(session, dict):
         return False
     times = (session.get(k) for k in ("wall_s", "started_unix", "seen_unix"))
-    number = all(t is None or (isinstance(t, int | float) and not isinstance(t, bool)) for t in times)
+    number = all(t is None or rundir.is_number(t) for t in times)
     texts = all(isinstance(session.get(k, {}), dict) for k in ("machine", "versions"))
     return number and texts
 
 
 def start_session(run_dir: str | Path, device: str = "cpu") -> int:
-    """Append this session's record to the run's ``sessions.json``; returns its index.
+    """Append the record of this training invocation to the run's ``sessions.json``; returns its index.
 
     A ``sessions.json`` that is not a list of well-formed records is kept, renamed to
     ``sessions.unreadable-<time>.json`` (with a warning naming it), and the readable records
     go on in a new one: no earlier record is dropped silently.
     """
     path = Path(run_dir) / SESSIONS
-    sessions = read_sessions(run_dir)
-    if path.exists() and _unreadable(path):
+    sessions, unreadable = _read_sessions(path)
+    if unreadable:
         kept = path.with_name(f"sessions.unreadable-{datetime.now():%Y%m%d-%H%M%S-%f}.json")
         path.rename(kept)
         logger.warning(
@@ -126,15 +136,6 @@ def start_session(run_dir: str | Path, device: str = "cpu") -> int:
     )
     rundir.atomic_write_json(Path(run_dir) / SESSIONS, sessions)
     return len(sessions) - 1
-
-
-def _unreadable(path: Path) -> bool:
-    """Whether ``path`` is not a list of well-formed session records (so that rewriting it would lose some)."""
-    try:
-        data = rundir.read_json(path)
-    except (OSError, ValueError):
-        return True
-    return not isinstance(data, list) or not all(map(_well_formed, data))
 
 
 def end_session(run_dir: str | Path, index: int, interrupted: bool = False) -> None:

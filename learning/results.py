@@ -151,10 +151,6 @@ def success_table(results: list[AgentResult]) -> dict[str, Any]:
     }
 
 
-def _count(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
-
-
 def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str, list[AgentResult]]:
     """Every agent's result of a run, grouped by strategy in the order of the run's config.
 
@@ -175,7 +171,7 @@ def load_results(run_dir: str | Path, include_running: bool = False) -> dict[str
             elif include_running and (adir / rundir.METRICS).exists():
                 lines = rundir.read_jsonl(adir / rundir.METRICS)
                 evals = [x for x in lines if x.get("type") == "eval" and not rundir.evaluation_problem(x)]
-                lines = [x for x in lines if _count(x.get("rollouts"))]
+                lines = [x for x in lines if rundir.is_count(x.get("rollouts"))]
                 limit = cfg.eval.success_distance
                 first = next((e for e in evals if e["d_a"] < limit), None)
                 d = {

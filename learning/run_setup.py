@@ -115,9 +115,10 @@ def check_plan_hash(run: Path) -> None:
     plan = run / rundir.PLAN
     if not plan.is_file():
         raise ConfigError(f"{run}: {rundir.PLAN} is missing; the run's agents were trained on its plan")
-    if _sha256(plan) != recorded:
+    found = _sha256(plan)
+    if found != recorded:
         raise ConfigError(
-            f"{run}: {rundir.PLAN} is not the plan this run was trained on (SHA-256 {_sha256(plan)[:12]}..., "
+            f"{run}: {rundir.PLAN} is not the plan this run was trained on (SHA-256 {found[:12]}..., "
             f"{rundir.CONFIG} records {str(recorded)[:12]}...); put the run's own plan back, or train the new "
             "plan in a new run"
         )

@@ -261,7 +261,8 @@ def read_done(adir: str | Path, identity: dict[str, Any] | None = None, who: str
     return done
 
 
-def _count(v: Any) -> bool:
+def is_count(v: Any) -> bool:
+    """Whether ``v`` (read from a file) is a non-negative integer, not a bool."""
     return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
 
@@ -270,10 +271,10 @@ def _done_problem(done: Any) -> str:
     if not isinstance(done, dict):
         return f"expected a JSON object, found {type(done).__name__}"
     for key in ("rollouts", "transitions"):
-        if not _count(done.get(key)):
+        if not is_count(done.get(key)):
             return f"{key}: expected a count, found {done.get(key)!r}"
     for key in ("rollouts_to_success", "transitions_to_success"):
-        if done.get(key) is not None and not _count(done[key]):
+        if done.get(key) is not None and not is_count(done[key]):
             return f"{key}: expected a count or null, found {done[key]!r}"
     history = done.get("history")
     if not isinstance(history, list):
@@ -289,19 +290,20 @@ def evaluation_problem(record: Any) -> str:
     """What is wrong with an evaluation record of ``done.json`` or ``metrics.jsonl`` ("" if nothing)."""
     if (
         not isinstance(record, dict)
-        or not _count(record.get("rollouts"))
-        or not _count(record.get("transitions"))
+        or not is_count(record.get("rollouts"))
+        or not is_count(record.get("transitions"))
     ):
         return f"expected an evaluation with rollouts and transitions counts, found {record!r}"
-    if not _number(record.get("d_a")) or not _number(record.get("success_rate", 0.0)):
+    if not is_number(record.get("d_a")) or not is_number(record.get("success_rate", 0.0)):
         return f"expected numbers d_a and success_rate, found {record.get('d_a')!r}, {record.get('success_rate')!r}"
     distances = record.get("distances", [])
-    if not isinstance(distances, list) or not all(map(_number, distances)):
+    if not isinstance(distances, list) or not all(map(is_number, distances)):
         return f"distances: expected a list of numbers, found {distances!r}"
     return ""
 
 
-def _number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
+    """Whether ``v`` (read from a file) is an int or a float, not a bool."""
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 

@@ -25,7 +25,7 @@ def _clock(seconds: float) -> str:
 
 
 class ProgressClock:
-    """Elapsed time and the ETA from the rollout rate since this session started."""
+    """Elapsed time and the ETA from the rollout rate since this invocation started."""
 
     def __init__(self) -> None:
         self.t0 = time.monotonic()
@@ -35,14 +35,14 @@ class ProgressClock:
         return time.monotonic() - self.t0
 
     def started(self, snapshot: dict[str, Any]) -> bool:
-        """Whether any agent trained a rollout in this session yet (workers have started)."""
+        """Whether any agent trained a rollout in this invocation yet (workers have started)."""
         done = sum(p.rollouts for p in snapshot.values())
         if self.first is None:
             self.first = done
         return done > self.first
 
     def eta_s(self, snapshot: dict[str, Any]) -> float | None:
-        """Seconds left at most at the rate so far (None before the first rollout of this session)."""
+        """Seconds left at most at the rate so far (None before the first rollout of this invocation)."""
         done = sum(p.rollouts for p in snapshot.values())
         left = sum(p.left for p in snapshot.values())
         if self.first is None or done <= self.first:

@@ -79,3 +79,21 @@ def use_autograd(agent: DDPG) -> DDPG:
     """``agent`` with its gradient steps taken by :func:`autograd_gradient_step`."""
     agent._gradient_step = functools.partial(autograd_gradient_step, agent)  # type: ignore[method-assign]
     return agent
+
+
+def record_td3_models(monkeypatch) -> list:
+    """Make ``learning.peers`` build TD3 models that are appended to the returned list as they are made
+    (the tests read a peer's SB3 model after its training stopped)."""
+    from stable_baselines3 import TD3
+
+    from learning import peers
+
+    models: list = []
+
+    class Recorded(TD3):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            models.append(self)
+
+    monkeypatch.setattr(peers, "TD3", Recorded)
+    return models

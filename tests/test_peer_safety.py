@@ -22,6 +22,7 @@ import torch
 pytest.importorskip("stable_baselines3")
 
 from cli_helpers import fvrs_in_process  # noqa: E402
+from learning_helpers import record_td3_models  # noqa: E402
 
 from learning import checkpoint, peers  # noqa: E402
 from learning.evaluation import EvalConfig  # noqa: E402
@@ -61,21 +62,13 @@ def plan():
 def _stop_after_6(plan, method: str, ckpt: Path) -> object:
     """Train ``method`` until its test at 6 rollouts, then stop it as a kill would: ``ckpt`` keeps the
     checkpoint after the test at 4. Returns the SB3 model as it was when stopped."""
-    from stable_baselines3 import TD3
-
-    models = []
-
-    class Recorded(TD3):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            models.append(self)
 
     def stop(record) -> None:
         if record.rollouts == 6:
             raise _Stop
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(peers, "TD3", Recorded)
+        models = record_td3_models(mp)
         with pytest.raises(_Stop):
             train_peer(
                 method, plan, seed=3, train=TRAIN, evaluation=EVAL, settings=SMALL, on_test=stop,
@@ -285,16 +278,7 @@ def _short_first_rollout_seed(plan) -> int:
 def test_bench_peers_resume_refuses_a_crafted_sb3_checkpoint_in_one_line_and_runs_no_code(
     plan, tmp_path, capsys, monkeypatch
 ):
-    from stable_baselines3 import TD3
-
     from pipelines.benchmarks import peers as bench_peers
-
-    models = []
-
-    class Recorded(TD3):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            models.append(self)
 
     save = peers.PeerCheckpoint.save
 
@@ -305,7 +289,7 @@ def test_bench_peers_resume_refuses_a_crafted_sb3_checkpoint_in_one_line_and_run
     # fvrs's own agents are not this test's: the comparison trains only the SB3 peer
     monkeypatch.setattr(bench_peers, "_train_fvrs", lambda cfg, args: Path(cfg.out))
     monkeypatch.setattr(bench_peers, "_fvrs_methods", lambda run_dir, source: {})
-    monkeypatch.setattr(peers, "TD3", Recorded)
+    models = record_td3_models(monkeypatch)
     monkeypatch.setattr(peers.PeerCheckpoint, "save", save_then_stop)
     out = tmp_path / "cmp"
     args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "3", "--eval-every", "1",

@@ -11,6 +11,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from learning_helpers import record_td3_models  # noqa: E402
+
 import sim  # noqa: E402
 from learning.evaluation import EvalConfig  # noqa: E402
 from learning.peers import (  # noqa: E402
@@ -119,18 +121,10 @@ def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
     plan, method, tmp_path, monkeypatch
 ):
     import torch
-    from stable_baselines3 import TD3
 
     from learning import peers
 
-    models = []
-
-    class Recorded(TD3):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            models.append(self)
-
-    monkeypatch.setattr(peers, "TD3", Recorded)
+    models = record_td3_models(monkeypatch)
     train, evaluation = TrainConfig(rollouts=8, max_rollout_steps=20), _eval(every=2, episodes=2)
     whole = train_peer(method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL).result
 

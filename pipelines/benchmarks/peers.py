@@ -489,7 +489,7 @@ def _train_peers(
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
     print(f"SB3 peers {','.join(methods)}: {opts['agents']} agent(s) each on {workers} worker(s)", flush=True)
     done: dict[tuple[str, int], dict[str, Any]] = {}
-    for t in list(tasks):  # agents of an earlier session of this comparison (--resume) are kept
+    for t in list(tasks):  # agents an earlier invocation of this comparison finished are kept (--resume)
         kept = out / "peers" / t[0] / f"{t[1]:03d}.json"
         if kept.is_file():
             done[(t[0], t[1])] = _finished_peer(kept)
