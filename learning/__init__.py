@@ -1,17 +1,24 @@
-"""fvrs.learning: DDPG and PPO agents, the paper's evaluation protocol, experiments and reports.
+"""fvrs.learning: agents, the paper's evaluation protocol, runs of many agents, and their reports.
 
-- :mod:`learning.ddpg` (:class:`DDPG`), its hyper-parameters :mod:`learning.ddpg_config` (:class:`DDPGConfig`),
-  its networks and hand-written gradient passes :mod:`learning.networks`, its heads :mod:`learning.heads`
-  (:class:`HeadsDDPG`); :mod:`learning.ppo` (:class:`PPO`, :class:`PPOConfig`);
-- :mod:`learning.her`: the strategy ``her``, DDPG with Hindsight Experience Replay (:class:`HindsightDDPG`);
-- :mod:`learning.training`: one agent's resumable training loop (:func:`train_agent`, :class:`TrainConfig`);
-- :mod:`learning.evaluation`: test episodes, d_a and consistent success (:class:`EvalConfig`);
-- :mod:`learning.experiment`: A agents per strategy on a process pool or Ray (:func:`run_experiment`);
-  its parts, one job each: :mod:`learning.experiment_config` (:class:`ExperimentConfig`, reading a run's
-  ``config.json``), :mod:`learning.strategies` (``fv``, ``pb[K=50]``, ``her`` strings),
-  :mod:`learning.algorithms` (DDPG or PPO from the config), :mod:`learning.agent_task` (train one agent),
-  :mod:`learning.executors` (process pool, Ray), :mod:`learning.progress` (progress from the run's files),
-  :mod:`learning.run_setup` (create or resume a run directory), :mod:`learning.rundir` (run-directory layout);
-- :mod:`learning.policy`: a trained agent's policy from its checkpoint;
-- :mod:`learning.results` (ranking, top quartile) and :mod:`learning.report` (figures and Markdown).
+Four subpackages, one job each:
+
+- :mod:`learning.agents`: the algorithms. :mod:`~learning.agents.ddpg` (:class:`DDPG`) with its
+  hyper-parameters :mod:`~learning.agents.ddpg_config` (:class:`DDPGConfig`), networks and
+  hand-written gradient passes :mod:`~learning.agents.networks`, heads :mod:`~learning.agents.heads`,
+  Hindsight Experience Replay :mod:`~learning.agents.her`, replay :mod:`~learning.agents.buffers`;
+  :mod:`~learning.agents.ppo`; :mod:`~learning.agents.algorithms` (DDPG or PPO from a config);
+  :mod:`~learning.runs.policy` (a trained agent's policy from its checkpoint);
+  :mod:`~learning.runs.peers` (Stable-Baselines3 agents under fvrs's protocol). They import
+  nothing from ``sim``: task knowledge arrives as arguments.
+- :mod:`learning.runs`: training and running. :mod:`~learning.runs.training` (one agent's resumable
+  loop, :class:`TrainConfig`), :mod:`~learning.runs.evaluation` (test episodes, d_a, consistent
+  success), :mod:`~learning.runs.experiment` (:func:`run_experiment`: A agents per strategy) with
+  :mod:`~learning.runs.experiment_config`, :mod:`~learning.runs.strategies`,
+  :mod:`~learning.runs.agent_task`, :mod:`~learning.runs.executors` (process pool, Ray),
+  :mod:`~learning.runs.progress`, :mod:`~learning.runs.run_setup`, :mod:`~learning.runs.rundir`,
+  :mod:`~learning.runs.checkpoint`, :mod:`~learning.runs.provenance`, :mod:`~learning.runs.resources`.
+- :mod:`learning.reports`: ranking and top quartile (:mod:`~learning.reports.results`), figures and
+  Markdown (:mod:`~learning.reports.report`), the peer comparison's (:mod:`~learning.reports.peers`).
+- :mod:`learning.config`: config files (:mod:`~learning.config.files`) and the checks every
+  configuration field runs through (:mod:`~learning.config.validation`).
 """

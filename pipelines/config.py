@@ -6,13 +6,13 @@ per field to an argparse parser (nested dataclasses get a dotted prefix, e.g.
 ``--ddpg.actor-lr``, and a group of their own); :func:`dataclass_from_args` applies
 the options the user typed to a base value (the defaults, or a config file), so the
 command line layers over a config file. Values are converted and checked by
-:func:`learning.config_file.convert`, the converter of config files, so an option and
+:func:`learning.config.files.convert`, the converter of config files, so an option and
 a config-file field accept the same values.
 
 A field with ``metadata={"cli": False}`` gets no option (config files still set it).
 A field's ``metadata={"flag": "--rollouts"}`` gives it a short option name as
 well (for nested fields) or instead (top-level): see
-:func:`learning.config_file.option_name`.
+:func:`learning.config.files.option_name`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import argparse
 import dataclasses
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
-from learning.config_file import convert, field_types, is_dataclass_type, option_name, strip_optional
+from learning.config.files import convert, field_types, is_dataclass_type, option_name, strip_optional
 from sim.errors import ConfigError
 
 T = TypeVar("T")

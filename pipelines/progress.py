@@ -61,7 +61,7 @@ class ProgressClock:
 
 
 def progress_table(snapshot: dict[str, Any], status: str = "", title: str = "fvrs train") -> Any:
-    """A rich table of :func:`learning.progress.read_progress`'s snapshot, ``status`` as its caption."""
+    """A rich table of :func:`learning.runs.progress.read_progress`'s snapshot, ``status`` as its caption."""
     from rich.table import Table
 
     t = Table(title=title, caption=status or None)
@@ -106,7 +106,7 @@ def run_with_progress(
     ``title``: the live table's."""
     import os
 
-    from learning.experiment import run_experiment
+    from learning.runs.experiment import run_experiment
 
     workers = cfg.workers or os.cpu_count() or 1
     clock = ProgressClock()

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learning.ddpg import DDPG
-from learning.evaluation import EvalConfig
-from learning.experiment import ExperimentConfig
-from learning.training import TrainConfig
+from learning.agents.ddpg import DDPG
+from learning.runs.evaluation import EvalConfig
+from learning.runs.experiment import ExperimentConfig
+from learning.runs.training import TrainConfig
 from planning.plan import Plan
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.scene import make_scene
@@ -51,7 +51,7 @@ def tiny_config(plan_path: Path, out: Path, **kw) -> ExperimentConfig:
 def autograd_gradient_step(
     agent: DDPG, idx: np.ndarray, soft_update: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The reference for :meth:`learning.ddpg.DDPG._gradient_step`: one DDPG step on rows ``idx``
+    """The reference for :meth:`learning.agents.ddpg.DDPG._gradient_step`: one DDPG step on rows ``idx``
     through autograd, any actor output. The actor ascends Q through detached critic weights, so one
     backward pass gives the critic's gradient from its TD loss and the actor's from -Q alone: the
     actor uses the critic from before this step's critic update, as the hand-written step does."""
@@ -82,11 +82,11 @@ def use_autograd(agent: DDPG) -> DDPG:
 
 
 def record_td3_models(monkeypatch) -> list:
-    """Make ``learning.peers`` build TD3 models that are appended to the returned list as they are made
+    """Make ``learning.runs.peers`` build TD3 models that are appended to the returned list as they are made
     (the tests read a peer's SB3 model after its training stopped)."""
     from stable_baselines3 import TD3
 
-    from learning import peers
+    from learning.runs import peers
 
     models: list = []
 

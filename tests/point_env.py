@@ -85,7 +85,7 @@ class PointReachGoalEnv(PointReachEnv):
 def train_and_act(agent, env: PointReachEnv, rollouts: int, steps: int = 15) -> np.ndarray:
     """Train ``agent`` on ``rollouts`` rollouts of ``steps`` steps (store, then update after each);
     returns its deterministic action at the origin after each one."""
-    from learning.training import collect_rollout
+    from learning.runs.training import collect_rollout
 
     acts = []
     for _ in range(rollouts):
@@ -97,10 +97,10 @@ def train_and_act(agent, env: PointReachEnv, rollouts: int, steps: int = 15) -> 
 
 
 def train_point_reaching(agent):
-    """``learning.training.train_agent`` on point reaching with the learning tests' budget: 80
+    """``learning.runs.training.train_agent`` on point reaching with the learning tests' budget: 80
     rollouts of up to 60 steps, 10 test episodes every 5 rollouts, seed 0."""
-    from learning.evaluation import EvalConfig
-    from learning.training import TrainConfig, train_agent
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.training import TrainConfig, train_agent
 
     return train_agent(
         agent,

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from learning_helpers import short_push_plan
 
-from learning.ddpg_config import DDPGConfig
-from learning.experiment import ExperimentConfig
+from learning.agents.ddpg_config import DDPGConfig
+from learning.runs.experiment import ExperimentConfig
 from pipelines.cli import main
 from sim.errors import ConfigError
 

@@ -10,14 +10,14 @@ import pytest
 import torch
 from point_env import PointReachEnv, PointReachGoalEnv
 
-from learning import checkpoint
-from learning.ddpg import DDPG
-from learning.ddpg_config import DDPGConfig
-from learning.heads import HeadsDDPG
-from learning.her import GoalInObservation, HindsightDDPG
-from learning.ppo import PPO
-from learning.ppo_config import PPOConfig
-from learning.training import collect_rollout
+from learning.agents.ddpg import DDPG
+from learning.agents.ddpg_config import DDPGConfig
+from learning.agents.heads import HeadsDDPG
+from learning.agents.her import GoalInObservation, HindsightDDPG
+from learning.agents.ppo import PPO
+from learning.agents.ppo_config import PPOConfig
+from learning.runs import checkpoint
+from learning.runs.training import collect_rollout
 
 torch.set_num_threads(1)
 

@@ -129,7 +129,7 @@ def test_task_example_and_plan_must_agree(plans, tmp_path, capsys, args, text):
 
 
 def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_path):
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
     from pipelines.commands.train import config_from_args
 
     cfg_file = tmp_path / "exp.toml"
@@ -158,8 +158,8 @@ def test_precedence_is_defaults_then_preset_then_config_file_then_options(tmp_pa
 
 
 def test_a_run_config_without_newer_ddpg_fields_reads_them_as_standard_ddpg(tmp_path):
-    from learning.ddpg_config import DDPGConfig
-    from learning.experiment_config import ExperimentConfig, read_run_config
+    from learning.agents.ddpg_config import DDPGConfig
+    from learning.runs.experiment_config import ExperimentConfig, read_run_config
 
     data = ExperimentConfig(ddpg=DDPGConfig(), out=".").to_dict()
     for name in ("heads", "bootstrap_p", "critic_layernorm", "preact_penalty"):
@@ -170,7 +170,7 @@ def test_a_run_config_without_newer_ddpg_fields_reads_them_as_standard_ddpg(tmp_
 
 @pytest.mark.slow
 def test_config_json_records_the_example_really_run(plans, tmp_path):
-    from learning.experiment_config import read_run_config
+    from learning.runs.experiment_config import read_run_config
 
     run = tmp_path / "run"
     code = main(["train", "--plan", str(plans["push-hard"]), "--strategies", "fv", "--agents", "1",

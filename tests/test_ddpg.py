@@ -10,9 +10,9 @@ import torch
 from learning_helpers import use_autograd
 from point_env import PointReachEnv, train_point_reaching
 
-from learning.ddpg import DDPG
-from learning.ddpg_config import AUTHORS_ACTOR, DDPGConfig
-from learning.training import collect_rollout
+from learning.agents.ddpg import DDPG
+from learning.agents.ddpg_config import AUTHORS_ACTOR, DDPGConfig
+from learning.runs.training import collect_rollout
 
 torch.set_num_threads(1)
 

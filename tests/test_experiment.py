@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from learning_helpers import short_push_plan, tiny_config
 
-from learning import provenance, rundir
-from learning.agent_task import agent_seed
-from learning.experiment import run_experiment
-from learning.progress import read_progress
+from learning.runs import provenance, rundir
+from learning.runs.agent_task import agent_seed
+from learning.runs.experiment import run_experiment
+from learning.runs.progress import read_progress
 from sim.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,7 @@ def test_run_directory_holds_config_plan_metrics_checkpoints_and_done_markers(pl
 
 
 def test_a_killed_sessions_wall_time_runs_to_its_last_heartbeat_and_the_report_says_so(tmp_path, monkeypatch):
-    from learning.report import _session_lines
+    from learning.reports.report import _session_lines
 
     clock = [1000.0]
     monkeypatch.setattr(provenance.time, "time", lambda: clock[0])

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from learning.evaluation import EvalRecord
-from learning.report import success_figure, top_quartile_figure
-from learning.results import AgentResult, rollout_grid
+from learning.reports.report import success_figure, top_quartile_figure
+from learning.reports.results import AgentResult, rollout_grid
+from learning.runs.evaluation import EvalRecord
 from planning import plan_scene
 from planning.plot import plan_figure
 from shaping.figures import relative_luminance, toy_figure

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from learning import checkpoint
-from learning.ddpg import DDPG
-from learning.ddpg_config import DDPGConfig
-from learning.heads import HeadsDDPG
+from learning.agents.ddpg import DDPG
+from learning.agents.ddpg_config import DDPGConfig
+from learning.agents.heads import HeadsDDPG
+from learning.runs import checkpoint
 from sim.errors import ConfigError
 
 torch.set_num_threads(1)

@@ -11,13 +11,13 @@ from cli_helpers import TINY_TRAIN_ARGS, fvrs_in_process
 from learning_helpers import short_push_plan
 from point_env import PointReachEnv, train_and_act, train_point_reaching
 
-from learning import rundir
-from learning.agent_task import make_goal_env
-from learning.ddpg import DDPG
-from learning.ddpg_config import DDPGConfig
-from learning.heads import HeadsDDPG
-from learning.her import HindsightDDPG
-from learning.training import collect_rollout
+from learning.agents.ddpg import DDPG
+from learning.agents.ddpg_config import DDPGConfig
+from learning.agents.heads import HeadsDDPG
+from learning.agents.her import HindsightDDPG
+from learning.runs import rundir
+from learning.runs.agent_task import make_goal_env
+from learning.runs.training import collect_rollout
 
 torch.set_num_threads(1)
 
@@ -36,7 +36,7 @@ def test_heads_share_one_buffer_and_each_head_learns_from_every_rollout():
     for p, q in zip(a.heads[0].actor.parameters(), single.actor.parameters(), strict=True):
         assert torch.equal(p, q)
     assert not torch.equal(a.heads[0].actor.net.layers[0].weight, a.heads[1].actor.net.layers[0].weight)
-    with pytest.raises(ValueError, match="one actor-critic; heads=2 is learning.heads.HeadsDDPG"):
+    with pytest.raises(ValueError, match="one actor-critic; heads=2 is learning.agents.heads.HeadsDDPG"):
         DDPG(3, 3, 0.1, DDPGConfig(heads=2))
     before = [[p.clone() for p in h.actor.parameters()] for h in a.heads]
     env = PointReachEnv()

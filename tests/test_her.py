@@ -13,13 +13,13 @@ import torch
 from learning_helpers import short_push_plan
 from point_env import PointReachGoalEnv
 
-from learning.agent_task import make_goal_env
-from learning.ddpg_config import DDPGConfig
-from learning.evaluation import EvalConfig
-from learning.experiment_config import ExperimentConfig
-from learning.her import GoalInObservation, HindsightDDPG, relabel_future, task_policy
-from learning.strategies import HER_K, parse_strategy
-from learning.training import TrainConfig, collect_rollout, train_agent
+from learning.agents.ddpg_config import DDPGConfig
+from learning.agents.her import GoalInObservation, HindsightDDPG, relabel_future, task_policy
+from learning.runs.agent_task import make_goal_env
+from learning.runs.evaluation import EvalConfig
+from learning.runs.experiment_config import ExperimentConfig
+from learning.runs.strategies import HER_K, parse_strategy
+from learning.runs.training import TrainConfig, collect_rollout, train_agent
 from sim.errors import ConfigError
 from sim.layout import OBJ_POS
 
@@ -211,8 +211,8 @@ def _fvrs(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_fvrs_train_her_writes_results_report_summary_and_a_loadable_policy(tmp_path):
-    from learning import rundir
-    from learning.policy import load_policy
+    from learning.runs import rundir
+    from learning.runs.policy import load_policy
 
     plan_file = short_push_plan().save(tmp_path / "short.npz")
     run = tmp_path / "run"

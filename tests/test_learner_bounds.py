@@ -15,16 +15,16 @@ import pytest
 from learning_helpers import short_push_plan
 from point_env import PointReachEnv
 
-from learning.ddpg import DDPG
-from learning.ddpg_config import DDPGConfig
-from learning.experiment_config import ExperimentConfig
-from learning.heads import HeadsDDPG
-from learning.ppo import PPO
-from learning.ppo_config import PPOConfig
-from learning.training import TrainConfig, collect_rollout
+from learning.agents.ddpg import DDPG
+from learning.agents.ddpg_config import DDPGConfig
+from learning.agents.heads import HeadsDDPG
+from learning.agents.ppo import PPO
+from learning.agents.ppo_config import PPOConfig
+from learning.runs.experiment_config import ExperimentConfig
+from learning.runs.training import TrainConfig, collect_rollout
 from sim.errors import ConfigError, FvrsError
 
-# learning.resources and learning.validation's DivergedError are imported in the tests that use them:
+# learning.runs.resources and learning.config.validation's DivergedError are imported in the tests that use them:
 # each test then fails on its own on code without them.
 MAX_LAYER_WIDTH = 1_000_000
 
@@ -95,8 +95,8 @@ def _cfg(tmp_path: Path, **kw) -> ExperimentConfig:
 
 
 def _machine(monkeypatch, memory: float, disk: float) -> Any:
-    """learning.resources on a machine of ``memory`` bytes and ``disk`` free bytes."""
-    from learning import resources
+    """learning.runs.resources on a machine of ``memory`` bytes and ``disk`` free bytes."""
+    from learning.runs import resources
 
     monkeypatch.setattr(resources, "machine_memory", lambda: int(memory))
     monkeypatch.setattr(resources, "free_disk", lambda path: int(disk))
@@ -242,7 +242,7 @@ def _filled(agent, env, rollouts: int = 3) -> None:
     ids=["tanh", "layernorm-actor", "heads"],
 )
 def test_a_diverging_ddpg_update_raises_diverged_error_naming_the_rollout_and_the_learning_rates(kw):
-    from learning.validation import DivergedError
+    from learning.config.validation import DivergedError
 
     # Direct construction skips the config's check: what --ddpg.actor-lr 1e308 did before it.
     c = DDPGConfig(actor_lr=1e308, learning_starts=8, batch_size=8, **kw)
@@ -265,7 +265,7 @@ def test_a_default_update_is_not_a_divergence():
 
 
 def test_a_diverging_ppo_update_raises_diverged_error():
-    from learning.validation import DivergedError
+    from learning.config.validation import DivergedError
 
     agent = PPO(3, 3, 0.1, PPOConfig(actor_lr=1e30, critic_lr=1e30, steps_per_update=16, minibatch_size=8))
     _filled(agent, PointReachEnv(), 1)
@@ -298,7 +298,7 @@ class _CountingEnv(PointReachEnv):
 
 
 def test_a_non_finite_action_stops_the_rollout_before_the_env_steps_with_it():
-    from learning.validation import DivergedError
+    from learning.config.validation import DivergedError
 
     env = _CountingEnv()
     with pytest.raises(
@@ -309,7 +309,7 @@ def test_a_non_finite_action_stops_the_rollout_before_the_env_steps_with_it():
 
 
 def test_a_reward_beyond_float32_is_a_divergence_of_the_reward_scale():
-    from learning.validation import DivergedError
+    from learning.config.validation import DivergedError
 
     with pytest.raises(
         DivergedError, match=r"training reward 1e\+300 at step 0 .* lower the strategy's reward"
@@ -340,8 +340,8 @@ def test_a_diverging_agent_is_one_line_without_resume_and_is_not_retried(plan_fi
 
 
 def test_divergences_alone_raise_beside_other_failures_they_are_listed():
-    from learning.executors import _with_divergences
-    from learning.validation import DivergedError
+    from learning.config.validation import DivergedError
+    from learning.runs.executors import _with_divergences
 
     with pytest.raises(
         DivergedError, match=r"^agent fv #1: the critic loss became nan \(and 1 more agent\(s\) diverged\)$"

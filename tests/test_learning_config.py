@@ -1,4 +1,4 @@
-"""pipelines.config and learning.config_file: dataclass fields -> options -> dataclass, config files, errors naming the field."""
+"""pipelines.config and learning.config.files: dataclass fields -> options -> dataclass, config files, errors naming the field."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import json
 
 import pytest
 
-from learning.config_file import to_dict
-from learning.evaluation import EvalConfig
-from learning.experiment_config import ExperimentConfig, config_from_file, read_run_config
-from learning.run_setup import resumed_config
-from learning.strategies import ShapingConfig, parse_strategy
+from learning.config.files import to_dict
+from learning.runs.evaluation import EvalConfig
+from learning.runs.experiment_config import ExperimentConfig, config_from_file, read_run_config
+from learning.runs.run_setup import resumed_config
+from learning.runs.strategies import ShapingConfig, parse_strategy
 from pipelines.config import add_dataclass_arguments, dataclass_from_args
 from sim.errors import ConfigError
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from point_env import PointReachEnv
 
-from learning.evaluation import EvalConfig, consistently_successful, evaluate
-from learning.training import TrainConfig, train_agent
+from learning.runs.evaluation import EvalConfig, consistently_successful, evaluate
+from learning.runs.training import TrainConfig, train_agent
 
 
 class Scripted:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from learning.evaluation import EvalRecord
-from learning.results import AgentResult, rank_agents, success_fraction, success_table, top_quartile
+from learning.reports.results import AgentResult, rank_agents, success_fraction, success_table, top_quartile
+from learning.runs.evaluation import EvalRecord
 
 
 def agent(i, d_as, to_success=None, every=10):

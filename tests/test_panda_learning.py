@@ -16,10 +16,10 @@ import pytest
 from cli_helpers import fvrs_in_process
 
 import sim
-from learning.evaluation import default_success_distance
-from learning.experiment_config import ExperimentConfig
-from learning.run_setup import prepare_run
-from learning.strategies import ShapingConfig
+from learning.runs.evaluation import default_success_distance
+from learning.runs.experiment_config import ExperimentConfig
+from learning.runs.run_setup import prepare_run
+from learning.runs.strategies import ShapingConfig
 from planning.plan import Plan
 from shaping import PlanShapingWrapper, RewardShaper
 from shaping.rewards import DEFAULT_K, default_sigma
@@ -97,7 +97,7 @@ def test_the_shaped_reward_compares_the_sphere_coordinates_of_a_panda_state_neve
 
 
 def test_her_sees_the_panda_state_then_the_goal_and_rewards_the_objects_centre():
-    from learning.agent_task import make_goal_env
+    from learning.runs.agent_task import make_goal_env
 
     scene = make_panda_scene("panda-pick-place", "second")
     env = make_goal_env(scene, max_episode_steps=5)
@@ -138,8 +138,8 @@ def test_a_panda_run_records_the_tasks_defaults_in_its_config(tmp_path):
 
 
 def test_an_explicit_sigma_and_success_distance_win_over_the_panda_tasks_defaults(tmp_path):
-    from learning.ddpg_config import DDPGConfig
-    from learning.evaluation import EvalConfig
+    from learning.agents.ddpg_config import DDPGConfig
+    from learning.runs.evaluation import EvalConfig
 
     stored = _prepare(
         tmp_path,
@@ -198,9 +198,9 @@ def test_fvrs_train_learns_on_a_saved_panda_pick_place_plan(tmp_path, capsys):
 @pytest.mark.slow
 def test_sb3_peers_on_a_panda_plan_take_the_tasks_sigma():
     pytest.importorskip("stable_baselines3")
-    from learning.evaluation import EvalConfig
-    from learning.peers import PeerSettings, train_peer
-    from learning.training import TrainConfig
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.peers import PeerSettings, train_peer
+    from learning.runs.training import TrainConfig
 
     small = PeerSettings(td3_kwargs={"policy_kwargs": {"net_arch": [8]}, "learning_starts": 1000})
     short, tests = TrainConfig(rollouts=1, max_rollout_steps=5), EvalConfig(every=1, episodes=1, max_steps=5)

@@ -1,6 +1,6 @@
 """SB3 peers' checkpoints run no code: ``fvrs bench peers --resume`` unpickles nothing from a comparison directory.
 
-A peer's checkpoint (:class:`learning.peers.PeerCheckpoint`) is ``state.pt`` (tensors and plain
+A peer's checkpoint (:class:`learning.runs.peers.PeerCheckpoint`) is ``state.pt`` (tensors and plain
 values, read with ``torch.load(weights_only=True)``) and ``replay.npz`` (numpy arrays, read with
 ``allow_pickle=False``); SB3's own ``model.zip`` and ``replay.pkl``, which are pickles, are never
 read. Every crafted file below would create a marker file if it were unpickled.
@@ -24,10 +24,10 @@ pytest.importorskip("stable_baselines3")
 from cli_helpers import fvrs_in_process  # noqa: E402
 from learning_helpers import record_td3_models  # noqa: E402
 
-from learning import checkpoint, peers  # noqa: E402
-from learning.evaluation import EvalConfig  # noqa: E402
-from learning.peers import PeerSettings, train_peer  # noqa: E402
-from learning.training import TrainConfig  # noqa: E402
+from learning.runs import checkpoint, peers  # noqa: E402
+from learning.runs.evaluation import EvalConfig  # noqa: E402
+from learning.runs.peers import PeerSettings, train_peer  # noqa: E402
+from learning.runs.training import TrainConfig  # noqa: E402
 from planning.handmade import straight_plan  # noqa: E402
 from sim.errors import FvrsError  # noqa: E402
 from sim.scene import make_scene  # noqa: E402
@@ -264,7 +264,7 @@ def _short_first_rollout_seed(plan) -> int:
     """A seed whose agent 0 first rolls out at most 100 steps: SB3's default TD3 (learning_starts 100)
     takes no gradient step with its 400 x 300 networks before its first checkpoint."""
     import sim
-    from learning.peers import RolloutLengthWrapper, peer_seeds
+    from learning.runs.peers import RolloutLengthWrapper, peer_seeds
 
     for seed in range(100):
         env = RolloutLengthWrapper(sim.make_env(plan.scene), seed=peer_seeds(seed, 0)["lengths"])
@@ -319,13 +319,13 @@ def test_bench_peers_resume_refuses_a_crafted_sb3_checkpoint_in_one_line_and_run
     assert str(out / "peers" / "options.json") in err
 
 
-# -- fvrs's own agents, loaded for `fvrs video` (learning.policy) ------------------------------------------
+# -- fvrs's own agents, loaded for `fvrs video` (learning.runs.policy) ------------------------------------------
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory) -> Path:
     """One finished fv agent of a tiny run; tests copy it before damaging it."""
     from learning_helpers import short_push_plan, tiny_config
 
-    from learning.experiment import run_experiment
+    from learning.runs.experiment import run_experiment
 
     base = tmp_path_factory.mktemp("run")
     plan_file = short_push_plan().save(base / "short.npz")
@@ -333,8 +333,8 @@ def finished_run(tmp_path_factory) -> Path:
 
 
 def test_a_policy_is_loaded_without_unpickling_its_checkpoint(finished_run, tmp_path):
-    from learning import rundir
-    from learning.policy import load_policy
+    from learning.runs import rundir
+    from learning.runs.policy import load_policy
 
     run = shutil.copytree(finished_run, tmp_path / "run")
     marker = tmp_path / "pwned"
@@ -345,8 +345,8 @@ def test_a_policy_is_loaded_without_unpickling_its_checkpoint(finished_run, tmp_
 
 
 def test_a_policy_checkpoint_of_other_networks_is_one_line_naming_it(finished_run, tmp_path):
-    from learning import rundir
-    from learning.policy import load_policy
+    from learning.runs import rundir
+    from learning.runs.policy import load_policy
 
     run = shutil.copytree(finished_run, tmp_path / "run")
     path = rundir.agent_dir(run, "fv", 0) / rundir.CHECKPOINT

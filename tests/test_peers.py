@@ -1,4 +1,4 @@
-"""SB3 peers under the paper's protocol (learning.peers) and ``fvrs bench peers``: real SB3, real envs, tiny budgets."""
+"""SB3 peers under the paper's protocol (learning.runs.peers) and ``fvrs bench peers``: real SB3, real envs, tiny budgets."""
 
 from __future__ import annotations
 
@@ -14,15 +14,15 @@ pytest.importorskip("stable_baselines3")
 from learning_helpers import record_td3_models  # noqa: E402
 
 import sim  # noqa: E402
-from learning.evaluation import EvalConfig  # noqa: E402
-from learning.peers import (  # noqa: E402
+from learning.runs.evaluation import EvalConfig  # noqa: E402
+from learning.runs.peers import (  # noqa: E402
     PeerSettings,
     ProtocolCallback,
     RolloutLengthWrapper,
     peer_seeds,
     train_peer,
 )
-from learning.training import TrainConfig  # noqa: E402
+from learning.runs.training import TrainConfig  # noqa: E402
 from planning.handmade import straight_plan  # noqa: E402
 from sim.scene import make_scene  # noqa: E402
 from tests.cli_helpers import fvrs_in_process  # noqa: E402
@@ -122,7 +122,7 @@ def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
 ):
     import torch
 
-    from learning import peers
+    from learning.runs import peers
 
     models = record_td3_models(monkeypatch)
     train, evaluation = TrainConfig(rollouts=8, max_rollout_steps=20), _eval(every=2, episodes=2)
@@ -371,7 +371,7 @@ def test_resume_keeps_finished_peers_retrains_the_others_and_refuses_new_options
 
 @pytest.mark.parametrize("stop", ["interrupt", "failure"])
 def test_a_stopped_comparison_names_its_own_resume_command(tmp_path, capsys, monkeypatch, stop):
-    from learning.experiment import AgentFailedError
+    from learning.runs.experiment import AgentFailedError
     from pipelines.benchmarks import peers as bench_peers
 
     def stopped(cfg, args):  # the signature of _train_fvrs

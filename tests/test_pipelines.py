@@ -212,7 +212,7 @@ def test_the_report_says_what_ran_how_and_where(end_to_end_run):
     assert "| none | sparse (no shaping) |" in report
     assert "DDPG on cpu:" in report and "epsilon 0.2" in report and "gamma 0.9" in report
     # each agent's seed, rollouts to success and best d_a
-    from learning.agent_task import agent_seed
+    from learning.runs.agent_task import agent_seed
 
     torch_seed = int(agent_seed(0, 0).spawn(3)[0].generate_state(1)[0])
     done = json.loads((end_to_end_run / "agents" / "fv" / "000" / "done.json").read_text())

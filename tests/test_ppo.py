@@ -8,9 +8,9 @@ import numpy as np
 import torch
 from point_env import PointReachEnv
 
-from learning.evaluation import EvalConfig
-from learning.ppo import PPO, PPOConfig
-from learning.training import TrainConfig, train_agent
+from learning.agents.ppo import PPO, PPOConfig
+from learning.runs.evaluation import EvalConfig
+from learning.runs.training import TrainConfig, train_agent
 
 torch.set_num_threads(1)
 

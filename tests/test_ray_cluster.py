@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 from learning_helpers import short_push_plan
 
-from learning import rundir
+from learning.runs import rundir
 
 pytest.importorskip("ray", reason="the ray extra is not installed")
 

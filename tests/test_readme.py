@@ -27,8 +27,8 @@ from pathlib import Path
 import pytest
 from cli_helpers import fvrs_in_process
 
-from learning.config_file import from_dict
-from learning.experiment_config import ExperimentConfig
+from learning.config.files import from_dict
+from learning.runs.experiment_config import ExperimentConfig
 from pipelines.cli import _join_negative_vectors, build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -319,7 +319,7 @@ CURRENT = [p for p in PAGES if p not in OPTIONS_AT_THEIR_COMMIT]  # the study's 
 
 @pytest.mark.parametrize("page", CURRENT, ids=[p.relative_to(ROOT).as_posix() for p in CURRENT])
 def test_every_option_the_page_names_exists(page):
-    from learning import ddpg_config
+    from learning.agents import ddpg_config
 
     text = page.read_text(encoding="utf-8")
     known = _all_options() | OTHER_TOOLS_OPTIONS

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from learning_helpers import short_push_plan, tiny_config
 
-from learning.experiment import run_experiment
+from learning.runs.experiment import run_experiment
 from sim.atomic_file import temporary_files
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -77,7 +77,7 @@ def test_a_row_counts_successful_agents_and_gives_their_quartiles(tmp_path):
 
 
 def test_the_default_learner_is_named_so_and_an_old_config_without_its_fields_is_not(tmp_path):
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
 
     paper = DDPGConfig.paper()
     ddpg = {k: getattr(paper, k) for k in ("heads", "bootstrap_p", "updates_per_transition", "goal_replay")}

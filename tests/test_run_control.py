@@ -17,7 +17,7 @@ import pytest
 from cli_helpers import fvrs_in_process
 from learning_helpers import short_push_plan
 
-from learning import rundir
+from learning.runs import rundir
 
 ROOT = Path(__file__).resolve().parents[1]
 FVRS = [sys.executable, "-m", "pipelines.cli"]
@@ -221,7 +221,7 @@ def test_a_moved_run_directory_reruns_resumes_and_reports(plan_file, tmp_path, c
 
 
 def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
-    from learning.progress import StrategyProgress
+    from learning.runs.progress import StrategyProgress
     from pipelines.progress import ProgressClock, progress_line, progress_table
 
     clock = ProgressClock()

@@ -17,10 +17,10 @@ import pytest
 import torch
 from learning_helpers import short_push_plan, tiny_config
 
-from learning import checkpoint, rundir
-from learning.buffers import ReplayBuffer
-from learning.experiment import AgentFailedError, run_experiment
-from learning.training import TrainConfig
+from learning.agents.buffers import ReplayBuffer
+from learning.runs import checkpoint, rundir
+from learning.runs.experiment import AgentFailedError, run_experiment
+from learning.runs.training import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 FVRS = [sys.executable, "-m", "pipelines.cli"]
@@ -218,14 +218,14 @@ def test_an_agent_error_is_reported_even_when_its_error_file_cannot_be_written(f
     with pytest.raises(AgentFailedError, match="PlanError") as e:
         run_experiment(cfg)
     assert "error.txt" not in str(e.value) and "IsADirectoryError" not in str(e.value)
-    from learning import provenance
+    from learning.runs import provenance
 
     last = provenance.read_sessions(run)[-1]  # the failed call still ended its session
     assert last["ended"] is not None and last["wall_s"] >= 0 and last["interrupted"] is False
 
 
 def test_train_config_is_checked_by_train_agent_too():
-    from learning.training import train_agent
+    from learning.runs.training import train_agent
 
     with pytest.raises(ValueError, match="train.checkpoint_every"):
         train_agent(None, None, None, TrainConfig(checkpoint_every=0))  # type: ignore[arg-type]
@@ -387,7 +387,7 @@ def test_swapped_agent_directories_are_refused_by_resume_and_report(finished_run
 def test_a_garbage_sessions_file_is_kept_and_a_deleted_agent_is_named(finished_run, tmp_path):
     import shutil
 
-    from learning import provenance
+    from learning.runs import provenance
 
     run = _copy(finished_run, tmp_path / "run")
     (run / provenance.SESSIONS).write_text("{garbage")
@@ -450,9 +450,9 @@ def test_a_run_directory_name_that_is_not_utf8_is_refused_before_anything_is_wri
 
 
 def test_malformed_records_of_sessions_metrics_and_status_are_skipped_not_tracebacks(finished_run, tmp_path):
-    from learning.progress import read_progress
-    from learning.report import write_report
-    from learning.results import load_results
+    from learning.reports.report import write_report
+    from learning.reports.results import load_results
+    from learning.runs.progress import read_progress
 
     run = _copy(finished_run, tmp_path / "run")
     (run / "sessions.json").write_text('[{"wall_s": "abc", "started_unix": "x"}, 5]')

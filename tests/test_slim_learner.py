@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from learning.ddpg_config import REMOVED_AFTER, REMOVED_OPTIONS, DDPGConfig
-from learning.experiment_config import config_from_file, stored_run_config
+from learning.agents.ddpg_config import REMOVED_AFTER, REMOVED_OPTIONS, DDPGConfig
+from learning.runs.experiment_config import config_from_file, stored_run_config
 from sim.errors import ConfigError
 
-LEARNING = Path(__file__).resolve().parents[1] / "learning"
+LEARNING = Path(__file__).resolve().parents[1] / "learning" / "agents"
 ALGORITHM_MODULES = ("ddpg.py", "heads.py", "her.py", "networks.py", "buffers.py")
 
 
@@ -67,13 +67,13 @@ def test_the_algorithm_modules_import_nothing_from_sim(module):
 
 
 def test_the_import_check_sees_imports_inside_functions():
-    assert _sim_imports(LEARNING / "agent_task.py")  # make_goal_env imports sim where it is called
+    assert _sim_imports(LEARNING.parent / "runs" / "agent_task.py")  # make_goal_env imports sim where it is called
 
 
 def test_a_report_of_a_run_with_removed_options_names_them_and_the_commit(tmp_path):
     import shutil
 
-    from learning.report import write_report
+    from learning.reports.report import write_report
 
     run = Path(__file__).resolve().parents[1] / "docs" / "results" / "novelty" / "push-easy"
     shutil.copytree(run, tmp_path / "run")

@@ -31,9 +31,9 @@ def _learner(ddpg: dict[str, Any]) -> str:
     """The learner a run's config.json names, in the README's words.
 
     Compared on the settings that tell fvrs's learners apart, against the default of this checkout
-    (learning.ddpg_config.DDPGConfig.paper()), so that the table changes when the default does.
+    (learning.agents.ddpg_config.DDPGConfig.paper()), so that the table changes when the default does.
     """
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
 
     default = DDPGConfig.paper()
     keys = ("heads", "bootstrap_p", "updates_per_transition", "goal_replay", "critic_layernorm")
@@ -134,5 +134,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))  # learning.ddpg_config, when run as a script from anywhere
+    sys.path.insert(0, str(ROOT))  # learning.agents.ddpg_config, when run as a script from anywhere
     sys.exit(main())

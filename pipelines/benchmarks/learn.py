@@ -76,10 +76,10 @@ def _env():
 def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
-    from learning.ddpg import DDPG
-    from learning.ddpg_config import DDPGConfig
-    from learning.heads import HeadsDDPG
-    from learning.training import collect_rollout
+    from learning.agents.ddpg import DDPG
+    from learning.agents.ddpg_config import DDPGConfig
+    from learning.agents.heads import HeadsDDPG
+    from learning.runs.training import collect_rollout
 
     torch.set_num_threads(1)
     hidden = tuple(int(h) for h in args.hidden.split(","))

@@ -6,7 +6,7 @@ each SB3 peer (``--peers``: ``td3-her``, SB3's TD3 with ``HerReplayBuffer`` on t
 goal-conditioned env; ``td3-fv``, SB3's TD3 on the same plan's FV-RS reward through
 ``PlanShapingWrapper``; also ``td3-pb`` and ``td3-none``), every agent with at most N rollouts
 of length uniform on 1..300, tested every E rollouts on M episodes by the same test code and
-halted once consistently successful (:mod:`learning.peers`). ``--fvrs-run DIR`` takes fvrs's
+halted once consistently successful (:mod:`learning.runs.peers`). ``--fvrs-run DIR`` takes fvrs's
 agents from a finished run instead, with its plan and protocol.
 
 Writes into ``--out``: ``report.md`` (one table: rollouts to success quartiles, best d_a,
@@ -14,7 +14,7 @@ transitions and wall time per method), ``top_quartile.png``, ``success_fraction.
 ``summary.json``, ``plan.npz``, each peer agent's result under ``peers/`` and fvrs's run
 directory under ``fvrs/``. ``--resume`` continues an interrupted comparison: finished agents are
 kept, fvrs's agents and each unfinished SB3 agent continue from their checkpoints (an SB3 agent's,
-:class:`learning.peers.PeerCheckpoint`, is written after each of its tests). ``--resume --fvrs-run
+:class:`learning.runs.peers.PeerCheckpoint`, is written after each of its tests). ``--resume --fvrs-run
 DIR`` puts another finished fvrs run of the same plan and protocol (another learner, say) in the
 place of the one a comparison was started with, keeping its SB3 agents.
 """
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.workers < 0:
         raise ConfigError(f"--workers: expected 0 (all cores) or more, got {args.workers}")
     try:
-        import learning.peers  # noqa: F401 - SB3 is an optional dependency
+        import learning.runs.peers  # noqa: F401 - SB3 is an optional dependency
     except ImportError as e:
         raise MissingDependencyError(
             f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
@@ -122,10 +122,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
     import torch
 
-    from learning import rundir
-    from learning.evaluation import EvalConfig
-    from learning.experiment import AgentFailedError, ExperimentInterrupted
-    from learning.training import TrainConfig
+    from learning.runs import rundir
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.experiment import AgentFailedError, ExperimentInterrupted
+    from learning.runs.training import TrainConfig
     from planning.plan import Plan
 
     torch.set_num_threads(1)  # one agent per core, as fvrs's workers
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 out / OPTIONS, {"options": opts, "peers": peers, "fvrs_run": args.fvrs_run}
             )
 
-    from learning.provenance import SESSIONS, read_sessions, recorded_session, sessions_note, wall_time_s
+    from learning.runs.provenance import SESSIONS, read_sessions, recorded_session, sessions_note, wall_time_s
 
     # a comparison resumed from before fvrs recorded the calls' sessions: their time is unknown
     unrecorded = resuming and not (out / "peers" / SESSIONS).is_file()
@@ -191,9 +191,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise AgentFailedError(e.failures, hint) from None
         raise ExperimentInterrupted(f"finished agents are kept; {hint}") from None
 
-    from learning.peers_report import method_row, write_comparison
-    from learning.provenance import library_versions, machine
-    from learning.report import outcome_line
+    from learning.reports.peers import method_row, write_comparison
+    from learning.reports.report import outcome_line
+    from learning.runs.provenance import library_versions, machine
 
     sessions = read_sessions(out / "peers")
     # this call's planning (before its session) added to the sessions'
@@ -294,7 +294,7 @@ def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
 def _read_json_file(path: Path) -> Any:
     """The content of a JSON file of the comparison (plain JSON: nothing in it runs); a ConfigError naming
     it when it is unreadable or malformed."""
-    from learning import rundir
+    from learning.runs import rundir
     from sim.errors import ConfigError
 
     try:
@@ -329,9 +329,9 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 
 def _read_fvrs_run(run_dir: str) -> Any:
-    from learning import rundir
-    from learning.experiment_config import read_run_config
-    from learning.results import load_results
+    from learning.reports.results import load_results
+    from learning.runs import rundir
+    from learning.runs.experiment_config import read_run_config
     from sim.errors import ConfigError
 
     run = Path(run_dir)
@@ -357,7 +357,7 @@ def _read_fvrs_run(run_dir: str) -> Any:
 
 def _resolve(args: argparse.Namespace, fvrs_cfg: Any) -> dict[str, Any]:
     """The options in force: given ones, else the run's (with --fvrs-run), else the defaults."""
-    from learning.config_file import split_list
+    from learning.config.files import split_list
     from sim.errors import ConfigError
 
     given = {k: getattr(args, k) for k in DEFAULTS}
@@ -401,8 +401,8 @@ def _check_out(out: Path) -> None:
 
 
 def _experiment_config(opts: dict[str, Any], out: Path, train: Any, evaluation: Any, workers: int) -> Any:
-    from learning import rundir
-    from learning.experiment_config import ExperimentConfig
+    from learning.runs import rundir
+    from learning.runs.experiment_config import ExperimentConfig
 
     return ExperimentConfig(
         plan=str(out / rundir.PLAN),
@@ -419,7 +419,7 @@ def _experiment_config(opts: dict[str, Any], out: Path, train: Any, evaluation: 
 
 
 def _plan(opts: dict[str, Any], out: Path) -> Any:
-    from learning import rundir
+    from learning.runs import rundir
     from planning import plan_scene
     from sim.scene import make_scene
 
@@ -437,7 +437,7 @@ def _plan(opts: dict[str, Any], out: Path) -> Any:
 
 
 def _train_fvrs(cfg: Any, args: argparse.Namespace) -> Path:
-    from learning.report import write_report
+    from learning.reports.report import write_report
 
     run_dir = run_with_progress(
         cfg, show=not args.no_progress, every_s=args.progress_every, title="fvrs bench peers: fvrs's agents"
@@ -447,9 +447,9 @@ def _train_fvrs(cfg: Any, args: argparse.Namespace) -> Path:
 
 
 def _fvrs_methods(run_dir: Path, source: str) -> dict[str, Any]:
-    from learning.experiment_config import read_run_config
-    from learning.peers_report import MethodRecord
-    from learning.results import load_results
+    from learning.reports.peers import MethodRecord
+    from learning.reports.results import load_results
+    from learning.runs.experiment_config import read_run_config
 
     cfg = read_run_config(run_dir)
     learner = getattr(cfg, cfg.algo)
@@ -469,9 +469,9 @@ def _train_peers(
 ) -> dict[str, Any]:
     import multiprocessing as mp
 
-    from learning import rundir
-    from learning.peers_report import MethodRecord
-    from learning.results import AgentResult
+    from learning.reports.peers import MethodRecord
+    from learning.reports.results import AgentResult
+    from learning.runs import rundir
 
     tasks = [
         (
@@ -530,7 +530,7 @@ def _train_peers(
 def _finished_peer(path: Path) -> dict[str, Any]:
     """A finished peer agent's result (``peers/<method>/<i>.json``, plain JSON); a ConfigError naming the file
     when it is not one, with what to do."""
-    from learning.results import AgentResult
+    from learning.reports.results import AgentResult
     from sim.errors import ConfigError
 
     d = _read_json_file(path)
@@ -558,9 +558,9 @@ def _init_worker() -> None:
 
 
 def _peer_task(task: tuple) -> dict[str, Any]:
-    from learning.evaluation import EvalConfig
-    from learning.peers import checkpointed_tests, train_peer
-    from learning.training import TrainConfig
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.peers import checkpointed_tests, train_peer
+    from learning.runs.training import TrainConfig
     from planning.plan import Plan
 
     method, index, plan_path, seed, train, evaluation, ckpt = task

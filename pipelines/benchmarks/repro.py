@@ -51,7 +51,7 @@ PUBLISHED = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
     from pipelines.commands.train import add_preset_argument
     from pipelines.config import add_dataclass_arguments
 
@@ -100,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from learning import rundir
+    from learning.runs import rundir
     from sim.errors import ConfigError
 
     if args.resume and not args.out:
@@ -125,13 +125,13 @@ def _one(
 ) -> dict[str, Any]:
     """One example's run in ``out``; ``like``: a sibling run (``--all --resume``) whose agents, budget,
     strategies, seed and learner a run not started yet takes where no option says otherwise."""
-    from learning import rundir
-    from learning.config_file import split_list
-    from learning.experiment import ExperimentConfig
-    from learning.experiment_config import read_run_config
-    from learning.provenance import read_sessions, wall_time_s
-    from learning.report import outcome_line, write_report
-    from learning.results import load_results, success_table
+    from learning.config.files import split_list
+    from learning.reports.report import outcome_line, write_report
+    from learning.reports.results import load_results, success_table
+    from learning.runs import rundir
+    from learning.runs.experiment import ExperimentConfig
+    from learning.runs.experiment_config import read_run_config
+    from learning.runs.provenance import read_sessions, wall_time_s
     from pipelines.commands.train import preset_ddpg
     from pipelines.config import dataclass_from_args
     from planning.plan import Plan
@@ -145,7 +145,7 @@ def _one(
         raise ConfigError(f"{out}: not a run directory to resume (no {rundir.CONFIG})")
     # A new run starts from fvrs's defaults, a resumed one from its own config.json; --preset and the
     # options given go on top. A resume refuses any difference from the run's own
-    # (learning.run_setup.resumed_config), so nothing given is ignored.
+    # (learning.runs.run_setup.resumed_config), so nothing given is ignored.
     # The values of the options left out: the run's own, else (--all --resume) a started sibling's
     # but for its task and example, else a new run's defaults.
     if resume:

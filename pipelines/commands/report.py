@@ -25,8 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learning import rundir
-    from learning.report import write_report
+    from learning.reports.report import write_report
+    from learning.runs import rundir
     from sim.errors import ConfigError
 
     run_dir = Path(args.run_dir)

@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learning import rundir
+    from learning.runs import rundir
     from planning import plan_scene
     from sim.errors import ConfigError
 

@@ -13,7 +13,7 @@ from pipelines.config import add_dataclass_arguments, dataclass_from_args
 from pipelines.progress import add_progress_arguments, run_with_progress
 
 if TYPE_CHECKING:
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
 
 PRESETS = ("paper", "ddpg", "authors")  # --preset's choices (:func:`preset_ddpg`)
 
@@ -56,7 +56,7 @@ def add_preset_argument(
 
 def preset_ddpg(name: str) -> DDPGConfig:
     """The DDPGConfig of ``--preset name``."""
-    from learning.ddpg_config import DDPGConfig
+    from learning.agents.ddpg_config import DDPGConfig
 
     presets: dict[str, Callable[[], DDPGConfig]] = {
         "paper": DDPGConfig.paper,
@@ -68,7 +68,7 @@ def preset_ddpg(name: str) -> DDPGConfig:
 
 def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
     """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``."""
-    from learning.experiment_config import ExperimentConfig
+    from learning.runs.experiment_config import ExperimentConfig
 
     p.add_argument(
         "--config",
@@ -85,16 +85,16 @@ def config_from_args(args: argparse.Namespace):
     """The ExperimentConfig the options describe: defaults < --preset < --config file < options.
 
     With ``--resume`` the run's own ``config.json`` takes the defaults' place, so the options
-    given are exactly what differs from it (:func:`learning.run_setup.resumed_config` applies
+    given are exactly what differs from it (:func:`learning.runs.run_setup.resumed_config` applies
     the safe changes and refuses the others).
 
     Before anything is written, a run that cannot fit this machine (memory, the run directory's
     disk) is refused here, for ``fvrs train`` and ``fvrs run``, new or resumed
-    (:func:`learning.resources.check_resources`).
+    (:func:`learning.runs.resources.check_resources`).
     """
-    from learning import rundir
-    from learning.experiment_config import ExperimentConfig, config_from_file, read_run_config
-    from learning.resources import check_resources
+    from learning.runs import rundir
+    from learning.runs.experiment_config import ExperimentConfig, config_from_file, read_run_config
+    from learning.runs.resources import check_resources
 
     def layered(base: ExperimentConfig) -> ExperimentConfig:
         if args.preset:
@@ -128,8 +128,8 @@ def _where(cfg) -> str:
 
 def print_outcome(run_dir: Path) -> None:
     """One line per strategy: agents consistently successful, median rollouts to success, best d_a."""
-    from learning.report import outcome_line
-    from learning.results import load_results, success_table
+    from learning.reports.report import outcome_line
+    from learning.reports.results import load_results, success_table
 
     for strategy, results in load_results(run_dir).items():  # in the config's order
         print(outcome_line(strategy, success_table(results)))
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_finished(run_dir: Path, report: bool = True) -> None:
     """Write the run's report (unless ``report`` is False) and print the outcome and where everything is."""
-    from learning.report import write_report
+    from learning.reports.report import write_report
 
     paths = write_report(run_dir, None, include_running=False) if report else {}
     print_outcome(run_dir)

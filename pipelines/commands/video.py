@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def pick_agent(run_dir: Path, spec: str) -> tuple[str, int]:
     """The (strategy, index) that ``--agent`` names in ``run_dir``."""
-    from learning.results import load_results, rank_agents
+    from learning.reports.results import load_results, rank_agents
     from sim.errors import ConfigError
 
     results = load_results(run_dir, include_running=True)
@@ -56,8 +56,8 @@ def pick_agent(run_dir: Path, spec: str) -> tuple[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from learning import rundir
-    from learning.policy import load_policy
+    from learning.runs import rundir
+    from learning.runs.policy import load_policy
     from pipelines.video import render_rollout, write_video
     from planning import Plan
     from sim.builder import make_render_system

@@ -1,0 +1,1 @@
+"""The learning algorithms: DDPG (with heads and HER), PPO, and Stable-Baselines3 peers."""

@@ -1,0 +1,1 @@
+"""Configuration: config files and the checks of every field."""

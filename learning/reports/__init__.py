@@ -1,0 +1,1 @@
+"""Reports of runs: ranking, top quartile, figures, Markdown."""

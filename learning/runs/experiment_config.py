@@ -1,0 +1,236 @@
+"""The experiment's configuration: :class:`ExperimentConfig` and the readers of config files and run directories.
+
+A run directory's ``config.json`` is an :class:`ExperimentConfig`, resolved (the plan,
+task, example and run directory filled in) and written with :meth:`ExperimentConfig.to_dict`;
+:func:`read_run_config` reads it back. Every field is checked when the config is built,
+so a bad value is a ConfigError naming the field before anything is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from learning.config import files as config_file
+
+from learning.runs import rundir
+from learning.agents.ddpg_config import DDPGConfig, drop_removed_options
+from learning.runs.evaluation import EvalConfig
+from learning.agents.ppo_config import PPOConfig
+from learning.runs.strategies import ShapingConfig, parse_strategy
+from learning.runs.training import TrainConfig
+from learning.config.validation import at_least, check_fields, field_label
+from sim.errors import ConfigError
+
+
+@dataclass
+class ExperimentConfig:
+    """Everything that defines an experiment; ``config.json`` of a run directory is this, resolved."""
+
+    plan: str = field(
+        default="",
+        metadata={"help": "plan file (.npz) the agents are shaped with and whose scene they train in"},
+    )
+    task: str = field(
+        default="",
+        metadata={
+            "help": "with no plan: the task to plan for first (push, pick-place, panda-push, "
+            "panda-pick-place); with one: checked"
+        },
+    )
+    example: str = field(
+        default="",
+        metadata={
+            "help": "with no plan: the named start/goal to plan for (default: paper); with one: checked "
+            "(config.json records the plan's: a name, or custom for coordinates)"
+        },
+    )
+    strategies: tuple[str, ...] = field(
+        default=("fv", "pb", "none"),
+        metadata={
+            "help": "strategies, each fv, pb or none (shaping), or her (sparse reward with Hindsight Experience "
+            "Replay), optionally with parameters, e.g. 'fv,pb[potential=dist;K=50],fv[sigma=0.4],her[k=8]'",
+            "flag": "--strategies",
+        },
+    )
+    agents: int = field(
+        default=40, metadata={"help": "A: agents per strategy (paper: 40)", "flag": "--agents"}
+    )
+    algo: Literal["ddpg", "ppo"] = field(
+        default="ddpg", metadata={"help": "learning algorithm", "flag": "--algo"}
+    )
+    seed: int = field(
+        default=0, metadata={"help": "experiment seed; agents' seeds derive from it", "flag": "--seed"}
+    )
+    out: str = field(
+        default="",
+        metadata={
+            "help": "run directory: new, empty or holding a run to --resume (default: runs/<task>-<time>)",
+            "flag": "--out",
+        },
+    )
+    resume: bool = field(
+        default=False,
+        metadata={
+            "help": "continue the run in --out from its config.json and checkpoints; a larger --rollouts "
+            "extends it, and --workers, --executor, --address, --max-retries, --device may change",
+            "flag": "--resume",
+        },
+    )
+    restart_broken: bool = field(
+        default=False,
+        metadata={
+            "help": "with --resume: restart from scratch every agent whose checkpoint or replay buffer is "
+            "broken (the others continue)",
+            "flag": "--restart-broken",
+        },
+    )
+    executor: Literal["local", "ray"] = field(
+        default="local", metadata={"help": "local process pool or Ray", "flag": "--executor"}
+    )
+    address: str = field(
+        default="", metadata={"help": "Ray cluster address (default: start a local Ray)", "flag": "--address"}
+    )
+    workers: int = field(
+        default=0, metadata={"help": "parallel agents (default 0: all CPU cores)", "flag": "--workers"}
+    )
+    max_retries: int = field(default=3, metadata={"help": "times an agent whose worker died is restarted"})
+    device: str = field(
+        default="cpu", metadata={"help": "torch device of every agent: cpu or cuda", "flag": "--device"}
+    )
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig.paper)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], where: str = "config", base: ExperimentConfig | None = None
+    ) -> ExperimentConfig:
+        """The config a dictionary (a config file's content) describes, over ``base`` (default: the defaults).
+
+        Unknown keys and bad values are ConfigErrors naming ``where`` and the dotted field.
+        """
+        return config_file.from_dict(cls, data, where=where, base=base)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dictionary of every field (nested configs as tables)."""
+        return config_file.to_dict(self)
+
+    def for_task(self, task: str) -> ExperimentConfig:
+        """This config with every setting left to the task set to ``task``'s: the shaping width
+        ``shaping.sigma`` and the success distance ``eval.success_distance`` (both lengths, so they scale
+        with the task's scene), and DDPG's observation normalisation and critic action scaling (on for
+        the Panda tasks, :data:`learning.agents.ddpg_config.ARM_SCALE_SETTINGS`); an explicit value is kept.
+        ``config.json`` holds them so resolved."""
+        return dataclasses.replace(
+            self,
+            shaping=self.shaping.for_task(task),
+            eval=self.eval.for_task(task),
+            ddpg=self.ddpg.for_task(task),
+        )
+
+    def with_task_defaults(self) -> ExperimentConfig:
+        """:meth:`for_task` of this config's own ``task``; unchanged while the task is not known yet."""
+        return self.for_task(self.task) if self.task else self
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first bad field (of this config or the ones it holds)."""
+        check_fields(
+            self,
+            "",
+            {
+                "agents": at_least(1),
+                "seed": at_least(0),
+                "workers": at_least(0),
+                "max_retries": at_least(0),
+            },
+        )
+        for name in ("plan", "task", "example", "out", "address", "device"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(
+                    f"{field_label(ExperimentConfig, '', name)}: expected a string, got {getattr(self, name)!r}"
+                )
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(f"device (--device): expected cpu, cuda or cuda:N, got {self.device!r}")
+        self.shaping.validate("shaping")
+        self.train.validate("train")
+        self.eval.validate("eval")
+        self.ddpg.validate("ddpg")
+        self.ppo.validate("ppo")
+        label = field_label(ExperimentConfig, "", "strategies")
+        if (
+            not isinstance(self.strategies, tuple | list)
+            or not self.strategies
+            or not all(isinstance(s, str) for s in self.strategies)
+        ):
+            raise ConfigError(
+                f"{label}: expected a list of strategies such as fv,pb,none, got {self.strategies!r}"
+            )
+        for s in self.strategies:
+            her = parse_strategy(s, self.shaping).mode == "her"
+            if her and self.algo != "ddpg":
+                raise ConfigError(
+                    f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
+                )
+        if len(set(self.strategies)) != len(self.strategies):
+            raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
+
+
+PATH_FIELDS = ("plan", "out")  # relative to the config file's directory when read from one
+PLAN_HASH = "plan_sha256"  # config.json's SHA-256 of the run's plan file: a fact of the run, not a setting
+
+
+def config_from_file(path: str | Path, base: ExperimentConfig | None = None) -> ExperimentConfig:
+    """An ExperimentConfig from a TOML, YAML or JSON file, layered over ``base`` (default: the defaults).
+
+    Relative paths in the file (``plan``, ``out``) are taken relative to the file's directory.
+    """
+    data = _without_removed_options(config_file.read_config_file(path), str(path))
+    data.pop(PLAN_HASH, None)
+    for name in PATH_FIELDS:
+        value = data.get(name)
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            data[name] = os.path.normpath(Path(path).parent / value)
+    return ExperimentConfig.from_dict(data, where=str(path), base=base)
+
+
+def _without_removed_options(data: dict[str, Any], where: str, strict: bool = True) -> dict[str, Any]:
+    """A config file's content without the learner options removed from fvrs
+    (:func:`learning.agents.ddpg_config.drop_removed_options`)."""
+    ddpg = data.get("ddpg")
+    if not isinstance(ddpg, dict):
+        return data
+    return {**data, "ddpg": drop_removed_options(ddpg, where, strict)}
+
+
+def stored_run_config(run_dir: str | Path) -> ExperimentConfig:
+    """A run's ``config.json`` as the run wrote it (paths as stored, relative to the run), with the task's
+    defaults; learner options removed from fvrs are left out whatever their value (a report needs no
+    learner: the study's runs of those options still report)."""
+    path = Path(run_dir) / rundir.CONFIG
+    data = _without_removed_options(config_file.read_config_file(path), str(path), strict=False)
+    data.pop(PLAN_HASH, None)
+    # A ConfigError names a missing or malformed file, or a field of the wrong type.
+    return ExperimentConfig.from_dict(data, where=str(path)).with_task_defaults()
+
+
+def read_run_config(run_dir: str | Path) -> ExperimentConfig:
+    """The ExperimentConfig of a run directory's ``config.json`` (a ConfigError names a malformed file).
+
+    Its paths (``plan``, ``out``) are relative to the run directory, so a moved run still reads.
+    Settings left to the task (none in a ``config.json`` that fvrs wrote) are the task's; DDPG
+    settings it lacks are standard DDPG's (``DDPGConfig()``).
+    """
+    # A field missing from a config.json that fvrs wrote is newer than the run: the run had the
+    # behaviour of standard DDPG's value for it (DDPGConfig()), not of today's default learner's.
+    base = ExperimentConfig(ddpg=DDPGConfig())
+    return config_from_file(Path(run_dir) / rundir.CONFIG, base=base).with_task_defaults()

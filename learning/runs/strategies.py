@@ -1,0 +1,166 @@
+"""Strategies: the shaping defaults and the ``fv``, ``pb[K=50]``, ``her`` strings that pick a strategy.
+
+A strategy string is a mode (``fv``, ``pb`` or ``none``, paper Sec. 4, or ``her``)
+optionally followed by ``[key=value;...]`` overriding its parameters: for the three
+shaping modes :class:`ShapingConfig`'s, e.g. ``pb[potential=dist;K=50]`` or
+``fv[sigma=0.4]``; for ``her`` (the sparse reward with Hindsight Experience Replay,
+:mod:`learning.agents.her`, not in the paper) the number of relabelled goals per transition,
+``her[k=8]``. :func:`parse_strategy` turns one into a :class:`Strategy`, for the
+shaping modes the keyword arguments of :class:`shaping.PlanShapingWrapper`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from learning.config.validation import Rule, check_fields
+from shaping.rewards import SIGMA_MAX, SIGMA_MIN, default_sigma
+from sim.errors import ConfigError
+
+MODES = ("fv", "pb", "none", "her")
+_STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
+_HER_KEYS = ("k",)
+HER_K = 4  # HER's relabelled goals per transition (Andrychowicz et al. 2017: k = 4 worked best for "future")
+HER_K_MAX = 64  # the replay buffer holds (1 + k) rows per transition: bound its size
+
+
+@dataclass
+class ShapingConfig:
+    """Default shaping parameters of every strategy (a strategy string can override them)."""
+
+    potential: Literal["gauss", "dist"] = field(
+        default="gauss",
+        metadata={"help": "potential Phi: the Gaussian plan potential or minus the object's distance"},
+    )
+    sigma: float | None = field(
+        default=None,
+        metadata={
+            "help": f"width of the Gaussian potential, m (default: the task's, {default_sigma('push'):g} for "
+            f"the sphere tasks as the paper, {default_sigma('panda-push'):g} for the Panda tasks at their "
+            "1/4 scale; authors: 0.1)"
+        },
+    )
+    K: float | None = field(
+        default=None,
+        metadata={
+            "help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper; the Panda tasks "
+            "take their sphere task's)"
+        },
+    )
+    gamma: float | None = field(
+        default=None,
+        metadata={"help": "PB-RS discount gamma~ (default: the algorithm's gamma; paper: 0.9 = gamma)"},
+    )
+    index_convention: Literal["paper", "authors"] = field(
+        default="paper", metadata={"help": "plan index weight (k+1)/L (paper) or k/L (authors' code)"}
+    )
+
+    def validate(self, section: str = "shaping") -> None:
+        """Raise a ConfigError naming the first field outside its range."""
+        check_fields(self, section, SHAPING_RULES)
+
+    def for_task(self, task: str) -> ShapingConfig:
+        """This config with the settings left to the task (``sigma`` ``None``) set to ``task``'s."""
+        if self.sigma is not None:
+            return self
+        return dataclasses.replace(self, sigma=default_sigma(task))
+
+
+# Also applied to each strategy's own parameters (parse_strategy).
+SHAPING_RULES = {
+    "sigma": Rule(low=SIGMA_MIN, high=SIGMA_MAX, optional=True),
+    "K": Rule(optional=True),
+    "gamma": Rule(low=0.0, high=1.0, low_open=True, optional=True),
+}
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """One strategy: a label (as given), the mode, the wrapper's parameters and HER's k."""
+
+    label: str
+    mode: str
+    potential: str
+    sigma: float | None  # None: the task's (shaping.rewards.default_sigma)
+    K: float | None
+    gamma: float | None
+    index_convention: str
+    her_k: int = 0  # mode her: goals achieved later in the rollout each transition is also stored with
+
+    @property
+    def shaped(self) -> bool:
+        """Whether the agent trains through the plan's shaping wrapper (fv, pb, none); her does not."""
+        return self.mode != "her"
+
+    def wrapper_kwargs(self, default_gamma: float) -> dict[str, Any]:
+        """Keyword arguments of :class:`shaping.PlanShapingWrapper`; ``default_gamma`` when gamma is unset."""
+        return {
+            "mode": self.mode,
+            "potential": self.potential,
+            "sigma": self.sigma,
+            "K": self.K,
+            "gamma": self.gamma if self.gamma is not None else default_gamma,
+            "index_convention": self.index_convention,
+        }
+
+
+def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy:
+    """Parse ``fv``, ``pb[potential=dist;K=50]``, ``her[k=8]`` etc. into a :class:`Strategy`."""
+    defaults = defaults or ShapingConfig()
+    text = text.strip()
+    name, _, rest = text.partition("[")
+    name = name.strip()
+    if name not in MODES:
+        raise ConfigError(
+            f"strategy {text!r}: expected fv, pb or none (shaping) or her (HER), optionally with "
+            "[key=value;...]"
+        )
+    values: dict[str, Any] = dataclasses.asdict(defaults)
+    keys = _HER_KEYS if name == "her" else _STRATEGY_KEYS
+    if name == "her":
+        values["her_k"] = HER_K
+    if rest:
+        if not rest.endswith("]"):
+            raise ConfigError(f"strategy {text!r}: parameters must end with ']'")
+        for item in filter(None, (p.strip() for p in rest[:-1].split(";"))):
+            key, eq, val = item.partition("=")
+            key = key.strip()
+            if not eq or key not in keys:
+                raise ConfigError(
+                    f"strategy {text!r}: unknown parameter {item!r} (known for {name}: {', '.join(keys)})"
+                )
+            if key == "k":
+                values["her_k"] = _her_k(text, val.strip())
+            elif key in ("potential", "index_convention"):
+                values[key] = val.strip()
+            else:
+                try:
+                    values[key] = float(val)
+                except ValueError:
+                    raise ConfigError(f"strategy {text!r}: {key} must be a number, got {val!r}") from None
+    if values["potential"] not in ("gauss", "dist"):
+        raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
+    if values["index_convention"] not in ("paper", "authors"):
+        raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
+    strategy = Strategy(label=text, mode=name, **values)
+    for key, rule in SHAPING_RULES.items():
+        if not rule.accepts(getattr(strategy, key)):
+            raise ConfigError(
+                f"strategy {text!r}: {key}: expected {rule.describe()}, got {getattr(strategy, key)!r}"
+            )
+    return strategy
+
+
+def _her_k(text: str, val: str) -> int:
+    try:
+        k = int(val)
+    except ValueError:
+        k = -1
+    if not 0 <= k <= HER_K_MAX:
+        raise ConfigError(
+            f"strategy {text!r}: k (relabelled goals per transition) must be a whole number from 0 to "
+            f"{HER_K_MAX}, got {val!r}"
+        )
+    return k
