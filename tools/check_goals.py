@@ -1,8 +1,8 @@
-"""Check the reproduction's eight goals (docs/learner-study.md) on the committed final runs (run: python docs/results/check_goals.py [RESULTS_DIR]).
+"""Check the reproduction's eight goals (docs/learner-study.md) on final runs: python tools/check_goals.py [RESULTS_DIR].
 
-Reads ``<task>-<example>/summary.json`` under RESULTS_DIR (default: this folder) and prints, per
-goal, the measured figure and whether it holds; examples not run yet are listed as missing.
-Not part of the package: it documents how the README's goal table was checked.
+Reads ``<task>-<example>/summary.json`` under RESULTS_DIR (default: docs/results, the committed
+seed-0 final runs) and prints, per goal, the measured figure and whether it holds; examples not
+run yet are listed as "not run". tests/test_check_goals.py checks it on the committed runs.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
 
 def _curve(s: dict) -> dict[int, float]:
@@ -85,4 +85,4 @@ def main(results: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE)
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else RESULTS)
