@@ -205,7 +205,7 @@ def _run(command: Command, folder: Path, capsys, where: str) -> None:
             assert says and line.removeprefix("$(BIN)/") == says.group(1), "the README says another demo"
             _run(Command(shlex.split(line.replace("$(BIN)/", "")), "a few minutes"), folder, capsys, where)
         # other targets (make test) would run this very test: their existence is what is checked
-    elif words[0] == "python" and words[1].startswith("docs/"):
+    elif words[0] == "python" and words[1].startswith(("docs/", "tools/")):
         r = subprocess.run(
             [sys.executable, *words[1:]], cwd=ROOT, capture_output=True, text=True, timeout=300
         )
