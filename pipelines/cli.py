@@ -14,6 +14,7 @@ import logging
 import os
 import pkgutil
 import sys
+import textwrap
 
 import pipelines.commands
 from pipelines.config import help_with_default
@@ -25,8 +26,21 @@ class _DefaultsOnceFormatter(argparse.HelpFormatter):
     """Show each option's default once: appended unless its help already says it (or there is none).
 
     Flags (``store_true``) and the dataclass options (whose help has their default already,
-    :func:`pipelines.config.help_with_default`) show none here.
+    :func:`pipelines.config.help_with_default`) show none here. Lines break at spaces only, never
+    inside a hyphenated word such as ``--max-retries``.
     """
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return textwrap.fill(
+            " ".join(text.split()),
+            width,
+            initial_indent=indent,
+            subsequent_indent=indent,
+            break_on_hyphens=False,
+        )
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
@@ -62,10 +76,12 @@ class FvrsArgumentParser(argparse.ArgumentParser):
         choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
         if choice:
             typed, known = choice.group(1), re.findall(r"'([^']*)'", choice.group(2))
-        else:
+        elif message.startswith("unrecognized arguments:"):  # not "argument --steps: expected ..."
             options = [s for a in self._actions for s in a.option_strings if s.startswith("--")]
             typed = next((t for t in message.split() if t.startswith("--") and t not in options), "")
             typed, known = typed.split("=", 1)[0], options
+        else:
+            return ""
         close = difflib.get_close_matches(typed, known, n=1, cutoff=0.75) if typed else []
         return f"; did you mean {close[0]}?" if close else ""
 

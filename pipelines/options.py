@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sim.errors import ConfigError
 from sim.panda_scene import PANDA_EXAMPLES, PandaScene, make_panda_scene
 from sim.scene import EXAMPLES, Scene, make_scene
+
+if TYPE_CHECKING:
+    from learning.config.validation import Rule
 
 # Options whose values are comma-separated numbers that may start with a minus sign.
 VECTOR_OPTIONS = ("--ee-start", "--object-start", "--goal")
@@ -107,6 +112,24 @@ def integer_at_least(low: int) -> Callable[[str], int]:
 # Every --seed: numpy, torch, OMPL and Gymnasium take integers >= 0. Counts (steps, repeats, batch sizes): >= 1.
 seed_value = integer_at_least(0)
 count_value = integer_at_least(1)
+
+
+def rule_value(rule: Rule) -> Callable[[str], float]:
+    """An argparse ``type``: a number that ``rule`` accepts (a config field's own check, e.g.
+    ``learning.runs.strategies.SHAPING_RULES["sigma"]``), else a one-line usage error."""
+    given = dataclasses.replace(rule, optional=False)  # an option left out is None; one typed is a number
+
+    def parse(text: str) -> float:
+        try:
+            value = int(text) if rule.integer else float(text)
+        except ValueError:
+            kind = "int" if rule.integer else "float"
+            raise argparse.ArgumentTypeError(f"invalid {kind} value: {text!r}") from None
+        if not given.accepts(value):
+            raise argparse.ArgumentTypeError(f"expected {given.describe()}, got {value!r}")
+        return value
+
+    return parse
 
 
 def positive_seconds(text: str) -> float:

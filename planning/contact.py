@@ -1,4 +1,6 @@
-"""Contact phases optimised with CasADi (ipopt) in the kinematic model.
+"""Contact phases optimised with CasADi (ipopt) in the kinematic model: one formulation for every end
+effector (:class:`ContactPhaseOptimizer`), and the sphere's (:class:`ContactOptimizer`); the Panda's
+is ``planning.panda_contact``.
 
 Push (quasi-static): while the end effector pushes the centre of a face, the box
 translates with it along that face's normal, without rotating. Only axis-aligned
@@ -6,11 +8,11 @@ faces are pushed, so the box goes from start to goal in one straight push when t
 goal lies along a face normal, else in two pushes (x then y, or y then x). For each
 candidate order a small NLP chooses the signed push lengths (so the pushed faces),
 and the stand-off of each pre-push position, keeping the box on the table and the
-pre-push positions inside the workspace while minimising end-effector travel; the
-cheapest candidate wins.
+pre-push positions (and, for an end effector that says so, the push ends) inside the
+workspace while minimising end-effector travel; the cheapest candidate wins.
 
-Pick-and-place: the end effector comes down onto the disk's top face inside the
-grasp region; the carry is a trajectory optimisation (knots one control step
+Pick-and-place: the end effector comes straight down onto the disk inside the grasp
+region; the carry is a trajectory optimisation (knots one control step
 apart, per-axis step bounds, vertical lift and lowering at the ends, the disk
 clear of the table in between, smoothness cost) that ends where the disk rests at
 the goal.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from planning.errors import PlanningError
+from sim.panda_scene import PandaScene
 from sim.scene import BoxObject, DiskObject, Scene
 
 logger = logging.getLogger(__name__)
@@ -38,7 +42,6 @@ _IPOPT: dict[str, Any] = {
     "ipopt.sb": "yes",
     "ipopt.max_iter": 200,
 }
-_SIGN_SCALE = 1e-3  # tanh(l / _SIGN_SCALE) stands in for sign(l) so the NLP stays smooth
 
 
 def solve_or_raise(opti: ca.Opti, failure: str) -> ca.OptiSol:
@@ -179,18 +182,63 @@ def cheapest_push_order(
     return (best[1] if best is not None else None), errors
 
 
-class ContactOptimizer:
-    """Contact phases of a scene: push segments (box) or grasp and carry (disk)."""
+class ContactPhaseOptimizer(ABC):
+    """The contact phases of a scene, one CasADi formulation for every end effector: push segments (box) or
+    grasp and carry (disk), as the module docstring describes.
 
-    def __init__(self, scene: Scene, settings: ContactSettings | None = None) -> None:
+    An end effector supplies where it touches the box (:attr:`push_reach`, at :attr:`push_height`), the
+    smoothing of the push NLP (``sign_scale``, ``smoothing``), which of its positions stay inside the
+    workspace (``workspace_margin``; ``bound_push_ends``: the push ends too, not only the pre-push
+    positions) and what else they keep (:meth:`constrain_push_points`), the stand-off's cost
+    (:meth:`gap_cost`), how high the grasp point may lie (:meth:`check_grasp_height`) and what the carry
+    must keep besides (:meth:`check_carry`).
+    """
+
+    sign_scale: float  # tanh(l / sign_scale) stands in for sign(l) so the NLP stays smooth (m)
+    smoothing: float  # under the square roots of the travel cost, so that they stay smooth at 0
+    workspace_margin: float  # how far inside the workspace the bounded positions stay (m)
+    bound_push_ends: bool
+
+    def __init__(self, scene: Scene | PandaScene, settings: ContactSettings) -> None:
         self.scene = scene
-        self.settings = settings or ContactSettings()
+        self.settings = settings
+
+    @property
+    @abstractmethod
+    def push_reach(self) -> tuple[float, float] | None:
+        """The end effector's distance from the box's centre when touching the middle of an x face and of a
+        y face (None: no box)."""
+
+    @property
+    @abstractmethod
+    def push_height(self) -> float:
+        """The end effector's height while pushing."""
+
+    @abstractmethod
+    def constrain_push_points(self, opti: ca.Opti, points: tuple[Any, ...]) -> None:
+        """Constraints on the bounded end-effector positions (x-y) of one push beyond the workspace's."""
+
+    @abstractmethod
+    def gap_cost(self, shortfall: Any) -> Any:
+        """The cost of a stand-off ``shortfall`` (``gap_max`` less the stand-off) short of ``gap_max``."""
+
+    @abstractmethod
+    def no_push_message(self, errors: list[str]) -> str:
+        """The error when no push order is feasible, the orders' own errors being ``errors``."""
+
+    @abstractmethod
+    def check_grasp_height(self, dz: float) -> None:
+        """Raise a PlanningError if a grasp point ``dz`` above the disk's centre is out of bounds."""
+
+    @abstractmethod
+    def check_carry(self, knots: np.ndarray) -> None:
+        """Raise a PlanningError if the carry's knots (N x 3) leave where the end effector may go."""
 
     # -- push ------------------------------------------------------------------
     def push_segments(self, ee_start: np.ndarray) -> list[PushSegment]:
-        """Pushes that take the box from the scene's start exactly to its goal, end effector starting at ``ee_start``."""
-        o = self.scene.object
-        if not isinstance(o, BoxObject):
+        """Pushes that take the box from the scene's start exactly to its goal, the end effector starting at
+        ``ee_start``, at the push height; PlanningError if no push order is feasible."""
+        if not isinstance(self.scene.object, BoxObject):
             raise PlanningError("push segments need a box object")
         b0 = np.array(self.scene.example.object_start, dtype=float)
         goal = np.array(self.scene.example.goal, dtype=float)
@@ -199,7 +247,7 @@ class ContactOptimizer:
             goal - b0, self.settings.aligned_tol, lambda axes: self._solve_push(axes, b0, goal, ee0)
         )
         if segs is None:
-            raise PlanningError("no feasible push sequence: " + "; ".join(errors))
+            raise PlanningError(self.no_push_message(errors))
         return segs
 
     def _solve_push(
@@ -207,11 +255,12 @@ class ContactOptimizer:
     ) -> tuple[float, list[PushSegment]]:
         sc, st = self.scene, self.settings
         o = sc.object
-        assert isinstance(o, BoxObject)
+        reach = self.push_reach
+        assert isinstance(o, BoxObject) and reach is not None
         half = o.half_size
-        reach = sc.push_reach  # face-centre distance of the touching end effector
         table_half = sc.table.half_size
         ws = (sc.workspace.x, sc.workspace.y)
+        margin, eps = self.workspace_margin, self.smoothing
         k = len(axes)
         unit = [ca.DM([1.0, 0.0]) if a == 0 else ca.DM([0.0, 1.0]) for a in axes]
 
@@ -225,45 +274,46 @@ class ContactOptimizer:
         cost: Any = 0
         here: Any = ca.DM(ee0)
         for i, a in enumerate(axes):
-            sign = ca.tanh(length[i] / _SIGN_SCALE)
+            sign = ca.tanh(length[i] / self.sign_scale)
             pre = box[i] - sign * (reach[a] + gap[i]) * unit[i]
             end = box[i + 1] - sign * reach[a] * unit[i]
+            bounded = (pre, end) if self.bound_push_ends else (pre,)
             for j in (0, 1):
                 lim = table_half[j] - half[j]
                 opti.subject_to(opti.bounded(-lim, box[i + 1][j], lim))  # the box stays on the table
-                opti.subject_to(opti.bounded(ws[j][0], pre[j], ws[j][1]))
+                for p in bounded:
+                    opti.subject_to(opti.bounded(ws[j][0] + margin, p[j], ws[j][1] - margin))
+            self.constrain_push_points(opti, bounded)
             opti.subject_to(opti.bounded(st.gap_min, gap[i], st.gap_max))
-            cost += ca.sqrt(ca.sumsqr(pre - here) + 1e-9) + ca.sqrt(length[i] ** 2 + 1e-9)
-            cost += 10.0 * (st.gap_max - gap[i]) ** 2
+            cost += ca.sqrt(ca.sumsqr(pre - here) + eps) + ca.sqrt(length[i] ** 2 + eps)
+            cost += self.gap_cost(st.gap_max - gap[i])
             here = end
         opti.minimize(cost)
-        guess = [float(goal[a] - b0[a]) for a in axes]
-        opti.set_initial(length, guess)
+        opti.set_initial(length, [float(goal[a] - b0[a]) for a in axes])
         opti.set_initial(gap, [st.gap_max] * k)
         sol = solve_or_raise(opti, f"push order {''.join('xy'[a] for a in axes)} is infeasible")
         lengths = np.atleast_1d(np.asarray(sol.value(length), dtype=float))
         gaps = np.atleast_1d(np.asarray(sol.value(gap), dtype=float))
-        # Push at the box's mid-height: no tipping moment from the end effector.
-        segs = push_segments_of(axes, lengths, gaps, b0, goal, reach, o.rest_z, o.rest_z)
+        segs = push_segments_of(axes, lengths, gaps, b0, goal, reach, o.rest_z, self.push_height)
         return float(sol.value(cost)), segs
 
     # -- pick and place ----------------------------------------------------------
     def grasp(self) -> Grasp:
-        """Pre-grasp point above the disk and the grasp point just above its top face, inside the grasp region."""
-        o, g = self.scene.object, self.scene.grasp
-        if not isinstance(o, DiskObject) or g is None:
+        """The pre-grasp point above the disk and the grasp point ``grasp_depth`` below the grasp region's
+        top, on the disk's axis."""
+        sc, st = self.scene, self.settings
+        g = sc.grasp
+        if not isinstance(sc.object, DiskObject) or g is None:
             raise PlanningError("a grasp needs a disk object and a grasp region")
-        disk = np.array(self.scene.object_start_position, dtype=float)
-        top_touch = self.scene.top_contact_height  # ee centre height above the disk centre when touching
-        dz = g.max_dz - self.settings.grasp_depth
-        if dz <= top_touch:
-            raise PlanningError(
-                f"the grasp region (ee {g.max_dz} above the disk centre) cannot be reached without "
-                f"penetrating the disk (touching at {top_touch})"
-            )
-        grasp_point = disk + np.array([0.0, 0.0, dz])
-        pre = grasp_point + np.array([0.0, 0.0, self.settings.pregrasp_height])
-        return Grasp(pre_grasp=pre, grasp_point=grasp_point, offset=np.array([0.0, 0.0, dz]))
+        dz = g.max_dz - st.grasp_depth
+        self.check_grasp_height(dz)
+        disk = np.array(sc.object_start_position, dtype=float)
+        point = disk + np.array([0.0, 0.0, dz])
+        return Grasp(
+            pre_grasp=point + np.array([0.0, 0.0, st.pregrasp_height]),
+            grasp_point=point,
+            offset=np.array([0.0, 0.0, dz]),
+        )
 
     def carry(self, grasp: Grasp) -> np.ndarray:
         """Knots (N x 3) of the end effector carrying the disk from the grasp to where it rests at the goal.
@@ -314,7 +364,56 @@ class ContactOptimizer:
         # ipopt's tolerance must not put the disk into the table.
         knots[:, 2] = np.maximum(knots[:, 2], start[2])
         logger.info("carry: %d knots, rest height %.3f", len(knots), o.rest_z)
+        self.check_carry(knots)
         return knots
+
+
+class ContactOptimizer(ContactPhaseOptimizer):
+    """Contact phases of a sphere scene: the sphere pushes with its surface, at the box's mid-height (no
+    tipping moment), and grasps just above the disk's top face."""
+
+    sign_scale = 1e-3
+    smoothing = 1e-9
+    workspace_margin = 0.0
+    bound_push_ends = False
+
+    def __init__(self, scene: Scene, settings: ContactSettings | None = None) -> None:
+        super().__init__(scene, settings or ContactSettings())
+        self.scene: Scene = scene
+
+    @property
+    def push_reach(self) -> tuple[float, float]:
+        """The scene's: half size plus the sphere's radius."""
+        return self.scene.push_reach
+
+    @property
+    def push_height(self) -> float:
+        """The box's mid-height."""
+        return self.scene.object.rest_z
+
+    def constrain_push_points(self, opti: ca.Opti, points: tuple[Any, ...]) -> None:
+        """None: the workspace bounds the sphere."""
+
+    def gap_cost(self, shortfall: Any) -> Any:
+        """Quadratic: the stand-off shrinks only where the workspace ends."""
+        return 10.0 * shortfall**2
+
+    def no_push_message(self, errors: list[str]) -> str:
+        """The orders' errors."""
+        return "no feasible push sequence: " + "; ".join(errors)
+
+    def check_grasp_height(self, dz: float) -> None:
+        """Raise a PlanningError if the grasp point lies in the disk (the sphere touching its top)."""
+        g, top_touch = self.scene.grasp, self.scene.top_contact_height
+        assert g is not None
+        if dz <= top_touch:
+            raise PlanningError(
+                f"the grasp region (ee {g.max_dz} above the disk centre) cannot be reached without "
+                f"penetrating the disk (touching at {top_touch})"
+            )
+
+    def check_carry(self, knots: np.ndarray) -> None:
+        """None: the carry's optimisation keeps the sphere in the workspace."""
 
 
 def _carry_guess(start: np.ndarray, place: np.ndarray, high_z: float, m: int, n: int) -> np.ndarray:

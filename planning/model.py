@@ -19,7 +19,22 @@ import numpy as np
 import pinocchio as pin
 
 from sim.layout import EE, IDENTITY_QUAT_WXYZ, OBJ_POS, OBJ_QUAT
-from sim.scene import BoxObject, Scene
+from sim.scene import BoxObject, DiskObject, Scene, Table
+
+
+def object_shape(o: BoxObject | DiskObject) -> coal.CollisionGeometry:
+    """The object's coal shape: a box (coal takes full side lengths) or an upright cylinder (axis along the
+    body's z)."""
+    if isinstance(o, BoxObject):
+        return coal.Box(o.size_x, o.size_y, o.size_z)
+    return coal.Cylinder(o.radius, o.height)
+
+
+def table_geometry(t: Table, origin: np.ndarray) -> pin.GeometryObject:
+    """The table, fixed to the world with its top face at z = 0, in a model whose frame stands at ``origin``
+    (world frame)."""
+    placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, -t.thickness / 2]) - origin)
+    return pin.GeometryObject("table", 0, 0, placement, coal.Box(t.size_x, t.size_y, t.thickness))
 
 
 @dataclass(frozen=True)
@@ -54,26 +69,18 @@ class KinematicModel:
         ee_joint = parent
         obj_joint = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
         o = scene.object
-        if isinstance(o, BoxObject):
-            obj_shape = coal.Box(o.size_x, o.size_y, o.size_z)  # coal takes full side lengths
-        else:
-            obj_shape = coal.Cylinder(o.radius, o.height)  # axis along the body's z
         model.appendBodyToJoint(obj_joint, pin.Inertia.FromBox(o.mass_kg, 0.1, 0.1, 0.1), pin.SE3.Identity())
         self.model = model
         self.data = model.createData()
 
         geom = pin.GeometryModel()
-        t = scene.table
-        table_placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, -t.thickness / 2]))
         self._ee_id = geom.addGeometryObject(
             pin.GeometryObject("ee", ee_joint, ee_joint, pin.SE3.Identity(), coal.Sphere(scene.ee.radius))
         )
         self._obj_id = geom.addGeometryObject(
-            pin.GeometryObject("object", obj_joint, obj_joint, pin.SE3.Identity(), obj_shape)
+            pin.GeometryObject("object", obj_joint, obj_joint, pin.SE3.Identity(), object_shape(o))
         )
-        self._table_id = geom.addGeometryObject(
-            pin.GeometryObject("table", 0, 0, table_placement, coal.Box(t.size_x, t.size_y, t.thickness))
-        )
+        self._table_id = geom.addGeometryObject(table_geometry(scene.table, np.zeros(3)))
         pairs = ((self._ee_id, self._obj_id), (self._ee_id, self._table_id), (self._obj_id, self._table_id))
         for a, b in pairs:
             geom.addCollisionPair(pin.CollisionPair(a, b))

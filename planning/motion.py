@@ -33,6 +33,33 @@ def seed_ompl(seed: int) -> None:
     ou.RNG.setSeed(int(seed) + 1)
 
 
+def bounded_space(low: np.ndarray, high: np.ndarray) -> ob.RealVectorStateSpace:
+    """OMPL's real vector state space of the box from ``low`` to ``high``."""
+    space = ob.RealVectorStateSpace(len(low))
+    bounds = ob.RealVectorBounds(len(low))
+    for i in range(len(low)):
+        bounds.setLow(i, float(low[i]))
+        bounds.setHigh(i, float(high[i]))
+    space.setBounds(bounds)
+    return space
+
+
+class OmplPlanner:
+    """What every robot's motion planner shares: OMPL kept quiet (it logs every query to stderr) and its
+    random numbers seeded before each plan."""
+
+    def __init__(self) -> None:
+        ou.setLogLevel(ou.LogLevel.LOG_NONE)
+
+    def seed(self, seed: int) -> None:
+        """Seed OMPL's random numbers; call before each plan for plans that repeat with the seed.
+
+        OMPL seeds every new sampler from one global generator; setting the seed again
+        restarts that generator, so the planners created afterwards draw the same numbers.
+        """
+        seed_ompl(seed)
+
+
 @dataclass(frozen=True)
 class MotionSettings:
     """Settings of :class:`MotionPlanner`.
@@ -51,24 +78,16 @@ class MotionSettings:
     simplify: bool = True
 
 
-class MotionPlanner:
+class MotionPlanner(OmplPlanner):
     """End-effector motions from one point to another around the object at ``obj_pos``."""
 
     def __init__(self, model: KinematicModel, settings: MotionSettings | None = None) -> None:
+        super().__init__()
         self.model = model
         self.settings = settings or MotionSettings()
         ws = model.scene.workspace
         self._low = np.array(ws.low, dtype=float)
         self._high = np.array(ws.high, dtype=float)
-        ou.setLogLevel(ou.LogLevel.LOG_NONE)  # OMPL logs every query to stderr
-
-    def seed(self, seed: int) -> None:
-        """Seed OMPL's random numbers; call before each plan for plans that repeat with the seed.
-
-        OMPL seeds every new sampler from one global generator; setting the seed again
-        restarts that generator, so the planners created afterwards draw the same numbers.
-        """
-        seed_ompl(seed)
 
     def clearance(self, p: np.ndarray, obj_pos: np.ndarray, quat=IDENTITY_QUAT_WXYZ) -> float:
         """Clearance of end-effector position ``p`` to the object (world frame)."""
@@ -125,12 +144,7 @@ class MotionPlanner:
         return np.stack(keep)
 
     def _ompl(self, start: np.ndarray, goal: np.ndarray, obj_pos: np.ndarray) -> np.ndarray:
-        space = ob.RealVectorStateSpace(3)
-        bounds = ob.RealVectorBounds(3)
-        for i in range(3):
-            bounds.setLow(i, float(self._low[i]))
-            bounds.setHigh(i, float(self._high[i]))
-        space.setBounds(bounds)
+        space = bounded_space(self._low, self._high)
         space.setup()  # before copyFromReals, which crashes on a space that is not set up
         ss = og.SimpleSetup(space)
 

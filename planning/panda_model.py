@@ -17,10 +17,10 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from planning.model import object_shape, table_geometry
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.panda_robot import ARM_JOINTS, EE_FRAME, package_dir, urdf_path
 from sim.panda_scene import PandaScene
-from sim.scene import BoxObject
 
 
 @dataclass(frozen=True)
@@ -62,20 +62,10 @@ class PandaCollisionModel:
                 g.geometry = g.geometry.convex
         arm_ids = [i for i, g in enumerate(geom.geometryObjects) if not g.name.startswith("panda_link0")]
 
-        t = scene.table
         # The model's frame is the arm's base: world positions less the base.
-        table_placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, -t.thickness / 2]) - self.base)
-        self._table_id = geom.addGeometryObject(
-            pin.GeometryObject("table", 0, 0, table_placement, coal.Box(t.size_x, t.size_y, t.thickness))
-        )
-        o = scene.object
-        shape = (
-            coal.Box(o.size_x, o.size_y, o.size_z)
-            if isinstance(o, BoxObject)
-            else coal.Cylinder(o.radius, o.height)
-        )
+        self._table_id = geom.addGeometryObject(table_geometry(scene.table, self.base))
         self._object_id = geom.addGeometryObject(
-            pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), shape)
+            pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), object_shape(scene.object))
         )
         for i in arm_ids:
             geom.addCollisionPair(pin.CollisionPair(i, self._table_id))

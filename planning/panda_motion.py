@@ -28,11 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 import ompl.base as ob
 import ompl.geometric as og
-import ompl.util as ou
 import pinocchio as pin
 
 from planning.errors import PlanningError
-from planning.motion import seed_ompl
+from planning.motion import OmplPlanner, bounded_space
 from planning.panda_arm import Clearance, PandaArmModel
 from sim.panda_robot import EE_ROTATION
 
@@ -112,18 +111,14 @@ class _HandDown(ob.Constraint):
         out[:, :] = jac[3:]
 
 
-class PandaMotionPlanner:
+class PandaMotionPlanner(OmplPlanner):
     """Free motions of the arm from a joint configuration to an end-effector position (see the module docstring)."""
 
     def __init__(self, arm: PandaArmModel, settings: PandaMotionSettings | None = None) -> None:
+        super().__init__()
         self.arm = arm
         self.settings = settings or PandaMotionSettings()
         self._clearance = Clearance(self.settings.table_clearance, self.settings.object_clearance)
-        ou.setLogLevel(ou.LogLevel.LOG_NONE)
-
-    def seed(self, seed: int) -> None:
-        """Seed OMPL's random numbers, before each plan, as ``planning.motion.MotionPlanner.seed`` does."""
-        seed_ompl(seed)
 
     def is_valid(self, q: np.ndarray, finger: float) -> bool:
         """Whether ``q`` is inside the joint limits, its end effector inside the workspace and reach, and its
@@ -224,12 +219,7 @@ class PandaMotionPlanner:
         st, arm = self.settings, self.arm
         low = np.maximum(arm.lower, np.minimum(q_start, q_goal) - padding)
         high = np.minimum(arm.upper, np.maximum(q_start, q_goal) + padding)
-        space = ob.RealVectorStateSpace(7)
-        bounds = ob.RealVectorBounds(7)
-        for i in range(7):
-            bounds.setLow(i, float(low[i]))
-            bounds.setHigh(i, float(high[i]))
-        space.setBounds(bounds)
+        space = bounded_space(low, high)
         constraint = _HandDown(arm, st.constraint_tolerance)
         kinds = {"projected": ob.ProjectedStateSpace, "tangent-bundle": ob.TangentBundleStateSpace}
         if manifold_kind not in kinds:

@@ -25,7 +25,8 @@ EE, OBJECT, GOAL = "tab:blue", "tab:orange", "tab:green"
 def plan_figure(plan: Plan) -> Any:
     """The plan's figure: the top view, with a heights panel beside it for pick-and-place.
 
-    The legend sits outside the table's axes, so it never covers the goal or a path.
+    One legend, below the axes and their labels, names what both panels draw, so it covers neither the
+    goal, a path nor the heights panel's "grasped" label.
     """
     from matplotlib.figure import Figure
 
@@ -36,9 +37,12 @@ def plan_figure(plan: Plan) -> Any:
     else:
         top, side = fig.subplots(1, 1), None
     _top_view(top, plan)
-    fig.legend(*top.get_legend_handles_labels(), loc="outside right upper", fontsize=7, framealpha=0.9)
+    handles, labels = top.get_legend_handles_labels()
     if side is not None:
         _heights(side, plan)
+        more, names = side.get_legend_handles_labels()
+        handles, labels = handles + more, labels + names
+    fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=7, framealpha=0.9)
     fig.suptitle(f"{plan.task} plan, example {plan.scene.example.name}: L = {len(plan)}")
     return fig
 
@@ -92,7 +96,6 @@ def _heights(ax: Any, plan: Plan) -> None:
     ax.set_xlabel("plan step k")
     ax.set_ylabel("height z (m, table top z = 0)")
     ax.set_title("heights along the plan")
-    ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
 
 

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from planning.plan import Plan
-from shaping.rewards import RewardShaper
+from shaping.rewards import RewardShaper, sigma_value
 from shaping.toy import ACTIONS, SHAPINGS, ToyConfig, toy_tables
 from sim.atomic_file import atomic_open
 from sim.layout import EE, EE_XY, OBJ_XY
@@ -100,7 +100,7 @@ def potential_slices(
     indices: list[int],
     vary: Literal["ee", "object"] = "ee",
     ee_z: float = 0.14,
-    sigma: float = 0.2,
+    sigma: float | None = None,
     resolution: int = 121,
 ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Phi_FV on an x-y grid over the table for each plan index in ``indices``.
@@ -109,7 +109,8 @@ def potential_slices(
     p_i (position, orientation and, for pick-and-place, grasp flag) and the end
     effector moves over the grid at height ``ee_z``. ``vary="object"``: the end
     effector is fixed at its planned position p_i and the object's x-y moves over
-    the grid at p_i's object height. Returns (xs, ys, [Phi grid (ny, nx) per index]).
+    the grid at p_i's object height. ``sigma`` None: the task's (``shaping.rewards.default_sigma``).
+    Returns (xs, ys, [Phi grid (ny, nx) per index]).
     """
     half_x, half_y = plan.scene.table.half_size[:2]
     xs = np.linspace(-half_x, half_x, resolution)
@@ -132,10 +133,11 @@ def potential_slices_figure(
     indices: list[int],
     vary: Literal["ee", "object"] = "ee",
     ee_z: float = 0.14,
-    sigma: float = 0.2,
+    sigma: float | None = None,
     resolution: int = 121,
 ) -> Figure:
     """Paper Fig. 7: one panel of Phi_FV per plan index, each with its own colour scale."""
+    sigma = sigma_value(sigma, plan.task)
     xs, ys, grids = potential_slices(plan, indices, vary, ee_z, sigma, resolution)
     scene = plan.scene
     fig = Figure(figsize=(4.6 * len(indices), 4.2), layout="constrained")

@@ -61,6 +61,20 @@ SIGMA_MIN = 1e-150
 SIGMA_MAX = 1e150
 
 
+def sigma_value(sigma: Any, task: str) -> float:
+    """The potential's width: ``sigma`` checked (a number in [SIGMA_MIN, SIGMA_MAX]), or ``task``'s
+    (:func:`default_sigma`) when it is None; a ConfigError names a bad one. The one check of sigma for
+    Python callers (the config rule ``learning.runs.strategies.SHAPING_RULES["sigma"]`` has the same
+    bounds for config files and options)."""
+    value = default_sigma(task) if sigma is None else _number("sigma", sigma)
+    if not SIGMA_MIN <= value <= SIGMA_MAX:
+        raise ConfigError(
+            f"sigma: expected a width in [{SIGMA_MIN:g}, {SIGMA_MAX:g}] (so that 1/(2 sigma^2) is a "
+            f"finite, non-zero number), got {sigma!r}"
+        )
+    return value
+
+
 def _number(name: str, value: Any) -> float:
     """``value`` as a finite float, or a ConfigError naming the parameter."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -138,12 +152,7 @@ class RewardShaper:
             raise ConfigError(
                 f"unknown index convention {index_convention!r}: expected one of {', '.join(INDEX_CONVENTIONS)}"
             )
-        sigma = default_sigma(plan.task) if sigma is None else _number("sigma", sigma)
-        if not SIGMA_MIN <= sigma <= SIGMA_MAX:
-            raise ConfigError(
-                f"sigma: expected a width in [{SIGMA_MIN:g}, {SIGMA_MAX:g}] (so that 1/(2 sigma^2) is a "
-                f"finite, non-zero number), got {sigma!r}"
-            )
+        sigma = sigma_value(sigma, plan.task)
         gamma = _number("gamma", gamma)
         if not 0.0 <= gamma <= 1.0:
             raise ConfigError(f"gamma: expected a number in [0, 1], got {gamma!r}")

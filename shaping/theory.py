@@ -22,7 +22,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from planning.plan import Plan
-from shaping.rewards import default_sigma
+from shaping.rewards import sigma_value
 from sim.layout import OBJ_POS
 
 logger = logging.getLogger(__name__)
@@ -110,10 +110,7 @@ def fv_plan_summary(
     ``gamma_lower_bound`` (t0 = L, the plan's length taken as the time to reach B)
     and ``gamma_lower_bound_at_plan_states``.
     """
-    if sigma is None:
-        sigma = default_sigma(plan.task)
-    if not sigma > 0:
-        raise ValueError(f"sigma must be positive, got {sigma}")
+    sigma = sigma_value(sigma, plan.task)
     c = {"paper": 1.0, "authors": 0.0}[index_convention]
     L = len(plan)
     scene = plan.scene

@@ -32,16 +32,10 @@ if "fvrs/Push-v0" not in gym.registry:
         "fvrs/PickPlace-v0", entry_point="sim.pick_place:PickPlaceEnv", max_episode_steps=MAX_EPISODE_STEPS
     )
 if "fvrs/PushGoal-v0" not in gym.registry:
-    gym.register(
-        "fvrs/PushGoal-v0",
-        entry_point="sim.goal_env:make_goal_env",
-        kwargs={"task": "push"},
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+    gym.register("fvrs/PushGoal-v0", entry_point="sim.push:PushGoalEnv", max_episode_steps=MAX_EPISODE_STEPS)
     gym.register(
         "fvrs/PickPlaceGoal-v0",
-        entry_point="sim.goal_env:make_goal_env",
-        kwargs={"task": "pick-place"},
+        entry_point="sim.pick_place:PickPlaceGoalEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 if "fvrs/PandaPush-v0" not in gym.registry:
@@ -54,13 +48,16 @@ if "fvrs/PandaPush-v0" not in gym.registry:
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 if "fvrs/PandaPushGoal-v0" not in gym.registry:
-    for _task, _env_id in PANDA_GOAL_ENV_IDS.items():
-        gym.register(
-            _env_id,
-            entry_point="sim.goal_env:make_goal_env",
-            kwargs={"task": _task},
-            max_episode_steps=MAX_EPISODE_STEPS,
-        )
+    gym.register(
+        "fvrs/PandaPushGoal-v0",
+        entry_point="sim.panda_push:PandaPushGoalEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+    gym.register(
+        "fvrs/PandaPickPlaceGoal-v0",
+        entry_point="sim.panda_pick_place:PandaPickPlaceGoalEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
 
 
 def make_env(

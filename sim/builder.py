@@ -1,14 +1,20 @@
-"""Builds a physics-only SAPIEN 3 scene (``PhysxCpuSystem``, no renderer) from a :class:`~sim.scene.Scene`."""
+"""Builds a physics-only SAPIEN 3 scene (``PhysxCpuSystem``, no renderer) from a :class:`~sim.scene.Scene`.
+
+:func:`build_table_scene` builds what every task's scene has (the table, the object, the goal marker)
+around the robot a caller adds: the sphere here, the Panda in ``sim.panda_builder``.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 import sapien
 
 from sim.errors import MissingDependencyError
-from sim.scene import BoxObject, DiskObject, Scene
+from sim.scene import BoxObject, DiskObject, Scene, TaskScene
 
 # The cylinder's axis is x in SAPIEN; this turns it upright so that the disk actor's
 # identity orientation is the disk lying flat on the table.
@@ -21,15 +27,24 @@ def _table_top_plane(thickness: float) -> sapien.Pose:
 
 
 @dataclass
-class PhysicsScene:
-    """The SAPIEN objects of one task scene."""
+class TableScene:
+    """The SAPIEN objects every task scene has: the scene, its table and the object."""
 
     scene: sapien.Scene
     table: sapien.Entity
-    ee: sapien.Entity
-    ee_body: sapien.physx.PhysxRigidDynamicComponent
     obj: sapien.Entity
     obj_body: sapien.physx.PhysxRigidDynamicComponent
+
+
+S = TypeVar("S", bound=TableScene)
+
+
+@dataclass
+class PhysicsScene(TableScene):
+    """The SAPIEN objects of one sphere task scene: the table, the object and the end effector."""
+
+    ee: sapien.Entity
+    ee_body: sapien.physx.PhysxRigidDynamicComponent
 
 
 VULKAN_HINT = (
@@ -108,28 +123,31 @@ def add_goal_marker(
     marker.set_pose(sapien.Pose([*goal_xy, half_height]))
 
 
-def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
-    """Create the table (static), the object (dynamic) and the end effector (kinematic) of ``desc``.
+def build_table_scene(
+    kind: type[S],
+    desc: TaskScene,
+    renderer: bool,
+    add_robot: Callable[[sapien.Scene], dict[str, Any]],
+    *,
+    table_top_plane: bool,
+    marker_half_height: float,
+) -> S:
+    """A new SAPIEN scene of ``desc``, as ``kind``: the table (static; a box, or with ``table_top_plane`` the
+    half-space below its top, drawn as the box), the object (dynamic) at its start, the robot (the fields of
+    ``kind`` that ``add_robot`` returns) and, with ``renderer``, the goal marker ``marker_half_height`` thick.
 
-    Bodies are placed at the example's start; nothing is stepped. With ``renderer``
-    the scene also gets a render system and visual shapes (needs a Vulkan device).
+    Nothing is stepped. With ``renderer`` the scene also gets a render system and visual shapes (needs a
+    Vulkan device).
     """
     scene = new_sapien_scene(desc.control.dt_s, renderer)
 
     t = desc.table
     b = scene.create_actor_builder()
     half = list(t.half_size)
-    if isinstance(desc.object, BoxObject):
-        b.add_box_collision(half_size=half, material=physx_material(t.friction))
-    else:
-        # Under the disk the table collides as the half-space below its top. PhysX's contact
-        # manifold between the cylinder and the 3 m table box now and then degenerates to two
-        # points on a chord, and the disk, pushed at its side, tips up to 3 cm into the table for
-        # a substep (40,000 random steps, as in tests/test_physics_stress.py); against a plane at
-        # most 2 mm. Nothing changes on the table: the episode ends when the disk's centre leaves
-        # it. The box keeps the box table: box-box contacts are sound (at most 3 mm), and a
-        # plane would change every push (the paper plan's replay ends 0.022 from the goal, not 0.003).
+    if table_top_plane:
         b.add_plane_collision(pose=_table_top_plane(t.thickness), material=physx_material(t.friction))
+    else:
+        b.add_box_collision(half_size=half, material=physx_material(t.friction))
     if renderer:
         b.add_box_visual(half_size=half, material=[0.8, 0.8, 0.8, 1.0])
     b.set_physx_body_type("static")
@@ -137,23 +155,42 @@ def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
     table.set_pose(sapien.Pose([0.0, 0.0, -t.thickness / 2]))
 
     obj = build_object(scene, desc.object, desc.object_start_position, renderer)
-
-    b = scene.create_actor_builder()
-    b.add_sphere_collision(radius=desc.ee.radius, material=physx_material(desc.ee.friction))
+    robot = add_robot(scene)
     if renderer:
-        b.add_sphere_visual(radius=desc.ee.radius, material=[0.1, 0.1, 0.1, 1.0])
-    b.set_physx_body_type("kinematic")
-    ee = b.build(name="end_effector")
-    ee.set_pose(sapien.Pose(list(desc.example.ee_start)))
+        add_goal_marker(scene, desc.example.goal, desc.goal_tolerance, marker_half_height)
+    body = obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    return kind(scene=scene, table=table, obj=obj, obj_body=body, **robot)
 
-    if renderer:
-        add_goal_marker(scene, desc.example.goal, desc.goal_tolerance, 0.002)
 
-    return PhysicsScene(
-        scene=scene,
-        table=table,
-        ee=ee,
-        ee_body=ee.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent),
-        obj=obj,
-        obj_body=obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent),
+def build_physics_scene(desc: Scene, renderer: bool = False) -> PhysicsScene:
+    """Create the table (static), the object (dynamic) and the end effector (kinematic) of ``desc``.
+
+    Bodies are placed at the example's start; nothing is stepped. With ``renderer``
+    the scene also gets a render system and visual shapes (needs a Vulkan device).
+    """
+
+    def add_sphere(scene: sapien.Scene) -> dict[str, Any]:
+        b = scene.create_actor_builder()
+        b.add_sphere_collision(radius=desc.ee.radius, material=physx_material(desc.ee.friction))
+        if renderer:
+            b.add_sphere_visual(radius=desc.ee.radius, material=[0.1, 0.1, 0.1, 1.0])
+        b.set_physx_body_type("kinematic")
+        ee = b.build(name="end_effector")
+        ee.set_pose(sapien.Pose(list(desc.example.ee_start)))
+        return {"ee": ee, "ee_body": ee.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)}
+
+    # Under the disk the table collides as the half-space below its top. PhysX's contact
+    # manifold between the cylinder and the 3 m table box now and then degenerates to two
+    # points on a chord, and the disk, pushed at its side, tips up to 3 cm into the table for
+    # a substep (40,000 random steps, as in tests/test_physics_stress.py); against a plane at
+    # most 2 mm. Nothing changes on the table: the episode ends when the disk's centre leaves
+    # it. The box keeps the box table: box-box contacts are sound (at most 3 mm), and a
+    # plane would change every push (the paper plan's replay ends 0.022 from the goal, not 0.003).
+    return build_table_scene(
+        PhysicsScene,
+        desc,
+        renderer,
+        add_sphere,
+        table_top_plane=not isinstance(desc.object, BoxObject),
+        marker_half_height=0.002,
     )

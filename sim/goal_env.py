@@ -1,10 +1,13 @@
-"""The goal-conditioned view of fvrs's tasks (the Gymnasium-Robotics convention), for HER and its peers.
+"""Goal-conditioned tasks (Gymnasium-Robotics' GoalEnv convention), for HER and its peers.
 
-``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` are ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0``
-seen through :class:`GoalConditionedWrapper`: the same physics, noise, start state and sparse
-reward, with a Dict observation a goal-relabelling learner (SB3's ``HerReplayBuffer``) can use.
-``fvrs/PandaPushGoal-v0`` and ``fvrs/PandaPickPlaceGoal-v0`` are the Panda tasks' (their states
-lead with the sphere tasks' coordinates, so the achieved goal lies at the same place).
+``fvrs/PushGoal-v0`` and ``fvrs/PickPlaceGoal-v0`` are :class:`~sim.push.PushGoalEnv` and
+:class:`~sim.pick_place.PickPlaceGoalEnv`: ``fvrs/Push-v0`` and ``fvrs/PickPlace-v0`` with
+:class:`GoalConditionedEnv` in front, so the same physics, noise, start state and sparse reward,
+with a Dict observation and ``compute_reward`` on the env itself, as Fetch's
+(``env.unwrapped.compute_reward(...)`` works, and SB3's ``HerReplayBuffer`` finds it).
+``fvrs/PandaPushGoal-v0`` and ``fvrs/PandaPickPlaceGoal-v0`` are the Panda tasks'
+(:class:`~sim.panda_push.PandaPushGoalEnv`, :class:`~sim.panda_pick_place.PandaPickPlaceGoalEnv`;
+their states lead with the sphere tasks' coordinates, so the achieved goal lies at the same place).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 
 from sim.layout import OBJ_POS, check_task
 from sim.panda_layout import PANDA_TASKS
+from sim.task_env import TaskEnv
 
 # Rows whose vectorised distance lies this close to the tolerance (m) are decided again with the
 # env's own arithmetic (math.dist), so that compute_reward agrees with the env's reward exactly.
@@ -44,12 +48,13 @@ def sparse_goal_reward(achieved_goal: Any, desired_goal: Any, tolerance: float) 
     return success.astype(np.float64).reshape(a.shape[:-1])
 
 
-class GoalConditionedWrapper(gym.Wrapper):
-    """A Dict-observation, goal-conditioned view of an fvrs tabletop env.
+class GoalConditionedEnv(TaskEnv):
+    """The goal-conditioned form of an fvrs task env: put it before the task env's class
+    (``class PushGoalEnv(GoalConditionedEnv, PushEnv)``).
 
     Observation (``gymnasium.spaces.Dict``):
 
-    - ``"observation"``: the task state, exactly the wrapped env's observation (float32; 10-D
+    - ``"observation"``: the task state, exactly the task env's observation (float32; 10-D
       for push, 11-D with the grasp flag for pick-and-place, see ``sim.layout``; the Panda tasks'
       add the 7 joint positions, ``sim.panda_layout``);
     - ``"achieved_goal"``: the object's centre, 3-D, world frame (float64; SAPIEN's poses are
@@ -65,11 +70,11 @@ class GoalConditionedWrapper(gym.Wrapper):
     disk's centre height, so the centre's z records whether the disk is down, to within the
     tolerance (a held disk less than 0.1 above the goal counts, as the env counts it). With the
     scene's goal, the reward
-    equals the wrapped env's reward on every step, except on a step that the env truncates for
+    equals the task env's reward on every step, except on a step that the env truncates for
     non-finite physics: the env then repeats its last finite observation (reward 0), whose
     achieved goal may lie in the goal region.
 
-    ``info`` is the wrapped env's; with a ``goal`` option, its ``"distance"`` and
+    ``info`` is the task env's; with a ``goal`` option, its ``"distance"`` and
     ``"is_success"`` are recomputed for that goal. Reset options: ``{"goal": (x, y, z)}`` sets
     the episode's desired goal (world frame, m); without it the scene's goal is used. The
     option is refused for an env made with ``terminate_on_success``, which ends episodes at the
@@ -78,21 +83,20 @@ class GoalConditionedWrapper(gym.Wrapper):
 
     achieved_goal_columns = OBJ_POS  # where the achieved goal lies in ``"observation"``
 
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        base = env.unwrapped
-        scene = getattr(base, "desc", None)
-        if scene is None or not isinstance(env.observation_space, gym.spaces.Box):
-            raise TypeError(f"GoalConditionedWrapper needs an fvrs tabletop env, got {type(base).__name__}")
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        scene = self.desc
         _check_goal_task(scene.task)
         self.goal_position = np.asarray(scene.goal_position, dtype=np.float64)
         self.goal_tolerance = float(scene.goal_tolerance)
-        self._terminate_on_success = bool(getattr(base, "terminate_on_success", False))
-        obs_space = env.observation_space
+        self._terminate_on_success = bool(getattr(self, "terminate_on_success", False))
+        obs_space = self.observation_space
+        assert isinstance(obs_space, gym.spaces.Box), "a task env observes a Box"
+        self.state_space = obs_space  # the task state's space: the Dict's "observation"
         cols = self.achieved_goal_columns
         low, high = obs_space.low[cols].astype(np.float64), obs_space.high[cols].astype(np.float64)
         self._goal_space = gym.spaces.Box(low, high, dtype=np.float64)
-        self.observation_space = gym.spaces.Dict(
+        self.observation_space = gym.spaces.Dict(  # type: ignore[assignment]
             {
                 "observation": obs_space,
                 "achieved_goal": gym.spaces.Box(low, high, dtype=np.float64),
@@ -102,8 +106,10 @@ class GoalConditionedWrapper(gym.Wrapper):
         self._desired = self.goal_position.copy()
         self._scene_goal = True
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Reset the wrapped env; ``options={"goal": (x, y, z)}`` sets this episode's desired goal."""
+    def reset(  # type: ignore[override]
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict, dict]:
+        """Reset the task env; ``options={"goal": (x, y, z)}`` sets this episode's desired goal."""
         rest = dict(options or {})
         goal = rest.pop("goal", None)
         if goal is None:
@@ -112,14 +118,14 @@ class GoalConditionedWrapper(gym.Wrapper):
         else:
             self._desired = self._check_goal(goal)
             self._scene_goal = bool(np.array_equal(self._desired, self.goal_position))
-        obs, info = self.env.reset(seed=seed, options=rest or None)
+        obs, info = super().reset(seed=seed, options=rest or None)
         out = self._observation(obs)
         if not self._scene_goal:
             self._relabel_info(out["achieved_goal"], info)
         return out, info
 
-    def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
-        obs, _, terminated, truncated, info = self.env.step(action)
+    def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:  # type: ignore[override]
+        obs, _, terminated, truncated, info = super().step(action)
         out = self._observation(obs)
         reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
         if not self._scene_goal:
@@ -178,25 +184,3 @@ class GoalConditionedWrapper(gym.Wrapper):
 def _check_goal_task(task: str) -> str:
     """``task`` if it is a sphere or a Panda task (a ConfigError names the choices otherwise)."""
     return task if task in PANDA_TASKS else check_task(task)
-
-
-def make_goal_env(task: str, **kwargs: Any) -> GoalConditionedWrapper:
-    """The goal-conditioned view of ``task``'s env (the entry point of ``fvrs/PushGoal-v0``,
-    ``fvrs/PickPlaceGoal-v0`` and the Panda tasks' ``fvrs/PandaPushGoal-v0`` and
-    ``fvrs/PandaPickPlaceGoal-v0``); ``kwargs`` are the task env's (``example``, ``scene``, ``noise_p`` ...)."""
-    _check_goal_task(task)
-    if task == "panda-push":
-        from sim.panda_push import PandaPushEnv
-
-        return GoalConditionedWrapper(PandaPushEnv(**kwargs))
-    if task == "panda-pick-place":
-        from sim.panda_pick_place import PandaPickPlaceEnv
-
-        return GoalConditionedWrapper(PandaPickPlaceEnv(**kwargs))
-    if task == "push":
-        from sim.push import PushEnv
-
-        return GoalConditionedWrapper(PushEnv(**kwargs))
-    from sim.pick_place import PickPlaceEnv
-
-    return GoalConditionedWrapper(PickPlaceEnv(**kwargs))

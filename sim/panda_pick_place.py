@@ -6,6 +6,7 @@ import math
 
 import sapien
 
+from sim.goal_env import GoalConditionedEnv
 from sim.panda_builder import set_arm_collisions
 from sim.panda_env import PandaTabletopEnv
 from sim.panda_robot import FINGER_OPEN
@@ -93,3 +94,8 @@ class PandaPickPlaceEnv(PandaTabletopEnv):
     def grasped(self) -> bool:
         """Whether the disk is attached to the hand."""
         return self._grasped
+
+
+class PandaPickPlaceGoalEnv(GoalConditionedEnv, PandaPickPlaceEnv):
+    """``fvrs/PandaPickPlaceGoal-v0``: :class:`PandaPickPlaceEnv` with a goal-conditioned Dict observation and ``compute_reward``
+    (:class:`~sim.goal_env.GoalConditionedEnv`)."""

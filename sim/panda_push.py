@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sim.goal_env import GoalConditionedEnv
 from sim.panda_env import PandaTabletopEnv
 
 
@@ -19,3 +20,8 @@ class PandaPushEnv(PandaTabletopEnv):
     """
 
     task = "panda-push"
+
+
+class PandaPushGoalEnv(GoalConditionedEnv, PandaPushEnv):
+    """``fvrs/PandaPushGoal-v0``: :class:`PandaPushEnv` with a goal-conditioned Dict observation and ``compute_reward``
+    (:class:`~sim.goal_env.GoalConditionedEnv`)."""

@@ -14,8 +14,8 @@ collision model (``planning.panda_model``) are all built from a :class:`PandaSce
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Any, Final
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Final
 
 from sim.errors import ConfigError
 from sim.layout import TASKS
@@ -28,15 +28,13 @@ from sim.scene import (
     Control,
     DiskObject,
     Example,
+    ExampleTable,
     Table,
+    TaskScene,
     Workspace,
     check_ee_start_in_workspace,
-    check_goal_tolerance,
-    check_object_on_table,
-    check_step_fits_workspace,
-    control_with,
+    example_tables,
     require_number,
-    resolve_example,
 )
 
 # The Panda scene's lengths are the sphere scene's times this (the module docstring lists them). Whatever
@@ -145,37 +143,41 @@ class PandaGrasp:
         return bool(dx * dx + dy * dy < self.radius_xy**2 and self.min_dz < dz < self.max_dz)
 
 
-PANDA_PUSH_EXAMPLES: dict[str, Example] = {
-    "paper": Example(
-        "paper",
-        (-0.12, 0.1, 0.06),
-        (-0.12, -0.1),
-        (0.16, 0.12),
-        "paper Fig. 2 at the arm's scale (two pushes)",
+PANDA_EXAMPLES: dict[str, ExampleTable] = example_tables(
+    ExampleTable(
+        "panda-push",
+        (
+            Example(
+                "paper",
+                (-0.12, 0.1, 0.06),
+                (-0.12, -0.1),
+                (0.16, 0.12),
+                "paper Fig. 2 at the arm's scale (two pushes)",
+            ),
+            Example(
+                "easy", (-0.2, 0.0, 0.03), (-0.1, 0.0), (0.175, 0.0), "paper Fig. 5a-c: one straight push"
+            ),
+            Example(
+                "hard",
+                (0.2, 0.12, 0.06),
+                (0.12, -0.12),
+                (-0.18, 0.13),
+                "paper Fig. 5d-f: move around the box, then two pushes",
+            ),
+        ),
     ),
-    "easy": Example(
-        "easy", (-0.2, 0.0, 0.03), (-0.1, 0.0), (0.175, 0.0), "paper Fig. 5a-c: one straight push"
+    ExampleTable(
+        "panda-pick-place",
+        (
+            Example(
+                "paper", (-0.15, -0.05, 0.1), (0.05, -0.18), (0.1, 0.18), "paper Fig. 6e/f at the arm's scale"
+            ),
+            Example(
+                "second", (0.15, 0.2, 0.1), (-0.1, 0.15), (0.12, -0.2), "paper Fig. 6a-c at the arm's scale"
+            ),
+        ),
     ),
-    "hard": Example(
-        "hard",
-        (0.2, 0.12, 0.06),
-        (0.12, -0.12),
-        (-0.18, 0.13),
-        "paper Fig. 5d-f: move around the box, then two pushes",
-    ),
-}
-PANDA_PICK_PLACE_EXAMPLES: dict[str, Example] = {
-    "paper": Example(
-        "paper", (-0.15, -0.05, 0.1), (0.05, -0.18), (0.1, 0.18), "paper Fig. 6e/f at the arm's scale"
-    ),
-    "second": Example(
-        "second", (0.15, 0.2, 0.1), (-0.1, 0.15), (0.12, -0.2), "paper Fig. 6a-c at the arm's scale"
-    ),
-}
-PANDA_EXAMPLES: dict[str, dict[str, Example]] = {
-    "panda-push": PANDA_PUSH_EXAMPLES,
-    "panda-pick-place": PANDA_PICK_PLACE_EXAMPLES,
-}
+)
 
 # The defaults of the parts at the arm's scale (see the module docstring).
 PANDA_TABLE = Table(size_x=0.8, size_y=0.8, thickness=0.05, friction=1.0)
@@ -189,8 +191,14 @@ PANDA_WORKSPACE = Workspace(x=(-0.2, 0.25), y=(-0.3, 0.3), z=(0.015, 0.3))
 
 
 @dataclass(frozen=True)
-class PandaScene:
+class PandaScene(TaskScene):
     """Everything that defines one Panda task instance: geometry, physics, the arm, limits, noise, start/goal."""
+
+    example_tables: ClassVar[dict[str, ExampleTable]] = PANDA_EXAMPLES
+    pick_place_task: ClassVar[str] = "panda-pick-place"
+    description: ClassVar[str] = "Panda scene"
+    start_overlap: ClassVar[tuple[str, str]] = ("puts the fingertips into the object", "distance")
+    grasp_type: ClassVar[type[PandaGrasp]] = PandaGrasp
 
     task: str
     example: Example
@@ -209,21 +217,9 @@ class PandaScene:
         return SPHERE_TASK[self.task]
 
     @property
-    def goal_position(self) -> tuple[float, float, float]:
-        """3-D goal of the object's centre: the goal xy, resting on the table."""
-        x, y = self.example.goal
-        return (x, y, self.object.rest_z)
-
-    @property
-    def object_start_position(self) -> tuple[float, float, float]:
-        """3-D start of the object's centre, resting on the table."""
-        x, y = self.example.object_start
-        return (x, y, self.object.rest_z)
-
-    @property
     def fingers_open_at_start(self) -> bool:
         """Pick-and-place starts with the fingers open; push keeps them closed (the pads push)."""
-        return self.task == "panda-pick-place"
+        return self.picks
 
     @property
     def start_finger_position(self) -> float:
@@ -254,92 +250,76 @@ class PandaScene:
         bx, by, _ = self.arm.base_xyz
         return math.hypot(x - bx, y - by)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary; :meth:`from_dict` inverts it."""
-        return asdict(self)
+    @staticmethod
+    def check_task_name(task: str) -> str:
+        """Return ``task`` if it is a Panda task, else raise a ConfigError naming the choices."""
+        return check_panda_task(task)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> PandaScene:
-        """Rebuild a scene from :meth:`to_dict`'s output, validating it."""
-        try:
-            obj_d = dict(d["object"])
-            obj_cls = {"box": BoxObject, "disk": DiskObject}[obj_d.get("kind", "box")]
-            ex = dict(d["example"])
-            for k in ("ee_start", "object_start", "goal"):
-                ex[k] = tuple(ex[k])
-            arm = dict(d["arm"])
-            arm["base_xyz"] = tuple(arm["base_xyz"])
-            scene = cls(
-                task=d["task"],
-                example=Example(**ex),
-                table=Table(**d["table"]),
-                object=obj_cls(**obj_d),
-                arm=PandaArm(**arm),
-                control=Control(**d["control"]),
-                workspace=Workspace(**{k: tuple(v) for k, v in d["workspace"].items()}),
-                grasp=PandaGrasp(**d["grasp"]) if d.get("grasp") else None,
-                noise_p=float(d["noise_p"]),
-                goal_tolerance=float(d["goal_tolerance"]),
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(f"malformed Panda scene description: {type(e).__name__}: {e}") from None
-        scene.validate()
-        return scene
+    def default_parts(cls, picks: bool) -> dict[str, Any]:
+        """The arm's scale's box (or, ``picks``, disk and grasp region) and control step."""
+        return {
+            "object": PANDA_DISK if picks else PANDA_BOX,
+            "grasp": PandaGrasp() if picks else None,
+            "control": PANDA_CONTROL,
+        }
 
-    def validate(self) -> None:
-        """Raise a ConfigError naming the first unusable value: a field out of its range, or a start or goal
-        off the table, outside the workspace (the part of the table the arm reaches) or overlapping the object."""
-        check_panda_task(self.task)
-        parts: list[Any] = [self.example, self.table, self.object, self.arm, self.control, self.workspace]
-        for part in [*parts, self.grasp] if self.grasp is not None else parts:
-            part.validate()
-        expected = BoxObject if self.task == "panda-push" else DiskObject
-        if not isinstance(self.object, expected):
+    @classmethod
+    def effector_from_dict(cls, d: dict[str, Any]) -> dict[str, Any]:
+        """The arm of a scene's dictionary."""
+        arm = dict(d["arm"])
+        arm["base_xyz"] = tuple(arm["base_xyz"])
+        return {"arm": PandaArm(**arm)}
+
+    def effector_parts(self) -> list[Any]:
+        """The arm."""
+        return [self.arm]
+
+    def check_grasp(self) -> None:
+        """Raise a ConfigError unless, in pick-and-place, the disk fits between the open fingers and the grasp
+        region puts the pads beside its side."""
+        if not self.picks:
+            return
+        assert isinstance(self.object, DiskObject) and self.grasp is not None
+        if self.object.radius + self.grasp.radius_xy > FINGER_OPEN:
             raise ConfigError(
-                f"object: the {self.task} task needs a {expected.__name__}, got {type(self.object).__name__}"
+                f"object.radius {self.object.radius} + grasp.radius_xy {self.grasp.radius_xy}: the open "
+                f"fingers stand {FINGER_OPEN} m either side of the hand's axis, so the disk would not fit between"
             )
-        if self.task == "panda-pick-place":
-            if self.grasp is None:
-                raise ConfigError("grasp: the panda-pick-place task needs a grasp region, got none")
-            assert isinstance(self.object, DiskObject)
-            if self.object.radius + self.grasp.radius_xy > FINGER_OPEN:
+        # The pads beside the disk's side: the end effector (between the pads) within its height.
+        half = self.object.height / 2
+        g = self.grasp
+        for name, v in (("min_dz", g.min_dz), ("max_dz", g.max_dz)):
+            if not -half - 1e-12 <= v <= half + 1e-12:
                 raise ConfigError(
-                    f"object.radius {self.object.radius} + grasp.radius_xy {self.grasp.radius_xy}: the open "
-                    f"fingers stand {FINGER_OPEN} m either side of the hand's axis, so the disk would not fit between"
+                    f"grasp.{name}: expected a height in [{-half:g}, {half:g}] m from the disk's centre (the pads "
+                    f"beside its side), got {v!r}"
                 )
-            # The pads beside the disk's side: the end effector (between the pads) within its height.
-            half = self.object.height / 2
-            g = self.grasp
-            for name, v in (("min_dz", g.min_dz), ("max_dz", g.max_dz)):
-                if not -half - 1e-12 <= v <= half + 1e-12:
-                    raise ConfigError(
-                        f"grasp.{name}: expected a height in [{-half:g}, {half:g}] m from the disk's centre (the pads "
-                        f"beside its side), got {v!r}"
-                    )
-        require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0 <= v <= 1))
-        check_goal_tolerance(self.goal_tolerance, self.object)
-        ws, ex = self.workspace, self.example
-        check_step_fits_workspace(self.control, ws)
-        check_ee_start_in_workspace(ex, ws)
-        reach = self.arm.max_reach
+
+    def check_ee_start(self) -> None:
+        """Raise a ConfigError unless the end-effector start lies in the workspace, within the arm's reach."""
+        ex, reach = self.example, self.arm.max_reach
+        check_ee_start_in_workspace(ex, self.workspace)
         if self.reach_of(ex.ee_start[0], ex.ee_start[1]) > reach:
             raise ConfigError(
                 f"end-effector start {ex.ee_start} lies {self.reach_of(ex.ee_start[0], ex.ee_start[1]):.3f} m from "
                 f"the arm's base axis, beyond its reach arm.max_reach = {reach}"
             )
-        for what, (x, y) in (("object start", ex.object_start), ("goal", ex.goal)):
-            check_object_on_table(what, (x, y), self.object, self.table)
-            if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]) or self.reach_of(x, y) > reach:
-                raise ConfigError(
-                    f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y} within arm.max_reach = "
-                    f"{reach} m of the arm's base, the part of the table the arm reaches"
-                )
-        d = gripper_object_distance(self, ex.ee_start, ex.object_start)
-        if d <= 0.0:
+
+    def check_object_reachable(self, what: str, name: str, xy: tuple[float, ...]) -> None:
+        """Raise a ConfigError unless the object at ``xy`` lies in the workspace within the arm's reach."""
+        ws, reach = self.workspace, self.arm.max_reach
+        x, y = xy
+        if not (ws.x[0] <= x <= ws.x[1] and ws.y[0] <= y <= ws.y[1]) or self.reach_of(x, y) > reach:
             raise ConfigError(
-                f"end-effector start {ex.ee_start} puts the fingertips into the object at {ex.object_start} "
-                f"(distance {d:.3f})"
+                f"{what} ({x}, {y}) lies outside the workspace x {ws.x}, y {ws.y} within arm.max_reach = "
+                f"{reach} m of the arm's base, the part of the table the arm reaches"
             )
+
+    def start_distance(self) -> float:
+        """The distance of the fingertip pads' bounding box to the object's (:func:`gripper_object_distance`)."""
+        ex = self.example
+        return gripper_object_distance(self, ex.ee_start, ex.object_start)
 
 
 def length_scale(task: str) -> float:
@@ -369,37 +349,7 @@ def gripper_object_distance(scene: PandaScene, ee: tuple[float, ...], obj_xy: tu
     return math.sqrt(sum(max(g, 0.0) ** 2 for g in gaps)) if max(gaps) > 0 else max(gaps)
 
 
-def make_panda_scene(
-    task: str,
-    example: str | None = "paper",
-    *,
-    ee_start: tuple[float, float, float] | None = None,
-    object_start: tuple[float, float] | None = None,
-    goal: tuple[float, float] | None = None,
-    noise_p: float | None = None,
-    substeps: int | None = None,
-    step_s: float | None = None,
-) -> PandaScene:
-    """Build and validate a Panda scene for ``task`` from a named example and/or explicit coordinates.
-
-    As ``sim.scene.make_scene``: explicit coordinates override the example's; with
-    ``example=None`` all three (``ee_start``, ``object_start``, ``goal``) must be given.
-    """
-    check_panda_task(task)
-    ex = resolve_example(
-        task, example, PANDA_EXAMPLES[task], ee_start=ee_start, object_start=object_start, goal=goal
-    )
-    pick = task == "panda-pick-place"
-    scene = PandaScene(
-        task=task,
-        example=ex,
-        object=PANDA_DISK if pick else PANDA_BOX,
-        control=control_with(PANDA_CONTROL, substeps=substeps, step_s=step_s),
-        grasp=PandaGrasp() if pick else None,
-        noise_p=0.1 if noise_p is None else float(noise_p),
-    )
-    scene.validate()
-    return scene
+make_panda_scene = PandaScene.make
 
 
 __all__ = [

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sapien
 
+from sim.goal_env import GoalConditionedEnv
 from sim.tabletop_env import TabletopEnv
 
 
@@ -72,3 +73,8 @@ class PickPlaceEnv(TabletopEnv):
     def grasped(self) -> bool:
         """Whether the disk is attached to the end effector."""
         return self._grasped
+
+
+class PickPlaceGoalEnv(GoalConditionedEnv, PickPlaceEnv):
+    """``fvrs/PickPlaceGoal-v0``: :class:`PickPlaceEnv` with a goal-conditioned Dict observation and ``compute_reward``
+    (:class:`~sim.goal_env.GoalConditionedEnv`)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sim.goal_env import GoalConditionedEnv
 from sim.tabletop_env import TabletopEnv
 
 
@@ -18,3 +19,8 @@ class PushEnv(TabletopEnv):
     """
 
     task = "push"
+
+
+class PushGoalEnv(GoalConditionedEnv, PushEnv):
+    """``fvrs/PushGoal-v0``: :class:`PushEnv` with a goal-conditioned Dict observation and ``compute_reward``
+    (:class:`~sim.goal_env.GoalConditionedEnv`)."""

@@ -2,15 +2,17 @@
 
 World frame: the table top is the plane z = 0, the table centred on the origin.
 Both the SAPIEN scenes (``sim.builder``) and the planner's kinematic model
-(``planning.model``) are built from a :class:`Scene`.
+(``planning.model``) are built from a :class:`Scene`. What the Panda's scene
+(``sim.panda_scene``) shares with it lies in :class:`TaskScene` and :class:`ExampleTable`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, ClassVar, Final, Protocol, Self
 
 from sim.errors import ConfigError
 from sim.layout import check_task
@@ -335,40 +337,147 @@ class Example:
                 raise ConfigError(f"example.{name}: expected {n} finite numbers (metres), got {v!r}")
 
 
-PUSH_EXAMPLES: dict[str, Example] = {
-    "paper": Example("paper", (-0.6, 0.5, 0.09), (-0.6, -0.3), (1.0, 0.7), "paper Fig. 2"),
-    "easy": Example(
-        "easy", (-1.0, 0.0, 0.09), (-0.5, 0.0), (0.6, 0.0), "paper Fig. 5a-c (the very simple example)"
-    ),
-    "hard": Example(
-        "hard",
-        (0.9, 0.9, 0.09),
-        (0.3, -0.2),
-        (-0.9, 0.8),
-        "paper Fig. 5d-f (move around the box, then two pushes)",
-    ),
-}
-PICK_PLACE_EXAMPLES: dict[str, Example] = {
-    "paper": Example("paper", (-0.8, -0.3, 0.09), (0.5, -0.6), (1.0, 0.7), "paper Fig. 6e/f"),
-    "second": Example("second", (0.8, 0.9, 0.09), (-0.6, 0.5), (0.7, -0.8), "paper Fig. 6a-c"),
-}
-EXAMPLES: dict[str, dict[str, Example]] = {"push": PUSH_EXAMPLES, "pick-place": PICK_PLACE_EXAMPLES}
-
-
 @dataclass(frozen=True)
-class Scene:
-    """Everything that defines one task instance: geometry, physics, limits, noise and start/goal."""
+class ExampleTable(Mapping[str, Example]):
+    """The named start/goal configurations of one task, by name (in their order)."""
+
+    task: str
+    examples: tuple[Example, ...]
+
+    def __post_init__(self) -> None:
+        names = [e.name for e in self.examples]
+        if len(set(names)) != len(names):
+            raise ValueError(f"{self.task} examples: each name once, got {names}")
+
+    def __getitem__(self, name: str) -> Example:
+        for e in self.examples:
+            if e.name == name:
+                return e
+        raise KeyError(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return (e.name for e in self.examples)
+
+    def __len__(self) -> int:
+        return len(self.examples)
+
+    def resolve(
+        self,
+        example: str | None,
+        *,
+        ee_start: tuple[float, float, float] | None = None,
+        object_start: tuple[float, float] | None = None,
+        goal: tuple[float, float] | None = None,
+    ) -> Example:
+        """The start and goal of a scene of this task: the example named ``example``, with the explicit
+        coordinates given overriding its (then named ``custom``); with ``example=None`` all three must be
+        given. A ConfigError names an unknown example (and the known ones) or the missing coordinates."""
+        if example is not None:
+            if example not in self:
+                raise ConfigError(
+                    f"unknown {self.task} example {example!r}: expected one of {', '.join(self)}"
+                )
+            ex = self[example]
+        else:
+            missing = [
+                n
+                for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal))
+                if v is None
+            ]
+            if missing:
+                raise ConfigError(f"without an example, give {', '.join(missing)}")
+            ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        if ee_start is not None or object_start is not None or goal is not None:
+            ex = Example(
+                "custom",
+                _vec(ee_start, 3, "ee_start") if ee_start is not None else ex.ee_start,
+                _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
+                _vec(goal, 2, "goal") if goal is not None else ex.goal,
+            )
+        return ex
+
+
+def example_tables(*tables: ExampleTable) -> dict[str, ExampleTable]:
+    """``tables`` by their task."""
+    return {t.task: t for t in tables}
+
+
+EXAMPLES: dict[str, ExampleTable] = example_tables(
+    ExampleTable(
+        "push",
+        (
+            Example("paper", (-0.6, 0.5, 0.09), (-0.6, -0.3), (1.0, 0.7), "paper Fig. 2"),
+            Example(
+                "easy",
+                (-1.0, 0.0, 0.09),
+                (-0.5, 0.0),
+                (0.6, 0.0),
+                "paper Fig. 5a-c (the very simple example)",
+            ),
+            Example(
+                "hard",
+                (0.9, 0.9, 0.09),
+                (0.3, -0.2),
+                (-0.9, 0.8),
+                "paper Fig. 5d-f (move around the box, then two pushes)",
+            ),
+        ),
+    ),
+    ExampleTable(
+        "pick-place",
+        (
+            Example("paper", (-0.8, -0.3, 0.09), (0.5, -0.6), (1.0, 0.7), "paper Fig. 6e/f"),
+            Example("second", (0.8, 0.9, 0.09), (-0.6, 0.5), (0.7, -0.8), "paper Fig. 6a-c"),
+        ),
+    ),
+)
+
+
+class GraspRegion(Protocol):
+    """Where the end effector grasps the disk: :class:`Grasp` or ``sim.panda_scene.PandaGrasp``."""
+
+    @property
+    def max_dz(self) -> float: ...
+
+    def validate(self) -> None: ...
+
+    def contains(self, dx: float, dy: float, dz: float) -> bool: ...
+
+
+class TaskScene(ABC):
+    """What the sphere's :class:`Scene` and the Panda's ``sim.panda_scene.PandaScene`` share: the parts of a
+    task instance but the end effector, how one is made from a named example (:meth:`make`), rebuilt from
+    its dictionary (:meth:`from_dict`) and validated (:meth:`validate`).
+
+    A subclass names its examples (``example_tables``), its pick-and-place task, the default parts of a
+    task, and the checks of its end effector.
+    """
 
     task: str
     example: Example
-    table: Table = field(default_factory=Table)
-    object: BoxObject | DiskObject = field(default_factory=BoxObject)
-    ee: EndEffector = field(default_factory=EndEffector)
-    control: Control = field(default_factory=Control)
-    workspace: Workspace = field(default_factory=Workspace)
-    grasp: Grasp | None = None
-    noise_p: float = 0.1  # probability that a step's displacement is replaced by a random one
-    goal_tolerance: float = 0.1  # success: 3-D object-goal distance below this
+    table: Table
+    object: BoxObject | DiskObject
+    control: Control
+    workspace: Workspace
+    grasp: GraspRegion | None
+    noise_p: float
+    goal_tolerance: float
+
+    example_tables: ClassVar[dict[str, ExampleTable]]
+    pick_place_task: ClassVar[str]
+    description: ClassVar[str]  # what from_dict's error calls a malformed one
+    grasp_type: ClassVar[Callable[..., GraspRegion]]  # the grasp region's class
+    start_overlap: ClassVar[tuple[str, str]]  # the error's words for an overlap and for the distance
+
+    if TYPE_CHECKING:  # every subclass is a dataclass
+        __dataclass_fields__: ClassVar[dict[str, Any]]
+
+        def __init__(self, **fields: Any) -> None: ...
+
+    @property
+    def picks(self) -> bool:
+        """Whether the task is pick-and-place (else push)."""
+        return self.task == self.pick_place_task
 
     @property
     def goal_position(self) -> tuple[float, float, float]:
@@ -381,6 +490,155 @@ class Scene:
         """3-D start of the object's centre, resting on the table."""
         x, y = self.example.object_start
         return (x, y, self.object.rest_z)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary; :meth:`from_dict` inverts it."""
+        return asdict(self)
+
+    # -- what a subclass supplies -------------------------------------------------------
+    @staticmethod
+    @abstractmethod
+    def check_task_name(task: str) -> str:
+        """Return ``task`` if this kind of scene has it, else raise a ConfigError naming the choices."""
+
+    @classmethod
+    @abstractmethod
+    def default_parts(cls, picks: bool) -> dict[str, Any]:
+        """The ``object``, ``grasp`` and ``control`` of a push (or, ``picks``, pick-and-place) scene."""
+
+    @classmethod
+    @abstractmethod
+    def effector_from_dict(cls, d: dict[str, Any]) -> dict[str, Any]:
+        """The end effector's fields of a scene rebuilt from :meth:`to_dict`'s output ``d``."""
+
+    @abstractmethod
+    def effector_parts(self) -> list[Any]:
+        """The parts of the end effector that validate themselves."""
+
+    @abstractmethod
+    def check_grasp(self) -> None:
+        """Raise a ConfigError unless the grasp region (if any) fits the object and the end effector."""
+
+    def check_ee_start(self) -> None:
+        """Raise a ConfigError unless the end effector can start where the example says."""
+        check_ee_start_in_workspace(self.example, self.workspace)
+
+    def check_object_reachable(self, what: str, name: str, xy: tuple[float, ...]) -> None:
+        """Raise a ConfigError unless the end effector reaches the object at ``xy`` (its start or goal,
+        ``what``; the example's field ``name``)."""
+        check_object_in_workspace(name, xy, self.workspace)
+
+    @abstractmethod
+    def start_distance(self) -> float:
+        """The end effector's distance to the object at the start (0 or less where they overlap)."""
+
+    # -- the shared parts ------------------------------------------------------------------
+    @classmethod
+    def make(
+        cls,
+        task: str,
+        example: str | None = "paper",
+        *,
+        ee_start: tuple[float, float, float] | None = None,
+        object_start: tuple[float, float] | None = None,
+        goal: tuple[float, float] | None = None,
+        noise_p: float | None = None,
+        substeps: int | None = None,
+        step_s: float | None = None,
+    ) -> Self:
+        """Build and validate a scene for ``task`` from a named example and/or explicit coordinates.
+
+        Explicit coordinates override the example's; with ``example=None`` all three
+        (``ee_start``, ``object_start``, ``goal``) must be given.
+        """
+        cls.check_task_name(task)
+        ex = cls.example_tables[task].resolve(
+            example, ee_start=ee_start, object_start=object_start, goal=goal
+        )
+        parts = cls.default_parts(task == cls.pick_place_task)
+        parts["control"] = control_with(parts["control"], substeps=substeps, step_s=step_s)
+        scene = cls(task=task, example=ex, noise_p=0.1 if noise_p is None else float(noise_p), **parts)
+        scene.validate()
+        return scene
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Self:
+        """Rebuild a scene from :meth:`to_dict`'s output, validating it."""
+        try:
+            obj_d = dict(d["object"])
+            obj_cls = {"box": BoxObject, "disk": DiskObject}[obj_d.get("kind", "box")]
+            ex = dict(d["example"])
+            for k in ("ee_start", "object_start", "goal"):
+                ex[k] = tuple(ex[k])
+            fields = {
+                "task": d["task"],
+                "example": Example(**ex),
+                "table": Table(**d["table"]),
+                "object": obj_cls(**obj_d),
+                **cls.effector_from_dict(d),
+                "control": Control(**d["control"]),
+                "workspace": Workspace(**{k: tuple(v) for k, v in d["workspace"].items()}),
+                "grasp": cls.grasp_type(**d["grasp"]) if d.get("grasp") else None,
+                "noise_p": float(d["noise_p"]),
+                "goal_tolerance": float(d["goal_tolerance"]),
+            }
+            scene = cls(**fields)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"malformed {cls.description} description: {type(e).__name__}: {e}") from None
+        scene.validate()
+        return scene
+
+    def validate(self) -> None:
+        """Raise a ConfigError naming the first unusable value: a field out of its range, or a start or
+        goal that is off the table, out of the end effector's reach or overlapping the object."""
+        self.check_task_name(self.task)
+        parts = [self.example, self.table, self.object, *self.effector_parts(), self.control, self.workspace]
+        for part in [*parts, self.grasp] if self.grasp is not None else parts:
+            part.validate()
+        expected = DiskObject if self.picks else BoxObject
+        if not isinstance(self.object, expected):
+            raise ConfigError(
+                f"object: the {self.task} task needs a {expected.__name__}, got {type(self.object).__name__}"
+            )
+        if self.picks and self.grasp is None:
+            raise ConfigError(f"grasp: the {self.task} task needs a grasp region, got none")
+        self.check_grasp()
+        require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
+        check_goal_tolerance(self.goal_tolerance, self.object)
+        ex = self.example
+        check_step_fits_workspace(self.control, self.workspace)
+        self.check_ee_start()
+        for what, name, xy in (("object start", "object_start", ex.object_start), ("goal", "goal", ex.goal)):
+            check_object_on_table(what, xy, self.object, self.table)
+            self.check_object_reachable(what, name, xy)
+        d = self.start_distance()
+        if d <= 0.0:
+            overlaps, distance = self.start_overlap
+            raise ConfigError(
+                f"end-effector start {ex.ee_start} {overlaps} at {ex.object_start} ({distance} {d:.3f})"
+            )
+
+
+@dataclass(frozen=True)
+class Scene(TaskScene):
+    """Everything that defines one task instance: geometry, physics, limits, noise and start/goal."""
+
+    example_tables: ClassVar[dict[str, ExampleTable]] = EXAMPLES
+    pick_place_task: ClassVar[str] = "pick-place"
+    description: ClassVar[str] = "scene"
+    start_overlap: ClassVar[tuple[str, str]] = ("overlaps the object", "signed distance")
+    grasp_type: ClassVar[type[Grasp]] = Grasp
+
+    task: str
+    example: Example
+    table: Table = field(default_factory=Table)
+    object: BoxObject | DiskObject = field(default_factory=BoxObject)
+    ee: EndEffector = field(default_factory=EndEffector)
+    control: Control = field(default_factory=Control)
+    workspace: Workspace = field(default_factory=Workspace)
+    grasp: Grasp | None = None
+    noise_p: float = 0.1  # probability that a step's displacement is replaced by a random one
+    goal_tolerance: float = 0.1  # success: 3-D object-goal distance below this
 
     def push_reach_along(self, ux: float, uy: float) -> float:
         """Horizontal distance from the object's centre to the end-effector centre touching its side along the
@@ -437,44 +695,36 @@ class Scene:
         r = self.ee.radius
         return math.sqrt(max(r * r - footprint_distance * footprint_distance, 0.0))
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary; :meth:`from_dict` inverts it."""
-        return asdict(self)
+    @staticmethod
+    def check_task_name(task: str) -> str:
+        """Return ``task`` if it is a sphere task, else raise a ConfigError naming the choices."""
+        return check_task(task)
 
-    def validate(self) -> None:
-        """Raise a ConfigError naming the first unusable value: a field out of its range, or a start or
-        goal that is off the table, outside the workspace or overlapping the object."""
-        check_task(self.task)
-        parts: list[Any] = [self.example, self.table, self.object, self.ee, self.control, self.workspace]
-        for part in [*parts, self.grasp] if self.grasp is not None else parts:
-            part.validate()
-        expected_object = BoxObject if self.task == "push" else DiskObject
-        if not isinstance(self.object, expected_object):
-            raise ConfigError(
-                f"object: the {self.task} task needs a {expected_object.__name__}, got {type(self.object).__name__}"
-            )
-        if self.task == "pick-place" and self.grasp is None:
-            raise ConfigError("grasp: the pick-place task needs a grasp region, got none")
-        require_number("noise_p", self.noise_p, ("a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0))
-        check_goal_tolerance(self.goal_tolerance, self.object)
-        if self.grasp is not None:
-            self._check_grasp_region(self.grasp)
-        ex = self.example
-        check_step_fits_workspace(self.control, self.workspace)
-        check_ee_start_in_workspace(ex, self.workspace)
-        for what, name, xy in (("object start", "object_start", ex.object_start), ("goal", "goal", ex.goal)):
-            check_object_on_table(what, xy, self.object, self.table)
-            check_object_in_workspace(name, xy, self.workspace)
-        d = sphere_object_distance(self, ex.ee_start, ex.object_start)
-        if d <= 0.0:
-            raise ConfigError(
-                f"end-effector start {ex.ee_start} overlaps the object at {ex.object_start} (signed distance {d:.3f})"
-            )
+    @classmethod
+    def default_parts(cls, picks: bool) -> dict[str, Any]:
+        """The default box (or, ``picks``, disk and grasp region) and control step."""
+        return {
+            "object": DiskObject() if picks else BoxObject(),
+            "grasp": Grasp() if picks else None,
+            "control": Control(),
+        }
 
-    def _check_grasp_region(self, g: Grasp) -> None:
+    @classmethod
+    def effector_from_dict(cls, d: dict[str, Any]) -> dict[str, Any]:
+        """The end-effector sphere of a scene's dictionary."""
+        return {"ee": EndEffector(**d["ee"])}
+
+    def effector_parts(self) -> list[Any]:
+        """The end-effector sphere."""
+        return [self.ee]
+
+    def check_grasp(self) -> None:
         """Raise a ConfigError unless the grasp region lies on the disk's top: within its radius, and up to
         one end-effector radius above the height at which the end effector rests on the top (which must be
         inside, or the end effector, stopped there, could never grasp)."""
+        g = self.grasp
+        if g is None:
+            return
         o = self.object
         if isinstance(o, DiskObject) and g.radius_xy > o.radius:
             raise ConfigError(
@@ -488,104 +738,13 @@ class Scene:
                 f"end effector resting on its top, within one end-effector radius), got {g.max_dz!r}"
             )
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Scene:
-        """Rebuild a scene from :meth:`to_dict`'s output, validating it."""
-        try:
-            obj_d = dict(d["object"])
-            obj_cls = {"box": BoxObject, "disk": DiskObject}[obj_d.get("kind", "box")]
-            ws = {k: tuple(v) for k, v in d["workspace"].items()}
-            ex = dict(d["example"])
-            ex["ee_start"] = tuple(ex["ee_start"])
-            ex["object_start"] = tuple(ex["object_start"])
-            ex["goal"] = tuple(ex["goal"])
-            scene = cls(
-                task=d["task"],
-                example=Example(**ex),
-                table=Table(**d["table"]),
-                object=obj_cls(**obj_d),
-                ee=EndEffector(**d["ee"]),
-                control=Control(**d["control"]),
-                workspace=Workspace(**ws),
-                grasp=Grasp(**d["grasp"]) if d.get("grasp") else None,
-                noise_p=float(d["noise_p"]),
-                goal_tolerance=float(d["goal_tolerance"]),
-            )
-        except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(f"malformed scene description: {type(e).__name__}: {e}") from None
-        validate(scene)
-        return scene
+    def start_distance(self) -> float:
+        """The sphere's signed distance to the object."""
+        ex = self.example
+        return sphere_object_distance(self, ex.ee_start, ex.object_start)
 
 
-def make_scene(
-    task: str,
-    example: str | None = "paper",
-    *,
-    ee_start: tuple[float, float, float] | None = None,
-    object_start: tuple[float, float] | None = None,
-    goal: tuple[float, float] | None = None,
-    noise_p: float | None = None,
-    substeps: int | None = None,
-    step_s: float | None = None,
-) -> Scene:
-    """Build and validate a scene for ``task`` from a named example and/or explicit coordinates.
-
-    Explicit coordinates override the example's; with ``example=None`` all three
-    (``ee_start``, ``object_start``, ``goal``) must be given.
-    """
-    check_task(task)
-    ex = resolve_example(
-        task, example, EXAMPLES[task], ee_start=ee_start, object_start=object_start, goal=goal
-    )
-    pick = task == "pick-place"
-    scene = Scene(
-        task=task,
-        example=ex,
-        object=DiskObject() if pick else BoxObject(),
-        control=control_with(Control(), substeps=substeps, step_s=step_s),
-        grasp=Grasp() if pick else None,
-        noise_p=0.1 if noise_p is None else float(noise_p),
-    )
-    validate(scene)
-    return scene
-
-
-def resolve_example(
-    task: str,
-    example: str | None,
-    examples: dict[str, Example],
-    *,
-    ee_start: tuple[float, float, float] | None = None,
-    object_start: tuple[float, float] | None = None,
-    goal: tuple[float, float] | None = None,
-) -> Example:
-    """The start and goal of a ``task`` scene (``make_scene``, ``sim.panda_scene.make_panda_scene``).
-
-    The example named ``example`` among ``examples`` (the task's), with the explicit coordinates given
-    overriding its (then named ``custom``); with ``example=None`` all three must be given. A ConfigError
-    names an unknown example (and the known ones) or the missing coordinates.
-    """
-    if example is not None:
-        if example not in examples:
-            raise ConfigError(f"unknown {task} example {example!r}: expected one of {', '.join(examples)}")
-        ex = examples[example]
-    else:
-        missing = [
-            n
-            for n, v in (("ee_start", ee_start), ("object_start", object_start), ("goal", goal))
-            if v is None
-        ]
-        if missing:
-            raise ConfigError(f"without an example, give {', '.join(missing)}")
-        ex = Example("custom", (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-    if ee_start is not None or object_start is not None or goal is not None:
-        ex = Example(
-            "custom",
-            _vec(ee_start, 3, "ee_start") if ee_start is not None else ex.ee_start,
-            _vec(object_start, 2, "object_start") if object_start is not None else ex.object_start,
-            _vec(goal, 2, "goal") if goal is not None else ex.goal,
-        )
-    return ex
+make_scene = Scene.make
 
 
 def control_with(control: Control, *, substeps: int | None = None, step_s: float | None = None) -> Control:

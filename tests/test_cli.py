@@ -187,7 +187,7 @@ def test_bench_repro_all_runs_every_example_resumes_and_publishes_results(tmp_pa
     for a, b in zip(first["runs"], second["runs"], strict=True):
         assert a["strategies"] == b["strategies"] and b["wall_s"] >= a["wall_s"]
 
-    # A session ended before the last example started: a bare resume starts it with its siblings'
+    # A training invocation ended before the last example started: a bare resume starts it with its siblings'
     # settings (1 agent of fv, 2 rollouts), not a new run's defaults (4 agents of 3 strategies).
     shutil.rmtree(out / "pick-place-second")
     bare = _fvrs("bench", "repro", "--all", "--resume", "--out", str(out))

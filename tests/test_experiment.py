@@ -62,37 +62,39 @@ def test_run_directory_holds_config_plan_metrics_checkpoints_and_done_markers(pl
     assert (adir / "done.json").read_bytes() == before
 
 
-def test_a_killed_sessions_wall_time_runs_to_its_last_heartbeat_and_the_report_says_so(tmp_path, monkeypatch):
-    from learning.reports.report import _session_lines
+def test_a_killed_invocations_wall_time_runs_to_its_last_heartbeat_and_the_report_says_so(
+    tmp_path, monkeypatch
+):
+    from learning.reports.report import _invocation_lines
 
     clock = [1000.0]
     monkeypatch.setattr(provenance.time, "time", lambda: clock[0])
-    killed = provenance.start_session(tmp_path)
+    killed = provenance.start_invocation(tmp_path)
     clock[0] = 1100.0
     provenance.heartbeat(tmp_path, killed)
-    clock[0] = 1500.0  # killed here: no end_session
-    ended = provenance.start_session(tmp_path)
+    clock[0] = 1500.0  # killed here: no end_invocation
+    ended = provenance.start_invocation(tmp_path)
     clock[0] = 1560.0
-    provenance.end_session(tmp_path, ended)
-    sessions = provenance.read_sessions(tmp_path)
-    assert [provenance.session_wall_s(s) for s in sessions] == [100.0, 60.0]
-    assert provenance.wall_time_s(sessions) == 160.0
-    line = _session_lines(sessions, {})[2]
-    assert line.startswith("Wall time 160 s over 2 session(s) (1 killed, counted to its last heartbeat)"), (
-        line
-    )
-    del sessions[0]["seen_unix"]  # a run from before heartbeats
-    assert provenance.wall_time_s(sessions) == 60.0
-    assert "1 without one, its time unknown" in _session_lines(sessions, {})[2]
+    provenance.end_invocation(tmp_path, ended)
+    records = provenance.read_invocations(tmp_path)
+    assert [provenance.invocation_wall_s(s) for s in records] == [100.0, 60.0]
+    assert provenance.wall_time_s(records) == 160.0
+    line = _invocation_lines(records, {})[2]
+    assert line.startswith(
+        "Wall time 160 s over 2 invocation(s) (1 killed, counted to its last heartbeat)"
+    ), line
+    del records[0]["seen_unix"]  # a run from before heartbeats
+    assert provenance.wall_time_s(records) == 60.0
+    assert "1 without one, its time unknown" in _invocation_lines(records, {})[2]
 
 
 @pytest.mark.parametrize("end", ["clean", "error", "ctrl-c"])
-def test_a_recorded_session_beats_from_a_thread_and_ends_however_the_work_ends(tmp_path, monkeypatch, end):
+def test_a_recorded_invocation_beats_from_a_thread_and_ends_however_the_work_ends(tmp_path, monkeypatch, end):
     monkeypatch.setattr(provenance, "HEARTBEAT_S", 0.01)
     try:
-        with provenance.recorded_session(tmp_path) as index:
+        with provenance.recorded_invocation(tmp_path) as index:
             deadline = time.monotonic() + 10
-            while "seen_unix" not in provenance.read_sessions(tmp_path)[index]:  # the thread's heartbeat
+            while "seen_unix" not in provenance.read_invocations(tmp_path)[index]:  # the thread's heartbeat
                 assert time.monotonic() < deadline, "no heartbeat within 10 s"
                 time.sleep(0.01)
             if end == "error":
@@ -101,10 +103,10 @@ def test_a_recorded_session_beats_from_a_thread_and_ends_however_the_work_ends(t
                 raise KeyboardInterrupt
     except (ValueError, KeyboardInterrupt):
         assert end != "clean"
-    (session,) = provenance.read_sessions(tmp_path)
-    assert session["ended"] is not None and session["wall_s"] >= 0
-    assert session["interrupted"] is (end == "ctrl-c")
-    assert provenance.sessions_note([session]) == "over 1 session(s)"
+    (record,) = provenance.read_invocations(tmp_path)
+    assert record["ended"] is not None and record["wall_s"] >= 0
+    assert record["interrupted"] is (end == "ctrl-c")
+    assert provenance.invocations_note([record]) == "over 1 invocation(s)"
     assert not [t for t in threading.enumerate() if t.name == "fvrs-heartbeat"]
 
 
@@ -146,16 +148,16 @@ def test_resume_after_kill_9_loses_no_finished_agent_and_matches_an_uninterrupte
     assert first.exists() and not (rundir.agent_dir(killed, "fv", 1) / rundir.DONE).exists()
     first_bytes = first.read_bytes()
 
-    (session,) = provenance.read_sessions(killed)  # killed: no end, but its time to the last heartbeat
-    assert session["ended"] is None and session["wall_s"] is None
-    assert 0 < provenance.wall_time_s([session]) <= time.time() - session["started_unix"]
+    (record,) = provenance.read_invocations(killed)  # killed: no end, but its time to the last heartbeat
+    assert record["ended"] is None and record["wall_s"] is None
+    assert 0 < provenance.wall_time_s([record]) <= time.time() - record["started_unix"]
 
     subprocess.run([*FVRS, "train", "--resume", "--out", str(killed), "--no-progress"], cwd=ROOT, check=True)
     subprocess.run(_train_cmd(plan_file, ref), cwd=ROOT, check=True)
-    sessions = provenance.read_sessions(killed)
-    assert len(sessions) == 2 and sessions[1]["wall_s"] > 0
-    assert provenance.wall_time_s(sessions) == pytest.approx(
-        provenance.session_wall_s(session) + sessions[1]["wall_s"]
+    records = provenance.read_invocations(killed)
+    assert len(records) == 2 and records[1]["wall_s"] > 0
+    assert provenance.wall_time_s(records) == pytest.approx(
+        provenance.invocation_wall_s(record) + records[1]["wall_s"]
     )
     assert first.read_bytes() == first_bytes  # the finished agent was not touched
     for i in range(2):

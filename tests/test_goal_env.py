@@ -1,4 +1,4 @@
-"""The goal-conditioned view of both tasks: Gymnasium-Robotics convention, the task's sparse reward, SB3 HER."""
+"""The goal-conditioned tasks: Gymnasium-Robotics' GoalEnv convention, the task's sparse reward, SB3 HER."""
 
 from __future__ import annotations
 
@@ -15,8 +15,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sim
 from planning.handmade import straight_plan
-from sim.goal_env import GoalConditionedWrapper, make_goal_env
+from sim.goal_env import GoalConditionedEnv
 from sim.layout import EE
+from sim.push import PushGoalEnv
 from sim.scene import make_scene
 
 CASES = [("push", "easy"), ("pick-place", "paper")]
@@ -44,18 +45,12 @@ def _lockstep(task, example, seed=0, noise_p=0.1):
     return goal, {k: np.asarray(v) for k, v in rec.items()}
 
 
-def _goal_wrapper(env: gym.Env) -> GoalConditionedWrapper:
-    while not isinstance(env, GoalConditionedWrapper):
-        env = env.env
-    return env
-
-
 @pytest.mark.parametrize("task,example", CASES)
 def test_compute_reward_equals_the_env_sparse_reward_on_recorded_transitions(task, example):
     env, rec = _lockstep(task, example)
     assert set(rec["r_env"]) == {0.0, 1.0}, "the straight plan reaches the goal region"
     assert np.array_equal(rec["r_goal"], rec["r_env"])
-    compute = env.get_wrapper_attr("compute_reward")
+    compute = env.unwrapped.compute_reward  # on the env itself, as Fetch's
     batched = compute(rec["achieved"], rec["desired"], rec["info"])
     assert batched.dtype == np.float64 and batched.shape == rec["r_env"].shape
     assert np.array_equal(batched, rec["r_env"])
@@ -68,7 +63,7 @@ def test_compute_reward_equals_the_env_sparse_reward_on_recorded_transitions(tas
 
 
 def test_compute_reward_decides_the_border_as_the_env_does():
-    env = make_goal_env("push", example="paper")
+    env = PushGoalEnv(example="paper")
     g = np.asarray(env.goal_position)
     tol = env.goal_tolerance
     rng = np.random.default_rng(0)
@@ -85,16 +80,30 @@ def test_compute_reward_decides_the_border_as_the_env_does():
 
 
 @pytest.mark.parametrize("task", ["push", "pick-place"])
-def test_goal_envs_pass_gymnasium_and_sb3_checkers(task):
-    env = _goal_wrapper(gym.make(sim.GOAL_ENV_IDS[task]))
+def test_goal_envs_pass_gymnasium_and_sb3_checkers_on_the_unwrapped_env(task, capsys):
+    made = gym.make(sim.GOAL_ENV_IDS[task])
+    env = made.unwrapped
+    assert isinstance(env, GoalConditionedEnv) and callable(env.compute_reward)
     space = env.observation_space
     assert set(space.spaces) == {"observation", "achieved_goal", "desired_goal"}
-    assert space["observation"] == env.env.observation_space
+    assert space["observation"] == env.state_space == gym.make(sim.ENV_IDS[task]).observation_space
+    assert made.observation_space == space
     with warnings.catch_warnings():
-        # The goal view is a wrapper by design; the checkers note that its unwrapped env differs.
-        warnings.filterwarnings("ignore", message=".*different from the unwrapped version")
+        warnings.simplefilter("error")  # no warning but SB3's advice on the action range
+        # The action is the paper's displacement bound per step, [-0.1, 0.1]^3 m, not [-1, 1].
+        warnings.filterwarnings("ignore", message="We recommend you to use a symmetric and normalized Box")
         gym_check_env(env, skip_render_check=True)
         sb3_check_env(env, warn=True)
+    assert "We detected your env to be a GoalEnv" in capsys.readouterr().out
+
+
+def test_compute_reward_on_the_unwrapped_env_is_what_fetch_users_call():
+    env = gym.make("fvrs/PushGoal-v0", example="paper")
+    obs, _ = env.reset(seed=0)
+    base = env.unwrapped
+    assert base.compute_reward(obs["achieved_goal"], obs["achieved_goal"], {}) == 1.0
+    assert base.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}) == 0.0
+    assert env.get_wrapper_attr("compute_reward") == base.compute_reward
 
 
 @pytest.mark.parametrize("task", ["push", "pick-place"])
@@ -127,15 +136,13 @@ def test_goal_option_sets_the_episode_goal_and_the_reward_follows_it():
 
 
 def test_goal_option_is_checked():
-    env = make_goal_env("push", example="paper")
+    env = PushGoalEnv(example="paper")
     with pytest.raises(ValueError, match="3 finite numbers"):
         env.reset(options={"goal": (0.1, 0.2)})
     with pytest.raises(ValueError, match="outside the observation bounds"):
         env.reset(options={"goal": (0.0, 0.0, 50.0)})
     with pytest.raises(ValueError, match="terminate_on_success"):
-        make_goal_env("push", example="paper", terminate_on_success=True).reset(options={"goal": (0, 0, 0.1)})
-    with pytest.raises(TypeError, match="fvrs tabletop env"):
-        GoalConditionedWrapper(gym.make("Pendulum-v1"))
+        PushGoalEnv(example="paper", terminate_on_success=True).reset(options={"goal": (0, 0, 0.1)})
 
 
 def test_sb3_td3_with_her_replay_buffer_learns_on_the_goal_view():

@@ -24,7 +24,7 @@ pytest.importorskip("stable_baselines3")
 from cli_helpers import fvrs_in_process  # noqa: E402
 from learning_helpers import record_td3_models  # noqa: E402
 
-from learning.runs import checkpoint, peers  # noqa: E402
+from learning.runs import checkpoint  # noqa: E402
 from learning.runs.evaluation import EvalConfig  # noqa: E402
 from learning.runs.peers import PeerSettings, train_peer  # noqa: E402
 from learning.runs.training import TrainConfig  # noqa: E402
@@ -276,31 +276,33 @@ def _short_first_rollout_seed(plan) -> int:
 
 
 def test_bench_peers_resume_refuses_a_crafted_sb3_checkpoint_in_one_line_and_runs_no_code(
-    plan, tmp_path, capsys, monkeypatch
+    plan, stopped, tmp_path, capsys, monkeypatch
 ):
     from pipelines.benchmarks import peers as bench_peers
 
-    save = peers.PeerCheckpoint.save
+    ckpt = tmp_path / "cmp" / "peers" / "td3-fv" / "000.ckpt"
+    poll = bench_peers._PeerLines.poll
 
-    def save_then_stop(self, model, callback) -> None:
-        save(self, model, callback)
-        raise KeyboardInterrupt  # a Ctrl-C right after the agent's first checkpoint
+    def poll_then_stop(self) -> None:
+        poll(self)
+        if (ckpt / "current.json").is_file():
+            raise KeyboardInterrupt  # a Ctrl-C once the agent (in a pool worker) has its first checkpoint
 
     # fvrs's own agents are not this test's: the comparison trains only the SB3 peer
     monkeypatch.setattr(bench_peers, "_train_fvrs", lambda cfg, args: Path(cfg.out))
     monkeypatch.setattr(bench_peers, "_fvrs_methods", lambda run_dir, source: {})
-    models = record_td3_models(monkeypatch)
-    monkeypatch.setattr(peers.PeerCheckpoint, "save", save_then_stop)
+    monkeypatch.setattr(bench_peers._PeerLines, "poll", poll_then_stop)
     out = tmp_path / "cmp"
-    args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "3", "--eval-every", "1",
+    # a budget the agent cannot finish within the second the executor takes to see its first checkpoint
+    args = ["bench", "peers", "push", "--example", "easy", "--agents", "1", "--rollouts", "20", "--eval-every", "1",
             "--test-episodes", "1", "--peers", "td3-fv", "--workers", "1",
             "--seed", str(_short_first_rollout_seed(plan)), "--out", str(out)]  # fmt: skip
     code, _, err = fvrs_in_process(capsys, *args)
     assert code == 130, err
-    monkeypatch.setattr(peers.PeerCheckpoint, "save", save)
-    folder = out / "peers" / "td3-fv" / "000.ckpt" / "ckpt-000001"
+    monkeypatch.setattr(bench_peers._PeerLines, "poll", poll)
+    folder = ckpt / json.loads((ckpt / "current.json").read_text())["folder"]
     marker = tmp_path / "pwned"
-    _old_layout(folder, models[-1], replay=_CreatesFile(marker))
+    _old_layout(folder, stopped[1], replay=_CreatesFile(marker))  # SB3's files of a model like the agent's
 
     code, _, err = fvrs_in_process(capsys, "bench", "peers", "--resume", "--out", str(out), "--workers", "1")
     assert not marker.exists()

@@ -306,6 +306,12 @@ def test_fvrs_run_supplies_fvrs_agents_plan_and_protocol_and_contradicting_it_is
         (["--strategies", "fvx"], "strategy 'fvx'"),
         (["--example", "nope"], "unknown push example 'nope'"),
         (["--workers", "-1"], "--workers"),
+        (["--max-retries", "-1"], "--max-retries: expected 0 or more, got -1"),
+        (["--executor", "dask"], "--executor: invalid choice: 'dask'"),
+        (
+            ["--address", "10.0.0.1:6379"],
+            "--address 10.0.0.1:6379: a Ray cluster's address; it needs --executor ray",
+        ),
         (["--fvrs-run", "/nonexistent/run"], "no fvrs run there"),
         (["--agent=2"], "unrecognized arguments: --agent=2"),
     ],
@@ -348,20 +354,20 @@ def test_resume_keeps_finished_peers_retrains_the_others_and_refuses_new_options
             k: v for k, v in row.items() if "wall" not in k
         }, name
 
-    # the comparison's wall time sums its two calls (each a session of peers/sessions.json)
-    sessions = json.loads((out / "peers" / "sessions.json").read_text())
-    assert len(sessions) == 2 and all(s["ended"] and not s["interrupted"] for s in sessions)
-    assert again["wall_s"] >= sum(s["wall_s"] for s in sessions) - 0.2 > 0
+    # the comparison's wall time sums its two calls (each a record of peers/invocations.json)
+    records = json.loads((out / "peers" / "invocations.json").read_text())
+    assert len(records) == 2 and all(s["ended"] and not s["interrupted"] for s in records)
+    assert again["wall_s"] >= sum(s["wall_s"] for s in records) - 0.2 > 0
     assert (
-        f"{again['wall_s']:.0f} s wall time over 2 session(s); the SB3 agents' training time summed"
+        f"{again['wall_s']:.0f} s wall time over 2 invocation(s); the SB3 agents' training time summed"
         in (out / "report.md").read_text()
     )
-    (out / "peers" / "sessions.json").unlink()  # a comparison from before fvrs recorded its calls
+    (out / "peers" / "invocations.json").unlink()  # a comparison from before fvrs recorded its calls
     code, stdout, err = fvrs_in_process(
         capsys, "bench", "peers", "--resume", "--out", str(out), "--workers", "1"
     )
     assert code == 0, err
-    assert "over 1 session(s); earlier calls not recorded, not counted" in (out / "report.md").read_text()
+    assert "over 1 invocation(s); earlier calls not recorded, not counted" in (out / "report.md").read_text()
 
     code, _, err = fvrs_in_process(capsys, "bench", "peers", "--resume", "--out", str(out), "--agents", "2")
     assert code == 2 and "leave out --agents" in err and len(err.strip().splitlines()) == 1
@@ -387,7 +393,7 @@ def test_a_stopped_comparison_names_its_own_resume_command(tmp_path, capsys, mon
     assert code == (130 if stop == "interrupt" else 2), err
     assert f"fvrs bench peers --resume --out {out} continues the comparison" in err
     assert "/fvrs" not in err and len(err.strip().splitlines()) == 1
-    (session,) = json.loads((out / "peers" / "sessions.json").read_text())  # the stopped call counts
-    assert session["ended"] and session["interrupted"] is (stop == "interrupt")
+    (record,) = json.loads((out / "peers" / "invocations.json").read_text())  # the stopped call counts
+    assert record["ended"] and record["interrupted"] is (stop == "interrupt")
     if stop == "failure":
         assert "fv #0: boom" in err

@@ -210,7 +210,8 @@ def test_the_report_says_what_ran_how_and_where(end_to_end_run):
     # the shaping and learner settings
     assert "| fv | FV-RS | gauss | 0.2 | - | - | (k+1)/L |" in report
     assert "| none | sparse (no shaping) |" in report
-    assert "DDPG on cpu:" in report and "epsilon 0.2" in report and "gamma 0.9" in report
+    assert "DDPG on cpu, compared with the nearest preset, `--preset paper`" in report
+    assert "| epsilon | 0.2 |" in report and "| gamma | 0.9 |" in report
     # each agent's seed, rollouts to success and best d_a
     from learning.runs.agent_task import agent_seed
 
@@ -219,7 +220,7 @@ def test_the_report_says_what_ran_how_and_where(end_to_end_run):
     best = min(h["d_a"] for h in done["history"])
     assert f"| fv | 0 | {torch_seed} | {done['rollouts']} |" in report and f"| {best:.3f} |" in report
     # wall time, machine and versions
-    assert "Wall time " in report and "over 1 session(s)" in report and f"{os.cpu_count()} cores" in report
+    assert "Wall time " in report and "over 1 invocation(s)" in report and f"{os.cpu_count()} cores" in report
     for library in ("fvrs", "torch", "sapien", "ompl", "toppra"):
         assert f"{library} " in report.split("## Where and how long")[1]
 

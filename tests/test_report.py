@@ -33,6 +33,9 @@ def test_report_renders_figures_and_table_from_a_tiny_real_run(tmp_path):
     for s in ("fv", "pb", "none"):
         assert f"| {s} | 1 |" in md
     assert "median" in md and "![success fraction](success_fraction.png)" in md
+    assert "over 1 invocation(s)" in md and "session" not in md.lower()
+    (record,) = json.loads((run / "invocations.json").read_text())  # the run's one training invocation
+    assert record["wall_s"] > 0 and not (run / "sessions.json").exists()
     assert temporary_files(run, recursive=True) == []  # atomic writes leave no temporaries
     summary = json.loads((run / "summary.json").read_text())
     for s, entry in summary["strategies"].items():

@@ -225,7 +225,7 @@ def test_the_progress_status_shows_elapsed_time_an_eta_and_the_start():
     from pipelines.progress import ProgressClock, progress_line, progress_table
 
     clock = ProgressClock()
-    clock.t0 -= 60  # a minute into the session
+    clock.t0 -= 60  # a minute into the invocation
     start = {"fv": StrategyProgress(agents=2, budget=100, rollouts=20, left=180)}
     assert clock.status(start, workers=2) == (
         "elapsed 0:01:00; starting 2 worker(s): loading torch and SAPIEN"

@@ -220,7 +220,7 @@ def test_an_agent_error_is_reported_even_when_its_error_file_cannot_be_written(f
     assert "error.txt" not in str(e.value) and "IsADirectoryError" not in str(e.value)
     from learning.runs import provenance
 
-    last = provenance.read_sessions(run)[-1]  # the failed call still ended its session
+    last = provenance.read_invocations(run)[-1]  # the failed call still ended its record
     assert last["ended"] is not None and last["wall_s"] >= 0 and last["interrupted"] is False
 
 
@@ -384,21 +384,21 @@ def test_swapped_agent_directories_are_refused_by_resume_and_report(finished_run
 
 
 @pytest.mark.slow
-def test_a_garbage_sessions_file_is_kept_and_a_deleted_agent_is_named(finished_run, tmp_path):
+def test_a_garbage_invocations_file_is_kept_and_a_deleted_agent_is_named(finished_run, tmp_path):
     import shutil
 
     from learning.runs import provenance
 
     run = _copy(finished_run, tmp_path / "run")
-    (run / provenance.SESSIONS).write_text("{garbage")
+    (run / provenance.INVOCATIONS).write_text("{garbage")
     shutil.rmtree(rundir.agent_dir(run, "fv", 1))
     r = _resume(run)
     assert r.returncode == 0, r.stderr
-    kept = list(run.glob("sessions.unreadable-*.json"))
+    kept = list(run.glob("invocations.unreadable-*.json"))
     assert len(kept) == 1 and kept[0].read_text() == "{garbage", r.stderr
-    assert "kept as sessions.unreadable-" in r.stderr and "the 0 readable ones go on" in r.stderr
+    assert "kept as invocations.unreadable-" in r.stderr and "the 0 readable ones go on" in r.stderr
     assert "1 agent(s) have no directory (never started, or removed): fv #1" in r.stderr
-    assert len(provenance.read_sessions(run)) == 1
+    assert len(provenance.read_invocations(run)) == 1
 
 
 @pytest.mark.slow
@@ -449,13 +449,15 @@ def test_a_run_directory_name_that_is_not_utf8_is_refused_before_anything_is_wri
     assert not os.path.exists(out)
 
 
-def test_malformed_records_of_sessions_metrics_and_status_are_skipped_not_tracebacks(finished_run, tmp_path):
+def test_malformed_records_of_invocations_metrics_and_status_are_skipped_not_tracebacks(
+    finished_run, tmp_path
+):
     from learning.reports.report import write_report
     from learning.reports.results import load_results
     from learning.runs.progress import read_progress
 
     run = _copy(finished_run, tmp_path / "run")
-    (run / "sessions.json").write_text('[{"wall_s": "abc", "started_unix": "x"}, 5]')
+    (run / "invocations.json").write_text('[{"wall_s": "abc", "started_unix": "x"}, 5]')
     adir = rundir.agent_dir(run, "fv", 1)
     evals = [x for x in rundir.read_jsonl(adir / rundir.METRICS) if x["type"] == "eval"]
     (adir / rundir.DONE).unlink()

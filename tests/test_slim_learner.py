@@ -67,7 +67,9 @@ def test_the_algorithm_modules_import_nothing_from_sim(module):
 
 
 def test_the_import_check_sees_imports_inside_functions():
-    assert _sim_imports(LEARNING.parent / "runs" / "agent_task.py")  # make_goal_env imports sim where it is called
+    assert _sim_imports(
+        LEARNING.parent / "runs" / "agent_task.py"
+    )  # make_goal_env imports sim where it is called
 
 
 def test_a_report_of_a_run_with_removed_options_names_them_and_the_commit(tmp_path):

@@ -92,138 +92,72 @@ def removed_settings(ddpg: dict[str, Any]) -> dict[str, Any]:
 class DDPGConfig:
     """DDPG hyper-parameters. Defaults: the paper where it says, else our choice (reason in the help)."""
 
-    gamma: float = field(default=0.9, metadata={"help": "discount factor (paper: 0.9)"})
-    tau: float = field(
-        default=0.005,
-        metadata={
-            "help": "soft target update rate per target update (paper: not given; authors: 0.1 per pass)"
-        },
-    )
-    actor_hidden: tuple[int, ...] = field(
-        default=(64, 64),
-        metadata={
-            "help": "actor hidden layer sizes; 2x64 because the 10-D state needs no more and on a CPU the net "
-            "is the cost (2x256 is ~10x slower per update); authors: 9x100,50,30,20,10; empty (''): "
-            "a linear actor"
-        },
-    )
-    critic_hidden: tuple[int, ...] = field(
-        default=(64, 64),
-        metadata={"help": "critic hidden layer sizes (authors: 6x100,50,20,10; empty (''): a linear critic)"},
-    )
-    actor_lr: float = field(
-        default=1e-3, metadata={"help": "actor learning rate, in (0, 1] (authors: 0.01, Adadelta)"}
-    )
-    critic_lr: float = field(
-        default=1e-3, metadata={"help": "critic learning rate, in (0, 1] (authors: 3e-3, Adam)"}
-    )
-    actor_optimizer: Literal["adam", "adadelta"] = field(
-        default="adam", metadata={"help": "actor optimiser (authors: adadelta)"}
-    )
-    actor_output: Literal["tanh", "layernorm"] = field(
-        default="tanh",
-        metadata={
-            "help": "actor output: tanh scaled to the action bound, or the authors' LayerNorm then clip "
-            "(saturates the bound)"
-        },
-    )
-    preact_penalty: float = field(
-        default=0.0,
-        metadata={
-            "help": "weight of mean(z^2), z the tanh actor's pre-activation, in the actor's loss: keeps the "
-            "tanh out of saturation, where the actor's gradient vanishes and its action can no longer change "
-            "(SAC's code: 1e-3); 0: off"
-        },
-    )
-    epsilon: float = field(
-        default=0.2,
-        metadata={
-            "help": "probability of a uniformly random action while exploring (paper: 0.2; authors: 0.8)"
-        },
-    )
-    random_action_scale: float = field(
-        default=1.0,
-        metadata={"help": "random actions are uniform in this fraction of the action bounds (authors: 0.5)"},
-    )
-    action_noise_std: float = field(
-        default=0.0,
-        metadata={
-            "help": "std of Gaussian noise added to the actor's exploring action, as a fraction of the bound"
-        },
-    )
-    buffer_size: int = field(
-        default=100_000,
-        metadata={"help": "replay buffer capacity in transitions (~670 mean rollouts; authors: 30000)"},
-    )
-    batch_size: int = field(default=256, metadata={"help": "minibatch size (authors: 32)"})
-    updates_per_transition: float = field(
-        default=1.0,
-        metadata={
-            "help": "gradient steps after each rollout per transition it collected (1 = standard DDPG's "
-            "one update per env step, the ratio SB3 uses; ignored when buffer_epochs > 0)"
-        },
-    )
-    buffer_epochs: float = field(
-        default=0.0,
-        metadata={
-            "help": "if > 0: after each rollout, this many passes over the whole buffer in shuffled "
-            "minibatches, one soft target update per pass (the authors' scheme: 10)"
-        },
-    )
-    learning_starts: int = field(
-        default=256, metadata={"help": "no gradient steps until the buffer holds this many transitions"}
-    )
-    heads: int = field(
-        default=1,
-        metadata={
-            "help": "actor-critic heads sharing one replay buffer (bootstrapped DDPG, after Osband et al. "
-            "2016): each rollout explores epsilon-greedily with respect to one head drawn at random, every "
-            "head trains on all rollouts, tests use the head whose critic values its own action at the start "
-            "state highest; costs heads x the updates (1 = standard DDPG; paper/authors: 1)"
-        },
-    )
-    bootstrap_p: float = field(
-        default=1.0,
-        metadata={
-            "help": "with heads > 1: each head trains on each stored transition with this probability, its "
-            "own random mask fixed when the transition is stored (bootstrapped DQN's masks, which keep the "
-            "heads diverse; 1 = every head trains on every transition)"
-        },
-    )
-    goal_replay: float = field(
-        default=0.0,
-        metadata={
-            "help": "this fraction of every minibatch is drawn from the stored transitions of training "
-            "rollouts that reached the goal region (sparse reward at some step), once there are any, so "
-            "that an agent learns more from its few goal visits (0 = off: uniform minibatches)"
-        },
-    )
-    critic_layernorm: bool = field(
-        default=False,
-        metadata={
-            "help": "LayerNorm (no affine) after each hidden layer of the critic, before the ReLU: keeps the "
-            "critic stable under many gradient steps per transition (paper/authors: off)"
-        },
-    )
-    scale_critic_action: bool | None = field(
-        default=None,
-        metadata={
-            "help": "feed the critic actions divided by the action bound (in [-1, 1], as SB3 does) instead "
-            "of in metres (+-0.1), so that its action inputs have the scale of its state inputs (default: "
-            "the task's: off for the sphere tasks, as the paper/authors; on for the Panda tasks)"
-        },
-    )
-    normalize_obs: bool | None = field(
-        default=None,
-        metadata={
-            "help": "normalise observations by running mean and std (default: the task's: off for the sphere "
-            "tasks, as the paper/authors; on for the Panda tasks, whose observation mixes joint angles in "
-            "rad with positions at 1/4 scale)"
-        },
-    )
-    device: str = field(
-        default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
-    )
+    gamma: float = 0.9
+    """discount factor (paper: 0.9)"""
+    tau: float = 0.005
+    """soft target update rate per target update (paper: not given; authors: 0.1 per pass)"""
+    actor_hidden: tuple[int, ...] = (64, 64)
+    """actor hidden layer sizes; 2x64 because the 10-D state needs no more and on a CPU the net is the cost
+    (2x256 is ~10x slower per update); authors: 9x100,50,30,20,10; empty (''): a linear actor"""
+    critic_hidden: tuple[int, ...] = (64, 64)
+    """critic hidden layer sizes (authors: 6x100,50,20,10; empty (''): a linear critic)"""
+    actor_lr: float = 1e-3
+    """actor learning rate, in (0, 1] (authors: 0.01, Adadelta)"""
+    critic_lr: float = 1e-3
+    """critic learning rate, in (0, 1] (authors: 3e-3, Adam)"""
+    actor_optimizer: Literal["adam", "adadelta"] = "adam"
+    """actor optimiser (authors: adadelta)"""
+    actor_output: Literal["tanh", "layernorm"] = "tanh"
+    """actor output: tanh scaled to the action bound, or the authors' LayerNorm then clip (saturates the
+    bound)"""
+    preact_penalty: float = 0.0
+    """weight of mean(z^2), z the tanh actor's pre-activation, in the actor's loss: keeps the tanh out of
+    saturation, where the actor's gradient vanishes and its action can no longer change (SAC's code: 1e-3);
+    0: off"""
+    epsilon: float = 0.2
+    """probability of a uniformly random action while exploring (paper: 0.2; authors: 0.8)"""
+    random_action_scale: float = 1.0
+    """random actions are uniform in this fraction of the action bounds (authors: 0.5)"""
+    action_noise_std: float = 0.0
+    """std of Gaussian noise added to the actor's exploring action, as a fraction of the bound"""
+    buffer_size: int = 100_000
+    """replay buffer capacity in transitions (~670 mean rollouts; authors: 30000)"""
+    batch_size: int = 256
+    """minibatch size (authors: 32)"""
+    updates_per_transition: float = 1.0
+    """gradient steps after each rollout per transition it collected (1 = standard DDPG's one update per env
+    step, the ratio SB3 uses; ignored when buffer_epochs > 0)"""
+    buffer_epochs: float = 0.0
+    """if > 0: after each rollout, this many passes over the whole buffer in shuffled minibatches, one soft
+    target update per pass (the authors' scheme: 10)"""
+    learning_starts: int = 256
+    """no gradient steps until the buffer holds this many transitions"""
+    heads: int = 1
+    """actor-critic heads sharing one replay buffer (bootstrapped DDPG, after Osband et al. 2016): each
+    rollout explores epsilon-greedily with respect to one head drawn at random, every head trains on all
+    rollouts, tests use the head whose critic values its own action at the start state highest; costs heads
+    x the updates (1 = standard DDPG; paper/authors: 1)"""
+    bootstrap_p: float = 1.0
+    """with heads > 1: each head trains on each stored transition with this probability, its own random mask
+    fixed when the transition is stored (bootstrapped DQN's masks, which keep the heads diverse; 1 = every
+    head trains on every transition)"""
+    goal_replay: float = 0.0
+    """this fraction of every minibatch is drawn from the stored transitions of training rollouts that reached
+    the goal region (sparse reward at some step), once there are any, so that an agent learns more from its
+    few goal visits (0 = off: uniform minibatches)"""
+    critic_layernorm: bool = False
+    """LayerNorm (no affine) after each hidden layer of the critic, before the ReLU: keeps the critic stable
+    under many gradient steps per transition (paper/authors: off)"""
+    scale_critic_action: bool | None = None
+    """feed the critic actions divided by the action bound (in [-1, 1], as SB3 does) instead of in metres
+    (+-0.1), so that its action inputs have the scale of its state inputs (default: the task's: off for the
+    sphere tasks, as the paper/authors; on for the Panda tasks)"""
+    normalize_obs: bool | None = None
+    """normalise observations by running mean and std (default: the task's: off for the sphere tasks, as the
+    paper/authors; on for the Panda tasks, whose observation mixes joint angles in rad with positions at
+    1/4 scale)"""
+    device: str = field(default="cpu", metadata={"cli": False})
+    """torch device: cpu or cuda (fvrs train: --device)"""
 
     def for_task(self, task: str | None) -> DDPGConfig:
         """This config with the settings left to the task (``None``) set to ``task``'s

@@ -23,40 +23,34 @@ from learning.config.validation import (
 class PPOConfig:
     """PPO hyper-parameters (paper App. A.3 where it says; else our choice, reason in the help)."""
 
-    gamma: float = field(default=0.9, metadata={"help": "discount factor (paper: 0.9)"})
-    gae_lambda: float = field(
-        default=0.95, metadata={"help": "GAE lambda (paper: not given; the usual 0.95)"}
-    )
-    clip: float = field(
-        default=0.1, metadata={"help": "clip epsilon of the surrogate objective (paper: 0.1)"}
-    )
-    action_std: float = field(
-        default=0.015, metadata={"help": "fixed std of the Gaussian policy (paper: 0.015)"}
-    )
-    hidden: tuple[int, ...] = field(
-        default=(64, 64),
-        metadata={"help": "policy and value hidden layer sizes (empty (''): linear networks)"},
-    )
-    actor_lr: float = field(
-        default=3e-4, metadata={"help": "policy learning rate, in (0, 1] (Barhate's PPO: 3e-4)"}
-    )
-    critic_lr: float = field(
-        default=1e-3, metadata={"help": "value learning rate, in (0, 1] (Barhate's PPO: 1e-3)"}
-    )
-    steps_per_update: int = field(
-        default=2048,
-        metadata={"help": "collect at least this many transitions between updates (Barhate: 4000)"},
-    )
-    epochs: int = field(default=10, metadata={"help": "passes over the collected transitions per update"})
-    minibatch_size: int = field(default=256, metadata={"help": "minibatch size of the update"})
-    value_coef: float = field(default=0.5, metadata={"help": "weight of the value loss"})
-    max_grad_norm: float = field(default=0.5, metadata={"help": "gradient-norm clip"})
-    normalize_advantages: bool = field(
-        default=True, metadata={"help": "standardise advantages per minibatch"}
-    )
-    device: str = field(
-        default="cpu", metadata={"help": "torch device: cpu or cuda (fvrs train: --device)", "cli": False}
-    )
+    gamma: float = 0.9
+    """discount factor (paper: 0.9)"""
+    gae_lambda: float = 0.95
+    """GAE lambda (paper: not given; the usual 0.95)"""
+    clip: float = 0.1
+    """clip epsilon of the surrogate objective (paper: 0.1)"""
+    action_std: float = 0.015
+    """fixed std of the Gaussian policy (paper: 0.015)"""
+    hidden: tuple[int, ...] = (64, 64)
+    """policy and value hidden layer sizes (empty (''): linear networks)"""
+    actor_lr: float = 3e-4
+    """policy learning rate, in (0, 1] (Barhate's PPO: 3e-4)"""
+    critic_lr: float = 1e-3
+    """value learning rate, in (0, 1] (Barhate's PPO: 1e-3)"""
+    steps_per_update: int = 2048
+    """collect at least this many transitions between updates (Barhate: 4000)"""
+    epochs: int = 10
+    """passes over the collected transitions per update"""
+    minibatch_size: int = 256
+    """minibatch size of the update"""
+    value_coef: float = 0.5
+    """weight of the value loss"""
+    max_grad_norm: float = 0.5
+    """gradient-norm clip"""
+    normalize_advantages: bool = True
+    """standardise advantages per minibatch"""
+    device: str = field(default="cpu", metadata={"cli": False})
+    """torch device: cpu or cuda (fvrs train: --device)"""
 
     def validate(self, section: str = "ppo") -> None:
         """Raise a ConfigError naming the first field outside its range."""

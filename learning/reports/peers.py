@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from learning.reports.report import strategy_curves, success_figure, top_quartile_figure
+from learning.reports.report import QUARTILES_NOTE, strategy_curves, success_figure, top_quartile_figure
 from learning.reports.results import AgentResult, rollout_grid, success_table
 from learning.runs import rundir
 from learning.runs.evaluation import default_success_distance
@@ -66,8 +66,10 @@ def write_comparison(
 
     ``about`` describes the comparison: ``task``, ``example``, ``scene`` (one line),
     ``protocol`` (``every``, ``episodes``, ``max_steps``, ``success_distance``,
-    ``min_rollout_steps``, ``max_rollout_steps``, ``seed``), ``wall_s`` and ``command``.
-    Returns the written paths.
+    ``min_rollout_steps``, ``max_rollout_steps``, ``seed``), ``wall_s`` and ``command``, and optionally
+    ``invocations`` (how the wall time was counted over the comparison's invocations, e.g.
+    ``over 2 invocation(s)``; ``sessions`` is read where it is missing), ``peers_train_s``, ``machine``
+    and ``versions``. Returns the written paths.
     """
     out = Path(out_dir)
     protocol = about["protocol"]
@@ -84,6 +86,7 @@ def write_comparison(
     rows = {name: method_row(m) for name, m in methods.items()}
     summary = {
         **about,
+        "quartiles": QUARTILES_NOTE,
         "methods": {
             name: {
                 **rows[name],
@@ -132,7 +135,7 @@ def _markdown(
         f"# fvrs bench peers: {about['task']} {about['example']}",
         "",
         f"`{about.get('command', '')}`: {about.get('wall_s', 0):.0f} s wall time"
-        + (f" {about['sessions']}" if about.get("sessions") else "")
+        + (f" {counted}" if (counted := about.get("invocations") or about.get("sessions")) else "")
         + (
             f"; the SB3 agents' training time summed over workers: {about['peers_train_s']:.0f} s"
             if about.get("peers_train_s") is not None
@@ -153,7 +156,10 @@ def _markdown(
         "",
         "## Rollouts to consistent success",
         "",
-        "Quartiles count agents that never became consistently successful as never (-).",
+        "Agents that never became consistently successful count as never (-): the 25 % and 75 % values are - "
+        "where fewer than a quarter or three quarters of the agents succeeded; the median (of an even number "
+        "of agents, the lower middle one's) is - unless more than half succeeded, since otherwise a middle "
+        "agent is one that never did.",
         "",
         *table_lines(rows),
         "",

@@ -10,11 +10,12 @@
   start and goal, the plan figure, the shaping and learner settings, the table of
   rollouts-to-success per strategy (median, quartiles, fraction successful), the two
   figures, each agent's seed, rollouts to success and best d_a, and the wall time,
-  machine and library versions of the sessions that trained it.
+  machine and library versions of the training invocations that trained it.
 
-Plots use matplotlib's headless Agg backend; every file is written atomically. Curves that
-coincide (e.g. two strategies that never succeed) are drawn with distinct markers and
-line styles and a small vertical offset, so that none hides another.
+Plots use matplotlib's headless Agg backend; every file is written atomically. Every curve is
+drawn at its own values: curves that coincide (e.g. two strategies that never succeed) lie on
+one another, each with its own line style and a smaller hollow marker than the one before, so that
+none hides another, and the success-fraction figure names the strategies that tie throughout.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from learning.reports.results import (
 )
 from learning.runs import rundir
 from learning.runs.experiment_config import ExperimentConfig, stored_run_config
-from learning.runs.provenance import read_sessions, sessions_note, wall_time_s
+from learning.runs.provenance import invocations_note, read_invocations, wall_time_s
 
 logger = logging.getLogger(__name__)
 
@@ -50,7 +51,12 @@ SUMMARY_JSON = "summary.json"
 
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 LINESTYLES = ("-", "--", "-.", ":")
-OFFSET = 0.012  # vertical offset between strategies' success-fraction curves (fraction units)
+# summary.json's and report.md's reading of the q25, median and q75 columns
+QUARTILES_NOTE = (
+    "rollouts to consistent success; agents that never succeeded count as never, so q25 and q75 are "
+    "null where fewer than a quarter or three quarters of the agents succeeded, and the median (the "
+    "lower of the two middle agents' for an even count) is null unless more than half succeeded"
+)
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -100,14 +106,15 @@ def write_report(
         "example": cfg.example,
         "algo": cfg.algo,
         "rollout_budget": cfg.train.rollouts,
+        "quartiles": QUARTILES_NOTE,
         "strategies": strategies,
     }
-    sessions = read_sessions(run)
-    if sessions:
-        summary["wall_s"] = round(wall_time_s(sessions), 1)
+    invocations = read_invocations(run)
+    if invocations:
+        summary["wall_s"] = round(wall_time_s(invocations), 1)
     rundir.atomic_write_json(out / SUMMARY_JSON, summary)
     paths["summary"] = out / SUMMARY_JSON
-    md = _markdown(cfg, plan, results, tables, running, sessions, has_plan_png="plan" in paths)
+    md = _markdown(cfg, plan, results, tables, running, invocations, has_plan_png="plan" in paths)
     md += _removed_options_note(run)
     rundir.atomic_write(out / REPORT_MD, md.encode())
     paths["report"] = out / REPORT_MD
@@ -117,34 +124,45 @@ def write_report(
 def success_figure(results: dict[str, list[AgentResult]], grid: np.ndarray, threshold: float) -> Any:
     """Fig. 2c: the fraction of consistently successful agents per strategy against training rollouts.
 
-    Each strategy's curve is drawn :data:`OFFSET` apart from the next, so equal ones stay visible.
+    Every curve is drawn at its own values; curves that coincide lie on one another, told apart by
+    their line styles and markers (:func:`_style`), and the legend below the axes names the
+    strategies whose curves coincide throughout (:func:`tie_note`), e.g. "pb, none tie at 0".
     """
     from matplotlib.figure import Figure
 
-    n = len(results)
-    fig = Figure(figsize=(6, 4))
+    curves = {s: success_fraction(lst, grid) for s, lst in results.items()}
+    fig = Figure(figsize=(6, 4.4), layout="constrained")
     ax = fig.subplots()
     for k, (s, lst) in enumerate(results.items()):
-        offset = (k - (n - 1) / 2) * OFFSET
-        ax.step(
-            grid,
-            success_fraction(lst, grid) + offset,
-            where="post",
-            **_style(k, len(grid)),
-            label=f"{s} (A={len(lst)})",
-        )
+        ax.step(grid, curves[s], where="post", **_style(k, len(grid)), label=f"{s} (A={len(lst)})")
     ax.set_xlabel("training rollouts")
     ax.set_ylabel("fraction consistently successful")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title(f"consistently successful agents (d_a < {threshold:.2g})")
-    if n > 1:
-        ax.text(
-            0.99, 0.98, f"curves drawn {OFFSET:g} apart so that equal ones stay visible", transform=ax.transAxes,
-            ha="right", va="top", fontsize=7, color="0.4",
-        )  # fmt: skip
-    ax.legend(loc="upper left", fontsize=8)
     ax.grid(alpha=0.3)
+    fig.legend(
+        loc="outside lower center", ncols=max(1, min(len(results), 3)), fontsize=8,
+        title=tie_note(curves) or None, title_fontsize=8,
+    )  # fmt: skip
     return fig
+
+
+def tie_note(curves: dict[str, np.ndarray]) -> str:
+    """The strategies whose curves are equal at every point, e.g. "fv, pb, none tie at 0" (a constant
+    curve) or "pb, none tie throughout"; groups joined by "; ", "" when no two curves are equal."""
+    groups: list[list[str]] = []
+    for s, y in curves.items():
+        group = next((g for g in groups if np.array_equal(curves[g[0]], y)), None)
+        if group is None:
+            groups.append([s])
+        else:
+            group.append(s)
+    notes = []
+    for g in (g for g in groups if len(g) > 1):
+        y = curves[g[0]]
+        same = len(y) > 0 and bool(np.all(y == y[0]))
+        notes.append(f"{', '.join(g)} tie " + (f"at {float(y[0]):g}" if same else "throughout"))
+    return "; ".join(notes)
 
 
 def top_quartile_figure(results: dict[str, list[AgentResult]], grid: np.ndarray, threshold: float) -> Any:
@@ -233,7 +251,7 @@ def _markdown(
     results: dict[str, list[AgentResult]],
     tables: dict[str, dict],
     running: dict[str, int],
-    sessions: list[dict[str, Any]],
+    invocations: list[dict[str, Any]],
     has_plan_png: bool,
 ) -> str:
     ev, tr = cfg.eval, cfg.train
@@ -255,7 +273,9 @@ def _markdown(
     lines += [
         "## Rollouts to consistent success",
         "",
-        "Quartiles count agents that never succeeded as never (-).",
+        "Agents that never succeeded count as never (-): the 25 % and 75 % columns are - where fewer than a "
+        "quarter or three quarters of the agents succeeded; the median (of an even number of agents, the lower "
+        "middle one's) is - unless more than half succeeded, since otherwise a middle agent is one that never did.",
         "",
         "| strategy | agents | successful | fraction | 25 % | median | 75 % | best d_a | still running |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -280,7 +300,7 @@ def _markdown(
         "",
     ]
     lines += _agent_lines(cfg, results)
-    lines += _session_lines(sessions, results)
+    lines += _invocation_lines(invocations, results)
     return "\n".join(lines)
 
 
@@ -318,35 +338,23 @@ def _xyz(v: Any) -> str:
 
 def _shaping_lines(cfg: ExperimentConfig, plan: Any) -> list[str]:
     from learning.runs.strategies import parse_strategy
-    from shaping.rewards import DEFAULT_K
 
-    shaping = cfg.shaping
-    algo_gamma = getattr(cfg, cfg.algo).gamma
-    task = plan.task if plan is not None else cfg.task
+    task = str(plan.task if plan is not None else cfg.task)
+    strategies = [parse_strategy(label, cfg.shaping) for label in cfg.strategies]
     lines = [
         "## Shaping",
         "",
         "| strategy | reward | potential | sigma | K (PB-RS) | gamma~ (PB-RS) | plan index weight |",
         "|---|---|---|---:|---:|---:|---|",
+        *(_strategy_row(st, task, getattr(cfg, cfg.algo).gamma) for st in strategies),
     ]
-    for label in cfg.strategies:
-        st = parse_strategy(label, shaping)
-        reward = {
-            "fv": "FV-RS",
-            "pb": "PB-RS",
-            "none": "sparse (no shaping)",
-            "her": f"sparse, HER relabelling (future, k = {st.her_k}; goal appended to the input)",
-        }[st.mode]
-        shaped = st.mode in ("fv", "pb")
-        K = st.K if st.K is not None else DEFAULT_K.get(str(task), float("nan"))
-        gamma = st.gamma if st.gamma is not None else algo_gamma
-        weight = "(k+1)/L" if st.index_convention == "paper" else "k/L"
-        lines.append(
-            f"| {label} | {reward} | {st.potential if shaped else '-'} | {f'{st.sigma:g}' if shaped else '-'} | "
-            f"{f'{K:g}' if st.mode == 'pb' else '-'} | {f'{gamma:g}' if st.mode == 'pb' else '-'} | "
-            f"{weight if shaped else '-'} |"
-        )
-    if any(parse_strategy(label, shaping).mode == "her" for label in cfg.strategies):
+    if any(st.mode in ("fv", "pb") and st.potential == "dist" for st in strategies):
+        lines += [
+            "",
+            "dist: Phi(s) = -|object(s) - object at the plan's last state|, so it has no width sigma and no "
+            "plan index weight (-).",
+        ]
+    if any(st.mode == "her" for st in strategies):
         lines += [
             "",
             "her: the same DDPG on [state | goal] with the task's fixed goal; each transition is also stored "
@@ -356,15 +364,100 @@ def _shaping_lines(cfg: ExperimentConfig, plan: Any) -> list[str]:
     return [*lines, ""]
 
 
+def _strategy_row(st: Any, task: str, algo_gamma: float) -> str:
+    """A strategy's row of the shaping table: each parameter its reward and potential use, - for the others
+    (the Gaussian potential has a width and a plan index weight, the distance potential neither)."""
+    from shaping.rewards import DEFAULT_K
+
+    reward = {
+        "fv": "FV-RS",
+        "pb": "PB-RS",
+        "none": "sparse (no shaping)",
+        "her": f"sparse, HER relabelling (future, k = {st.her_k}; goal appended to the input)",
+    }[st.mode]
+    shaped, pb = st.mode in ("fv", "pb"), st.mode == "pb"
+    gauss = shaped and st.potential == "gauss"
+    K = st.K if st.K is not None else DEFAULT_K.get(task, float("nan"))
+    gamma = st.gamma if st.gamma is not None else algo_gamma
+    weight = "(k+1)/L" if st.index_convention == "paper" else "k/L"
+    cells = [
+        st.label,
+        reward,
+        st.potential if shaped else "-",
+        f"{st.sigma:g}" if gauss and st.sigma is not None else "-",
+        f"{K:g}" if pb else "-",
+        f"{gamma:g}" if pb else "-",
+        weight if gauss else "-",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
 def _learner_lines(cfg: ExperimentConfig, algo: str) -> list[str]:
-    settings = {k: v for k, v in dataclasses.asdict(getattr(cfg, algo)).items() if k != "device"}
-    shown = ", ".join(f"{k} {_value(v)}" for k, v in sorted(settings.items()))
+    """The learner: a table of the settings that differ from the nearest preset, all of them folded below."""
+    settings = _settings(getattr(cfg, algo))
+    name, about, preset = _nearest_preset(cfg, algo)
+    differ = [k for k in settings if preset.get(k) != settings[k]]
+    lines = ["## Learner", ""]
+    if algo == "ddpg":
+        lines.append(
+            f"{algo.upper()} on {cfg.device}, compared with the nearest preset, `{name}` ({about}): config.json "
+            "records the settings, not the preset named on the command line."
+        )
+    else:
+        lines.append(f"{algo.upper()} on {cfg.device}, compared with {name} ({about}).")
+    lines.append("")
+    if differ:
+        lines += [
+            f"| setting | this run | {name} |",
+            "|---|---|---|",
+            *(f"| {k} | {_value(settings[k])} | {_value(preset.get(k))} |" for k in differ),
+        ]
+    else:
+        lines.append(f"Every setting is {name}'s.")
     return [
-        "## Learner",
+        *lines,
         "",
-        f"{algo.upper()} on {cfg.device}: {shown}.",
+        "<details>",
+        f"<summary>All {len(settings)} {algo.upper()} settings of this run</summary>",
+        "",
+        "| setting | value |",
+        "|---|---|",
+        *(f"| {k} | {_value(v)} |" for k, v in settings.items()),
+        "",
+        "</details>",
         "",
     ]
+
+
+def _settings(config: Any) -> dict[str, Any]:
+    """A learner config's settings by name, sorted, lists as tuples (as read back from config.json), without
+    the device (the section says it)."""
+    values = dataclasses.asdict(config)
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in sorted(values.items()) if k != "device"}
+
+
+def _nearest_preset(cfg: ExperimentConfig, algo: str) -> tuple[str, str, dict[str, Any]]:
+    """The preset the run's learner differs least from: its name, a description and its settings for the
+    run's task. For DDPG ``--preset paper`` (fvrs's default), ``ddpg`` (standard DDPG) or ``authors``,
+    each with the task's defaults (the Panda tasks' observation normalisation and critic action scaling),
+    the earlier on a tie; for PPO its defaults."""
+    if algo != "ddpg":
+        from learning.agents.ppo_config import PPOConfig
+
+        return "the defaults", "`PPOConfig()`", _settings(PPOConfig())
+    from learning.agents.ddpg_config import DDPGConfig
+    from sim.panda_layout import PANDA_TASKS
+
+    presets = {
+        "paper": ("fvrs's default learner, `DDPGConfig.paper()`", DDPGConfig.paper()),
+        "ddpg": ("standard DDPG, `DDPGConfig()`", DDPGConfig()),
+        "authors": ("the authors' code's values, `DDPGConfig.authors()`", DDPGConfig.authors()),
+    }
+    ran = _settings(cfg.ddpg)
+    arm = " with the Panda tasks' normalize_obs and scale_critic_action on" if cfg.task in PANDA_TASKS else ""
+    found = {name: (about + arm, _settings(c.for_task(cfg.task))) for name, (about, c) in presets.items()}
+    name = min(found, key=lambda n: sum(found[n][1].get(k) != v for k, v in ran.items()))
+    return f"--preset {name}", *found[name]
 
 
 def _removed_options_note(run: Path) -> str:
@@ -416,22 +509,23 @@ def _d(v: float) -> str:
     return f"{v:.3f}" if np.isfinite(v) else "-"
 
 
-def _session_lines(sessions: list[dict[str, Any]], results: dict[str, list[AgentResult]]) -> list[str]:
+def _invocation_lines(invocations: list[dict[str, Any]], results: dict[str, list[AgentResult]]) -> list[str]:
+    """Where and how long: the wall time summed over the training invocations, and each distinct machine."""
     agent_s = sum(r.wall_s for lst in results.values() for r in lst)
     lines = ["## Where and how long", ""]
-    if not sessions:
+    if not invocations:
         return [
             *lines,
-            f"Agents' training time summed: {agent_s:.0f} s (no session records in this run).",
+            f"Agents' training time summed: {agent_s:.0f} s (no invocation records in this run).",
             "",
         ]
     lines += [
-        f"Wall time {wall_time_s(sessions):.0f} s {sessions_note(sessions)}"
+        f"Wall time {wall_time_s(invocations):.0f} s {invocations_note(invocations)}"
         + f"; the agents' training time summed over workers: {agent_s:.0f} s.",
         "",
     ]
     seen: list[str] = []
-    for s in sessions:
+    for s in invocations:
         m, v = s.get("machine", {}), s.get("versions", {})
         text = (
             f"{m.get('system')} {m.get('arch')}, {m.get('cpu')}, {m.get('cores')} cores"

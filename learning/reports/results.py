@@ -125,8 +125,11 @@ def rollout_grid(results: list[AgentResult]) -> np.ndarray:
 def success_table(results: list[AgentResult]) -> dict[str, Any]:
     """Rollouts-to-success statistics of one strategy: counts, fraction, median and quartiles.
 
-    Quartiles count agents that never succeeded as infinitely slow, so the median
-    is infinite (``None``) when fewer than half succeeded.
+    Quartiles count agents that never succeeded as infinitely slow: ``q25`` and ``q75`` are the
+    rollouts by which a quarter and three quarters of the agents had succeeded (``None`` where fewer
+    did). The median is the middle agent's, for an even count the lower of the two middle agents', and
+    ``None`` unless more than half succeeded: with exactly half, the upper middle agent never did, so
+    the median lies between a success and never and is undefined.
     """
     n = len(results)
     hits = np.array(
@@ -137,7 +140,7 @@ def success_table(results: list[AgentResult]) -> dict[str, Any]:
     def q(p: float) -> float | None:
         if n == 0:
             return None
-        v = float(np.quantile(hits, p, method="inverted_cdf")) if n else math.inf
+        v = float(np.quantile(hits, p, method="inverted_cdf"))
         return None if math.isinf(v) else v
 
     return {
@@ -145,7 +148,7 @@ def success_table(results: list[AgentResult]) -> dict[str, Any]:
         "successful": ok,
         "fraction_successful": ok / n if n else 0.0,
         "q25": q(0.25),
-        "median": q(0.5),
+        "median": q(0.5) if 2 * ok > n else None,
         "q75": q(0.75),
         "best_d_a": min((r.best_d_a for r in results), default=None),
     }

@@ -2,7 +2,8 @@
 
 The task's arguments are a few strings (the run directory, the strategy label, the
 agent's index), so it runs in any process or on any node that sees the directory;
-:mod:`learning.runs.executors` runs it on a process pool or Ray.
+:mod:`learning.runs.executors` runs it (job kind ``agent``) on a process pool or Ray, as it
+runs the SB3 peers' task (:func:`learning.runs.peers.run_peer_task`).
 
 Seeds: agent i of every strategy gets the child i of ``SeedSequence(seed)``, so
 strategies are compared on common random numbers (the same initial weights and
@@ -19,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from learning.runs import rundir
 from learning.agents.algorithms import build_algorithm
+from learning.runs import rundir
 from learning.runs.experiment_config import read_run_config
 from learning.runs.progress import needs_more_training
 from learning.runs.strategies import parse_strategy

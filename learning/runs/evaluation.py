@@ -43,35 +43,20 @@ def scene_task(env: Any) -> str | None:
 class EvalConfig:
     """How and when agents are tested (paper Sec. 5.2)."""
 
-    every: int = field(
-        default=20,
-        metadata={
-            "help": "E: test every this many training rollouts (paper: not given; one test costs up to "
-            "M x 300 env steps, ~10 mean rollouts' worth, so 20 keeps testing under a third of the time)",
-            "flag": "--eval-every",
-        },
-    )
-    episodes: int = field(
-        default=30,
-        metadata={"help": "M: test episodes per evaluation (paper: 30)", "flag": "--test-episodes"},
-    )
-    max_steps: int = field(
-        default=300,
-        metadata={"help": "length limit of a test episode in steps (paper: 300)", "flag": "--test-steps"},
-    )
-    success_distance: float | None = field(
-        default=None,
-        metadata={
-            "help": "consistently successful when the mean final distance d_a is below this, m (default: "
-            f"the task's, {default_success_distance('push'):g} for the sphere tasks as the paper, "
-            f"{default_success_distance('panda-push'):g} for the Panda tasks at their 1/4 scale)"
-        },
-    )
-    at_start: bool = field(default=True, metadata={"help": "also test the untrained agent (rollout 0)"})
-    halt_on_success: bool = field(
-        default=True,
-        metadata={"help": "stop training an agent once it is consistently successful (paper: yes)"},
-    )
+    every: int = field(default=20, metadata={"flag": "--eval-every"})
+    """E: test every this many training rollouts (paper: not given; one test costs up to M x 300 env steps,
+    ~10 mean rollouts' worth, so 20 keeps testing under a third of the time)"""
+    episodes: int = field(default=30, metadata={"flag": "--test-episodes"})
+    """M: test episodes per evaluation (paper: 30)"""
+    max_steps: int = field(default=300, metadata={"flag": "--test-steps"})
+    """length limit of a test episode in steps (paper: 300)"""
+    success_distance: float | None = None
+    """consistently successful when the mean final distance d_a is below this, m (default: the task's, 0.1 for
+    the sphere tasks as the paper, 0.025 for the Panda tasks at their 1/4 scale)"""
+    at_start: bool = True
+    """also test the untrained agent (rollout 0)"""
+    halt_on_success: bool = True
+    """stop training an agent once it is consistently successful (paper: yes)"""
 
     def validate(self, section: str = "eval") -> None:
         """Raise a ConfigError naming the first field outside its range."""

@@ -71,7 +71,7 @@ def run_experiment(config: ExperimentConfig, progress: ProgressFn | None = None,
             _say_fresh_agents(run, pending)
             check_checkpoints(run, cfg, pending)
         try:
-            with provenance.recorded_session(run, cfg.device):
+            with provenance.recorded_invocation(run, cfg.device):
                 _train(run, cfg, pending, progress, poll_s)
         except KeyboardInterrupt:
             raise ExperimentInterrupted(

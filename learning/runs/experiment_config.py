@@ -15,15 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from learning.config import files as config_file
-
-from learning.runs import rundir
 from learning.agents.ddpg_config import DDPGConfig, drop_removed_options
-from learning.runs.evaluation import EvalConfig
 from learning.agents.ppo_config import PPOConfig
+from learning.config import files as config_file
+from learning.config.validation import at_least, check_fields, field_label
+from learning.runs import rundir
+from learning.runs.evaluation import EvalConfig
 from learning.runs.strategies import ShapingConfig, parse_strategy
 from learning.runs.training import TrainConfig
-from learning.config.validation import at_least, check_fields, field_label
 from sim.errors import ConfigError
 
 
@@ -31,77 +30,41 @@ from sim.errors import ConfigError
 class ExperimentConfig:
     """Everything that defines an experiment; ``config.json`` of a run directory is this, resolved."""
 
-    plan: str = field(
-        default="",
-        metadata={"help": "plan file (.npz) the agents are shaped with and whose scene they train in"},
-    )
-    task: str = field(
-        default="",
-        metadata={
-            "help": "with no plan: the task to plan for first (push, pick-place, panda-push, "
-            "panda-pick-place); with one: checked"
-        },
-    )
-    example: str = field(
-        default="",
-        metadata={
-            "help": "with no plan: the named start/goal to plan for (default: paper); with one: checked "
-            "(config.json records the plan's: a name, or custom for coordinates)"
-        },
-    )
-    strategies: tuple[str, ...] = field(
-        default=("fv", "pb", "none"),
-        metadata={
-            "help": "strategies, each fv, pb or none (shaping), or her (sparse reward with Hindsight Experience "
-            "Replay), optionally with parameters, e.g. 'fv,pb[potential=dist;K=50],fv[sigma=0.4],her[k=8]'",
-            "flag": "--strategies",
-        },
-    )
-    agents: int = field(
-        default=40, metadata={"help": "A: agents per strategy (paper: 40)", "flag": "--agents"}
-    )
-    algo: Literal["ddpg", "ppo"] = field(
-        default="ddpg", metadata={"help": "learning algorithm", "flag": "--algo"}
-    )
-    seed: int = field(
-        default=0, metadata={"help": "experiment seed; agents' seeds derive from it", "flag": "--seed"}
-    )
-    out: str = field(
-        default="",
-        metadata={
-            "help": "run directory: new, empty or holding a run to --resume (default: runs/<task>-<time>)",
-            "flag": "--out",
-        },
-    )
-    resume: bool = field(
-        default=False,
-        metadata={
-            "help": "continue the run in --out from its config.json and checkpoints; a larger --rollouts "
-            "extends it, and --workers, --executor, --address, --max-retries, --device may change",
-            "flag": "--resume",
-        },
-    )
-    restart_broken: bool = field(
-        default=False,
-        metadata={
-            "help": "with --resume: restart from scratch every agent whose checkpoint or replay buffer is "
-            "broken (the others continue)",
-            "flag": "--restart-broken",
-        },
-    )
-    executor: Literal["local", "ray"] = field(
-        default="local", metadata={"help": "local process pool or Ray", "flag": "--executor"}
-    )
-    address: str = field(
-        default="", metadata={"help": "Ray cluster address (default: start a local Ray)", "flag": "--address"}
-    )
-    workers: int = field(
-        default=0, metadata={"help": "parallel agents (default 0: all CPU cores)", "flag": "--workers"}
-    )
-    max_retries: int = field(default=3, metadata={"help": "times an agent whose worker died is restarted"})
-    device: str = field(
-        default="cpu", metadata={"help": "torch device of every agent: cpu or cuda", "flag": "--device"}
-    )
+    plan: str = ""
+    """plan file (.npz) the agents are shaped with and whose scene they train in"""
+    task: str = ""
+    """with no plan: the task to plan for first (push, pick-place, panda-push, panda-pick-place); with one:
+    checked"""
+    example: str = ""
+    """with no plan: the named start/goal to plan for (default: paper); with one: checked (config.json records
+    the plan's: a name, or custom for coordinates)"""
+    strategies: tuple[str, ...] = field(default=("fv", "pb", "none"), metadata={"flag": "--strategies"})
+    """strategies, each fv, pb or none (shaping), or her (sparse reward with Hindsight Experience Replay),
+    optionally with parameters, e.g. 'fv,pb[potential=dist;K=50],fv[sigma=0.4],her[k=8]'"""
+    agents: int = field(default=40, metadata={"flag": "--agents"})
+    """A: agents per strategy (paper: 40)"""
+    algo: Literal["ddpg", "ppo"] = field(default="ddpg", metadata={"flag": "--algo"})
+    """learning algorithm"""
+    seed: int = field(default=0, metadata={"flag": "--seed"})
+    """experiment seed; agents' seeds derive from it"""
+    out: str = field(default="", metadata={"flag": "--out"})
+    """run directory: new, empty or holding a run to --resume (default: runs/<task>-<time>)"""
+    resume: bool = field(default=False, metadata={"flag": "--resume"})
+    """continue the run in --out from its config.json and checkpoints; a larger --rollouts extends it, and
+    --workers, --executor, --address, --max-retries, --device may change"""
+    restart_broken: bool = field(default=False, metadata={"flag": "--restart-broken"})
+    """with --resume: restart from scratch every agent whose checkpoint or replay buffer is broken (the others
+    continue)"""
+    executor: Literal["local", "ray"] = field(default="local", metadata={"flag": "--executor"})
+    """local process pool or Ray"""
+    address: str = field(default="", metadata={"flag": "--address"})
+    """Ray cluster address (default: start a local Ray)"""
+    workers: int = field(default=0, metadata={"flag": "--workers"})
+    """parallel agents (default 0: all CPU cores)"""
+    max_retries: int = 3
+    """times an agent whose worker died is restarted"""
+    device: str = field(default="cpu", metadata={"flag": "--device"})
+    """torch device of every agent: cpu or cuda"""
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)

@@ -28,10 +28,12 @@ budget (SB3's 10^6, or fewer when the budget has fewer), so it never drops one, 
 from __future__ import annotations
 
 import logging
+import os
 import random
 import re
 import shutil
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +47,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from learning.runs.checkpoint import CheckpointError
 from learning.runs.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
-from learning.runs.training import TrainConfig, TrainResult
+from learning.runs.training import TrainConfig, TrainingInterrupted, TrainResult
 from shaping.rewards import Mode
 from sim.errors import ConfigError
 
@@ -107,7 +109,9 @@ class ProtocolCallback(BaseCallback):
     ``test_env`` (seeded by the caller); it stops SB3's ``learn`` at the budget, or at the
     first test with d_a < ``evaluation.success_distance`` when ``evaluation.halt_on_success``.
     The model must train on one env. ``on_test``, if given, is called with each test's
-    :class:`EvalRecord` (e.g. to show progress).
+    :class:`EvalRecord` (e.g. to show progress). ``should_stop``, if given, is asked at each
+    step: when it says so, training raises :class:`~learning.runs.training.TrainingInterrupted`
+    (the checkpoint after the last test is what a restarted agent continues from).
 
     After training: ``history`` (the :class:`EvalRecord` of every test), ``rollouts`` and
     ``transitions`` (finished training episodes and their steps), ``rollouts_to_success`` and
@@ -121,9 +125,11 @@ class ProtocolCallback(BaseCallback):
         evaluation: EvalConfig,
         on_test: Callable[[EvalRecord], None] | None = None,
         checkpoint: PeerCheckpoint | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         super().__init__()
         self.on_test = on_test
+        self.should_stop = should_stop
         self.checkpoint = checkpoint
         self._save_pending = False
         # A success distance left to the task is the task's of the test env's scene.
@@ -155,6 +161,8 @@ class ProtocolCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self._halt:
             return False
+        if self.should_stop is not None and self.should_stop():
+            raise TrainingInterrupted(f"stopped after {self.rollouts} rollouts (on request)")
         self._episode_steps += 1
         if not bool(self.locals["dones"][0]):
             return True
@@ -225,7 +233,7 @@ class PeerCheckpoint:
     def __init__(self, directory: str | Path, train_env: RolloutLengthWrapper, test_env: gym.Env) -> None:
         self.directory = Path(directory)
         self.train_env, self.test_env = train_env, test_env
-        self.wall_before = 0.0  # wall time of the sessions before this one (set by load)
+        self.wall_before = 0.0  # wall time of the training invocations before this one (set by load)
         self._t0 = time.perf_counter()
 
     def _current(self) -> Path | None:
@@ -297,19 +305,8 @@ class PeerCheckpoint:
         assert folder is not None
         path = folder / self.STATE
         st = checkpoint.load(path, agent=str(self.directory))
+        _check_format(path, st, self.directory)
         algo, loop = st["algo"], st["loop"]
-        found = algo.get("format") if isinstance(algo, dict) else None
-        if found is None:
-            raise CheckpointError(
-                f"{path}: an SB3 peer checkpoint of an older fvrs, which kept SB3's model.zip and replay.pkl "
-                f"(pickles, which can run code): refused to load them; remove {self.directory} to train this "
-                "agent again from scratch"
-            )
-        if found != self.FORMAT:
-            raise CheckpointError(
-                f"{path}: algo.format: expected {self.FORMAT!r}, found {found!r}; remove {self.directory} to "
-                "train this agent again from scratch"
-            )
         try:
             self._restore(model, callback, folder, algo, loop)
         except CheckpointError:
@@ -372,7 +369,7 @@ class PeerCheckpoint:
         self.test_env.unwrapped.np_random.bit_generator.state = loop["test_env"]
 
     def wall_s(self) -> float:
-        """Wall time of this agent's training over every session."""
+        """Wall time of this agent's training over every training invocation."""
         return self.wall_before + time.perf_counter() - self._t0
 
     def remove(self) -> None:
@@ -411,8 +408,29 @@ def _current_checkpoint(directory: Path) -> Path | None:
     return folder if (folder / PeerCheckpoint.STATE).is_file() else None
 
 
+def _check_format(path: Path, state: Any, directory: Path) -> None:
+    """A CheckpointError unless ``state`` (``path``'s content) is a peer checkpoint of this fvrs's format."""
+    algo = state.get("algo") if isinstance(state, dict) else None
+    found = algo.get("format") if isinstance(algo, dict) else None
+    if found is None:
+        raise CheckpointError(
+            f"{path}: an SB3 peer checkpoint of an older fvrs, which kept SB3's model.zip and replay.pkl "
+            f"(pickles, which can run code): refused to load them; remove {directory} to train this "
+            "agent again from scratch"
+        )
+    if found != PeerCheckpoint.FORMAT:
+        raise CheckpointError(
+            f"{path}: algo.format: expected {PeerCheckpoint.FORMAT!r}, found {found!r}; remove {directory} to "
+            "train this agent again from scratch"
+        )
+
+
 def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
-    """The tests a stopped peer's checkpoint in ``directory`` holds (empty without a checkpoint)."""
+    """The tests a stopped peer's checkpoint in ``directory`` holds (empty without a checkpoint).
+
+    A checkpoint that is not of this fvrs's format (an older fvrs's, with SB3's pickles) is a
+    CheckpointError, as :meth:`PeerCheckpoint.load` would give, so a caller can refuse it before
+    anything trains."""
     from learning.runs import checkpoint
 
     folder = _current_checkpoint(Path(directory))
@@ -420,6 +438,7 @@ def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
         return []
     path = folder / PeerCheckpoint.STATE
     st = checkpoint.load(path, agent=str(directory))
+    _check_format(path, st, Path(directory))
     try:
         return [EvalRecord.from_dict(h) for h in st["loop"]["history"]]
     except (KeyError, TypeError, ValueError) as e:
@@ -520,34 +539,9 @@ def _save_replay(buffer: Any, path: Path) -> dict[str, Any]:
 
 def _load_replay(buffer: Any, path: Path, record: Any, state_path: Path) -> None:
     """Fill ``buffer`` (built as the checkpointed one was) from ``path`` and its ``record`` in ``state_path``."""
-    import zipfile
-
-    if not isinstance(record, dict):
-        raise CheckpointError(
-            f"{state_path}: replay: expected a table of values, found {type(record).__name__}"
-        )
-    _check_same(state_path, "replay.settings", record.get("settings"), _buffer_settings(buffer))
-    pos, full = record.get("pos"), record.get("full")
-    if type(pos) is not int or not 0 <= pos < buffer.buffer_size or type(full) is not bool:
-        raise CheckpointError(
-            f"{state_path}: replay: expected a write position in 0..{buffer.buffer_size - 1} and a full flag, "
-            f"found pos {pos!r}, full {full!r}"
-        )
+    pos, full = _replay_position(buffer, record, state_path)
     expected = _buffer_arrays(buffer)
-    unreadable = (OSError, EOFError, KeyError, zipfile.BadZipFile)
-    try:
-        loaded = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path} is missing; it holds the checkpoint's replay buffer") from None
-    except ValueError as e:  # numpy's refusal of a pickle, among others
-        raise _replay_error(path, e) from None
-    except unreadable as e:
-        raise CheckpointError(f"{path} is unreadable ({type(e).__name__}: {_one_line(e)})") from None
-    if not isinstance(loaded, np.lib.npyio.NpzFile):
-        raise CheckpointError(
-            f"{path}: expected an .npz archive of the replay buffer's arrays, found one array"
-        )
-    with loaded as z:
+    with _open_replay(path) as z:
         names = set(z.files)
         missing, extra = sorted(set(expected) - names), sorted(names - set(expected))
         if missing:
@@ -560,22 +554,64 @@ def _load_replay(buffer: Any, path: Path, record: Any, state_path: Path) -> None
                 f"(it has {', '.join(sorted(expected))})"
             )
         for name, target in expected.items():
-            try:
-                arr = z[name]
-            except ValueError as e:  # an object array: numpy refuses it without allow_pickle
-                raise _replay_error(path, e) from None
-            except unreadable as e:
-                raise CheckpointError(
-                    f"{path}: array {name!r} is unreadable ({type(e).__name__}: {_one_line(e)})"
-                ) from None
-            if arr.shape != target.shape or arr.dtype != target.dtype:
-                raise CheckpointError(
-                    f"{path}: {name}: expected {target.dtype} of shape {target.shape}, found {arr.dtype} "
-                    f"of shape {arr.shape}"
-                )
             # In place: the buffer keeps the arrays it was built with.
-            np.copyto(target, arr)
+            np.copyto(target, _replay_array(z, name, target, path))
     buffer.pos, buffer.full = pos, full
+
+
+def _replay_position(buffer: Any, record: Any, state_path: Path) -> tuple[int, bool]:
+    """The write position and full flag ``state_path`` records of ``buffer``, checked with its settings."""
+    if not isinstance(record, dict):
+        raise CheckpointError(
+            f"{state_path}: replay: expected a table of values, found {type(record).__name__}"
+        )
+    _check_same(state_path, "replay.settings", record.get("settings"), _buffer_settings(buffer))
+    pos, full = record.get("pos"), record.get("full")
+    if type(pos) is not int or not 0 <= pos < buffer.buffer_size or type(full) is not bool:
+        raise CheckpointError(
+            f"{state_path}: replay: expected a write position in 0..{buffer.buffer_size - 1} and a full flag, "
+            f"found pos {pos!r}, full {full!r}"
+        )
+    return pos, full
+
+
+# What reading a damaged replay.npz raises (beside ValueError, numpy's refusal of a pickle among others).
+_UNREADABLE = (OSError, EOFError, KeyError, zipfile.BadZipFile)
+
+
+def _open_replay(path: Path) -> Any:
+    """``replay.npz`` opened without pickles (an ``NpzFile``); a CheckpointError naming it otherwise."""
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path} is missing; it holds the checkpoint's replay buffer") from None
+    except ValueError as e:  # numpy's refusal of a pickle, among others
+        raise _replay_error(path, e) from None
+    except _UNREADABLE as e:
+        raise CheckpointError(f"{path} is unreadable ({type(e).__name__}: {_one_line(e)})") from None
+    if not isinstance(loaded, np.lib.npyio.NpzFile):
+        raise CheckpointError(
+            f"{path}: expected an .npz archive of the replay buffer's arrays, found one array"
+        )
+    return loaded
+
+
+def _replay_array(z: Any, name: str, target: np.ndarray, path: Path) -> np.ndarray:
+    """Array ``name`` of the open ``replay.npz`` ``z``, of ``target``'s dtype and shape; a CheckpointError otherwise."""
+    try:
+        arr = z[name]
+    except ValueError as e:  # an object array: numpy refuses it without allow_pickle
+        raise _replay_error(path, e) from None
+    except _UNREADABLE as e:
+        raise CheckpointError(
+            f"{path}: array {name!r} is unreadable ({type(e).__name__}: {_one_line(e)})"
+        ) from None
+    if arr.shape != target.shape or arr.dtype != target.dtype:
+        raise CheckpointError(
+            f"{path}: {name}: expected {target.dtype} of shape {target.shape}, found {arr.dtype} "
+            f"of shape {arr.shape}"
+        )
+    return arr
 
 
 def _replay_error(path: Path, e: ValueError) -> CheckpointError:
@@ -741,6 +777,8 @@ def train_peer(
     settings: PeerSettings | None = None,
     on_test: Callable[[EvalRecord], None] | None = None,
     checkpoint_dir: str | Path | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    result_file: str | Path | None = None,
 ) -> PeerOutcome:
     """Train agent ``index`` of peer ``method`` on ``plan``'s scene under the paper's protocol.
 
@@ -751,6 +789,8 @@ def train_peer(
 
     ``checkpoint_dir``: where the agent keeps a :class:`PeerCheckpoint` after each test; if one is
     there, training continues from it (and the folder is removed once the agent has finished).
+    ``should_stop``: see :class:`ProtocolCallback`. ``result_file``: where the outcome is written
+    (:meth:`PeerOutcome.to_dict`, JSON) once the agent has finished, before its checkpoint is removed.
     """
     mode = check_method(method)
     train = train or TrainConfig()
@@ -762,7 +802,7 @@ def train_peer(
     her = mode is None
     model, train_env, test_env, sigma = _peer_model(mode, plan, train, evaluation, settings, seeds)
     ckpt = PeerCheckpoint(checkpoint_dir, train_env, test_env) if checkpoint_dir is not None else None
-    callback = ProtocolCallback(test_env, train, evaluation, on_test, ckpt)
+    callback = ProtocolCallback(test_env, train, evaluation, on_test, ckpt, should_stop)
     resumed = ckpt is not None and ckpt.exists()
     if resumed:
         assert ckpt is not None
@@ -784,9 +824,104 @@ def train_peer(
     out = PeerOutcome(method, index, result, td3_settings(model, settings, her, sigma), seeds)
     train_env.close()
     test_env.close()
+    if result_file is not None:
+        from learning.runs import rundir
+
+        rundir.atomic_write_json(result_file, out.to_dict())
     if ckpt is not None:
         ckpt.remove()
     return out
+
+
+PROGRESS_FILE = "progress.json"  # in a training peer's checkpoint directory: its tests so far
+
+
+def run_peer_task(
+    method: str,
+    index: int,
+    plan: str,
+    seed: int,
+    train: dict[str, Any],
+    evaluation: dict[str, Any],
+    checkpoint_dir: str,
+    result_file: str,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict[str, Any]:
+    """The executors' task of one SB3 peer agent (:mod:`learning.runs.executors`, job kind ``peer``).
+
+    :func:`train_peer` of plain data: ``plan`` is the plan file, ``train`` and ``evaluation`` the
+    fields of a :class:`~learning.runs.training.TrainConfig` and an
+    :class:`~learning.runs.evaluation.EvalConfig`. It continues from the checkpoint in
+    ``checkpoint_dir`` if one is there, writes the outcome to ``result_file`` and returns it. While
+    it trains, :data:`PROGRESS_FILE` in ``checkpoint_dir`` holds its tests (:func:`read_peer_progress`).
+    """
+    from planning.plan import Plan
+
+    if should_stop is not None and should_stop():
+        raise TrainingInterrupted(f"{checkpoint_dir}: not started (stopping)")
+    progress = _ProgressWriter(Path(checkpoint_dir) / PROGRESS_FILE, checkpointed_tests(checkpoint_dir))
+    outcome = train_peer(
+        method,
+        Plan.load(plan),
+        index=index,
+        seed=seed,
+        train=TrainConfig(**train),
+        evaluation=EvalConfig(**evaluation),
+        on_test=progress.add,
+        checkpoint_dir=checkpoint_dir,
+        should_stop=should_stop,
+        result_file=result_file,
+    )
+    return outcome.to_dict()
+
+
+@dataclass(frozen=True)
+class PeerProgress:
+    """What a training peer's :data:`PROGRESS_FILE` says: ``start`` (a new value each time the agent
+    starts), ``resumed_after`` (the rollouts of the checkpoint it continued from, None if it started
+    afresh) and its ``tests`` so far as (rollouts, d_a), the checkpoint's among them."""
+
+    start: str
+    resumed_after: int | None
+    tests: tuple[tuple[int, float], ...]
+
+
+class _ProgressWriter:
+    """Writes a peer's :data:`PROGRESS_FILE` when it starts and after each of its tests."""
+
+    def __init__(self, path: Path, resumed: list[EvalRecord]) -> None:
+        self.path = path
+        self.start = f"{os.getpid()}-{time.time_ns()}"
+        self.resumed_after = resumed[-1].rollouts if resumed else None
+        self.tests = [[r.rollouts, float(r.d_a)] for r in resumed]
+        self._write()
+
+    def add(self, record: EvalRecord) -> None:
+        self.tests.append([record.rollouts, float(record.d_a)])
+        self._write()
+
+    def _write(self) -> None:
+        from learning.runs import rundir
+
+        state = {"start": self.start, "resumed_after": self.resumed_after, "tests": self.tests}
+        rundir.atomic_write_json(self.path, state)
+
+
+def read_peer_progress(checkpoint_dir: str | Path) -> PeerProgress | None:
+    """The :data:`PROGRESS_FILE` of the peer training with ``checkpoint_dir``; None when there is none
+    (not started, finished) or it cannot be read (it only serves to show progress)."""
+    from learning.runs import rundir
+
+    try:
+        d = rundir.read_json(Path(checkpoint_dir) / PROGRESS_FILE)
+        resumed = d["resumed_after"]
+        return PeerProgress(
+            str(d["start"]),
+            None if resumed is None else int(resumed),
+            tuple((int(r), float(d_a)) for r, d_a in d["tests"]),
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float | None) -> dict[str, Any]:

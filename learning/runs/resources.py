@@ -49,10 +49,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from learning.runs import rundir
-from learning.config.files import option_name
 from learning.agents.ddpg_config import DDPGConfig
 from learning.agents.ppo_config import PPOConfig
+from learning.config.files import option_name
+from learning.runs import rundir
 from sim.errors import ConfigError
 from sim.layout import LAYOUTS
 from sim.panda_layout import PANDA_LAYOUTS

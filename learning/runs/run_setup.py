@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from learning.runs import rundir
-from learning.config.files import option_name
 from learning.agents.ddpg_config import ARM_SCALE_SETTINGS
+from learning.config.files import option_name
+from learning.runs import rundir
 from learning.runs.experiment_config import PLAN_HASH, ExperimentConfig, read_run_config
 from learning.runs.resources import check_resources
 from sim import PANDA_ENV_IDS

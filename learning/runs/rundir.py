@@ -5,7 +5,7 @@ Layout of ``RUN_DIR``::
     config.json                 everything needed to rerun (the resolved ExperimentConfig)
     run.lock                    locked (flock) by the process running the experiment; holds its pid
     plan.npz                    a copy of the plan the agents were shaped with
-    sessions.json               machine, library versions and wall time of each session (learning.runs.provenance)
+    invocations.json            machine, library versions and wall time of each training invocation (learning.runs.provenance)
     agents/<strategy>/<i>/
         metrics.jsonl           one JSON object per line: evaluations and training rollouts
         checkpoint.pt           networks, optimisers, RNG states, loop state, the replay buffer's

@@ -12,7 +12,7 @@ shaping modes the keyword arguments of :class:`shaping.PlanShapingWrapper`.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from learning.config.validation import Rule, check_fields
@@ -30,32 +30,18 @@ HER_K_MAX = 64  # the replay buffer holds (1 + k) rows per transition: bound its
 class ShapingConfig:
     """Default shaping parameters of every strategy (a strategy string can override them)."""
 
-    potential: Literal["gauss", "dist"] = field(
-        default="gauss",
-        metadata={"help": "potential Phi: the Gaussian plan potential or minus the object's distance"},
-    )
-    sigma: float | None = field(
-        default=None,
-        metadata={
-            "help": f"width of the Gaussian potential, m (default: the task's, {default_sigma('push'):g} for "
-            f"the sphere tasks as the paper, {default_sigma('panda-push'):g} for the Panda tasks at their "
-            "1/4 scale; authors: 0.1)"
-        },
-    )
-    K: float | None = field(
-        default=None,
-        metadata={
-            "help": "PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper; the Panda tasks "
-            "take their sphere task's)"
-        },
-    )
-    gamma: float | None = field(
-        default=None,
-        metadata={"help": "PB-RS discount gamma~ (default: the algorithm's gamma; paper: 0.9 = gamma)"},
-    )
-    index_convention: Literal["paper", "authors"] = field(
-        default="paper", metadata={"help": "plan index weight (k+1)/L (paper) or k/L (authors' code)"}
-    )
+    potential: Literal["gauss", "dist"] = "gauss"
+    """potential Phi: the Gaussian plan potential or minus the object's distance"""
+    sigma: float | None = None
+    """width of the Gaussian potential, m (default: the task's, 0.2 for the sphere tasks as the paper, 0.05
+    for the Panda tasks at their 1/4 scale; authors: 0.1)"""
+    K: float | None = None
+    """PB-RS scale K (default: 50 for push, 30 for pick-and-place, as the paper; the Panda tasks take their
+    sphere task's)"""
+    gamma: float | None = None
+    """PB-RS discount gamma~ (default: the algorithm's gamma; paper: 0.9 = gamma)"""
+    index_convention: Literal["paper", "authors"] = "paper"
+    """plan index weight (k+1)/L (paper) or k/L (authors' code)"""
 
     def validate(self, section: str = "shaping") -> None:
         """Raise a ConfigError naming the first field outside its range."""

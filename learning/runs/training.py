@@ -22,10 +22,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from learning.config.validation import DivergedError, at_least, check_fields, learning_rate_hint
 from learning.runs import checkpoint as checkpoint_file
 from learning.runs import rundir
 from learning.runs.evaluation import EvalConfig, EvalRecord, consistently_successful, evaluate, scene_task
-from learning.config.validation import DivergedError, at_least, check_fields, learning_rate_hint
 
 logger = logging.getLogger(__name__)
 
@@ -34,21 +34,16 @@ logger = logging.getLogger(__name__)
 class TrainConfig:
     """The training schedule of one agent (paper Sec. 5.2)."""
 
-    rollouts: int = field(
-        default=1500, metadata={"help": "rollout budget per agent (paper Fig. 2: 1500)", "flag": "--rollouts"}
-    )
-    min_rollout_steps: int = field(
-        default=1,
-        metadata={"help": "shortest rollout; lengths are uniform on min..max (paper: 0..300; 0 is useless)"},
-    )
-    max_rollout_steps: int = field(default=300, metadata={"help": "longest rollout (paper: 300)"})
-    checkpoint_every: int = field(
-        default=1,
-        metadata={
-            "help": "checkpoint every this many rollouts (1: a kill loses at most the rollout in progress)"
-        },
-    )
-    tensorboard: bool = field(default=True, metadata={"help": "write TensorBoard event files"})
+    rollouts: int = field(default=1500, metadata={"flag": "--rollouts"})
+    """rollout budget per agent (paper Fig. 2: 1500)"""
+    min_rollout_steps: int = 1
+    """shortest rollout; lengths are uniform on min..max (paper: 0..300; 0 is useless)"""
+    max_rollout_steps: int = 300
+    """longest rollout (paper: 300)"""
+    checkpoint_every: int = 1
+    """checkpoint every this many rollouts (1: a kill loses at most the rollout in progress)"""
+    tensorboard: bool = True
+    """write TensorBoard event files"""
 
     def validate(self, section: str = "train") -> None:
         """Raise a ConfigError naming the first field outside its range."""

@@ -89,6 +89,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "them; --agents, --rollouts and --seed then default to the run's",
     )
     p.add_argument("--workers", type=int, default=0, help="agents trained in parallel (default 0: all cores)")
+    p.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default="local",
+        help="where fvrs's agents and the SB3 peers train: a local process pool or Ray (default: local)",
+    )
+    p.add_argument(
+        "--address",
+        default="",
+        help="with --executor ray: the Ray cluster's address, every node seeing --out (default: a local Ray)",
+    )
+    p.add_argument(
+        "--max-retries",
+        type=int,
+        default=3,
+        help="times an agent whose worker died is restarted from its checkpoint (default: 3)",
+    )
     add_progress_arguments(p)
     p.add_argument(
         "--out", help="a new or empty output directory (default: runs/peers-<task>-<example>-<time>)"
@@ -104,27 +121,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from sim.errors import ConfigError, MissingDependencyError
+    from sim.errors import ConfigError
 
     t0 = time.perf_counter()
     if args.resume:
         args = _resumed_args(args)
     peers = _peer_methods(args.peers)
     _check_counts(args)
-    if args.workers < 0:
-        raise ConfigError(f"--workers: expected 0 (all cores) or more, got {args.workers}")
-    try:
-        import learning.runs.peers  # noqa: F401 - SB3 is an optional dependency
-    except ImportError as e:
-        raise MissingDependencyError(
-            f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
-        ) from None
+    _check_executor(args)
+    _require_sb3()
     import numpy as np
     import torch
 
     from learning.runs import rundir
     from learning.runs.evaluation import EvalConfig
-    from learning.runs.experiment import AgentFailedError, ExperimentInterrupted
     from learning.runs.training import TrainConfig
     from planning.plan import Plan
 
@@ -143,11 +153,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         train = TrainConfig(rollouts=opts["rollouts"])
         evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
         # Validated before planning.
-        experiment = _experiment_config(opts, out, train, evaluation, args.workers)
+        experiment = _experiment_config(opts, out, train, evaluation, args)
         # fvrs's run continues where it stopped (a run directory written before the stop).
         experiment = dataclasses.replace(experiment, resume=(out / "fvrs" / rundir.CONFIG).is_file())
         plan = Plan.load(out / rundir.PLAN) if resuming else _plan(opts, out)
     else:
+        experiment = None
         train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
         evaluation = fvrs_cfg.eval
         plan = Plan.load(Path(args.fvrs_run) / rundir.PLAN)
@@ -163,42 +174,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 out / OPTIONS, {"options": opts, "peers": peers, "fvrs_run": args.fvrs_run}
             )
 
-    from learning.runs.provenance import SESSIONS, read_sessions, recorded_session, sessions_note, wall_time_s
+    from learning.runs.provenance import (
+        has_invocation_records,
+        invocations_note,
+        read_invocations,
+        wall_time_s,
+    )
 
-    # a comparison resumed from before fvrs recorded the calls' sessions: their time is unknown
-    unrecorded = resuming and not (out / "peers" / SESSIONS).is_file()
-
-    methods = {}
-    try:
-        # each call of the comparison is one session of peers/sessions.json: its wall time is theirs summed
-        with rundir.writing(out):
-            (out / "peers").mkdir(parents=True, exist_ok=True)
-        with recorded_session(out / "peers"):
-            if fvrs_cfg is None:
-                print(
-                    f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
-                    f"{opts['rollouts']} rollouts",
-                    flush=True,
-                )
-                methods.update(_fvrs_methods(_train_fvrs(experiment, args), source="fvrs/"))
-            else:
-                methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
-            methods.update(_train_peers(peers, out, opts, train, evaluation, args.workers))
-    except (KeyboardInterrupt, AgentFailedError) as e:
-        # fvrs train's own hint (--resume --out DIR/fvrs) would continue only fvrs's part
-        hint = f"fvrs bench peers --resume --out {out} continues the comparison"
-        if isinstance(e, AgentFailedError):
-            raise AgentFailedError(e.failures, hint) from None
-        raise ExperimentInterrupted(f"finished agents are kept; {hint}") from None
+    # a comparison resumed from before fvrs recorded its calls: their time is unknown
+    unrecorded = resuming and not has_invocation_records(out / "peers")
+    methods = _train_methods(args, out, opts, peers, experiment, train, evaluation)
 
     from learning.reports.peers import method_row, write_comparison
     from learning.reports.report import outcome_line
     from learning.runs.provenance import library_versions, machine
 
-    sessions = read_sessions(out / "peers")
-    # this call's planning (before its session) added to the sessions'
-    wall = wall_time_s(sessions[:-1]) + time.perf_counter() - t0
-    when = sessions_note(sessions) + ("; earlier calls not recorded, not counted" if unrecorded else "")
+    records = read_invocations(out / "peers")
+    # this call's planning (before its record started) added to the earlier calls'
+    wall = wall_time_s(records[:-1]) + time.perf_counter() - t0
+    when = invocations_note(records) + ("; earlier calls not recorded, not counted" if unrecorded else "")
     agent_s = sum(r.wall_s for name, m in methods.items() if name in PEER_LABELS.values() for r in m.agents)
     about = {
         "task": plan.task,
@@ -206,7 +200,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "scene": _scene_line(plan),
         "command": _command(opts, peers, args.fvrs_run, out),
         "wall_s": round(wall, 1),
-        "sessions": when,
+        "invocations": when,
         "peers_train_s": round(agent_s, 1),
         "protocol": {
             "every": evaluation.every,
@@ -245,11 +239,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 OPTIONS = Path("peers") / "options.json"  # the options a comparison was started with, for --resume
+# What each call of a comparison gives anew (not stored for --resume): where it takes fvrs's agents from
+# (--fvrs-run, checked against the comparison) and where and how its agents train.
+CALLER_OPTIONS = "--fvrs-run, --workers, --executor, --address, --max-retries"
 
 
 def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
-    """``args`` with the options stored in ``--out`` (``--workers`` stays the caller's); any other option
-    given with ``--resume`` is a ConfigError."""
+    """``args`` with the options stored in ``--out`` (:data:`CALLER_OPTIONS` stay the caller's); any other
+    option given with ``--resume`` is a ConfigError."""
     from sim.errors import ConfigError
 
     if not args.out:
@@ -263,7 +260,7 @@ def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
     if given:
         names = ", ".join("task" if k == "task" else "--" + k.replace("_", "-") for k in given)
         raise ConfigError(
-            f"--resume takes every option from {path} (but --fvrs-run, --workers); leave out {names}"
+            f"--resume takes every option from {path} (but {CALLER_OPTIONS}); leave out {names}"
         )
     stored = _read_json_file(path)
     try:
@@ -326,6 +323,29 @@ def _check_counts(args: argparse.Namespace) -> None:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise ConfigError(f"--{name.replace('_', '-')}: expected 1 or more, got {v}")
+
+
+def _check_executor(args: argparse.Namespace) -> None:
+    """``--workers``, ``--max-retries`` and ``--address`` (only with ``--executor ray``)."""
+    from sim.errors import ConfigError
+
+    if args.workers < 0:
+        raise ConfigError(f"--workers: expected 0 (all cores) or more, got {args.workers}")
+    if args.max_retries < 0:
+        raise ConfigError(f"--max-retries: expected 0 or more, got {args.max_retries}")
+    if args.address and args.executor != "ray":
+        raise ConfigError(f"--address {args.address}: a Ray cluster's address; it needs --executor ray")
+
+
+def _require_sb3() -> None:
+    from sim.errors import MissingDependencyError
+
+    try:
+        import learning.runs.peers  # noqa: F401 - SB3 is an optional dependency
+    except ImportError as e:
+        raise MissingDependencyError(
+            f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
+        ) from None
 
 
 def _read_fvrs_run(run_dir: str) -> Any:
@@ -400,7 +420,9 @@ def _check_out(out: Path) -> None:
         raise ConfigError(f"--out {out}: exists and is not an empty directory; give a new or empty directory")
 
 
-def _experiment_config(opts: dict[str, Any], out: Path, train: Any, evaluation: Any, workers: int) -> Any:
+def _experiment_config(
+    opts: dict[str, Any], out: Path, train: Any, evaluation: Any, args: argparse.Namespace
+) -> Any:
     from learning.runs import rundir
     from learning.runs.experiment_config import ExperimentConfig
 
@@ -412,7 +434,10 @@ def _experiment_config(opts: dict[str, Any], out: Path, train: Any, evaluation: 
         agents=opts["agents"],
         seed=opts["seed"],
         out=str(out / "fvrs"),
-        workers=workers,
+        workers=args.workers,
+        executor=args.executor,
+        address=args.address,
+        max_retries=args.max_retries,
         train=train,
         eval=evaluation,
     )
@@ -434,6 +459,59 @@ def _plan(opts: dict[str, Any], out: Path) -> Any:
         flush=True,
     )
     return plan
+
+
+def _train_methods(
+    args: argparse.Namespace,
+    out: Path,
+    opts: dict[str, Any],
+    peers: list[str],
+    experiment: Any,
+    train: Any,
+    evaluation: Any,
+) -> dict[str, Any]:
+    """fvrs's agents (trained as ``experiment`` says, or taken from ``--fvrs-run`` when it is None) and the
+    SB3 ``peers``, both on the executor of ``--executor``: one call of the comparison, a record of
+    ``peers/invocations.json`` (the comparison's wall time is its calls' summed)."""
+    from learning.runs import rundir
+    from learning.runs.experiment import AgentFailedError, ExperimentInterrupted
+    from learning.runs.provenance import recorded_invocation
+
+    # fvrs train's own hint (--resume --out DIR/fvrs) would continue only fvrs's part
+    hint = f"fvrs bench peers --resume --out {out} continues the comparison"
+    methods = {}
+    try:
+        with rundir.writing(out):
+            (out / "peers").mkdir(parents=True, exist_ok=True)
+        with recorded_invocation(out / "peers"), _executor_connection(args, hint):
+            if experiment is not None:
+                print(
+                    f"fvrs DDPG {','.join(experiment.strategies)}: {opts['agents']} agent(s) each, up to "
+                    f"{opts['rollouts']} rollouts",
+                    flush=True,
+                )
+                methods.update(_fvrs_methods(_train_fvrs(experiment, args), source="fvrs/"))
+            else:
+                methods.update(_fvrs_methods(Path(args.fvrs_run), source=str(args.fvrs_run)))
+            methods.update(_train_peers(peers, out, opts, train, evaluation, args))
+    except KeyboardInterrupt:
+        raise ExperimentInterrupted(f"finished agents are kept; {hint}") from None
+    except AgentFailedError as e:
+        raise AgentFailedError(e.failures, hint) from None
+    return methods
+
+
+def _executor_connection(args: argparse.Namespace, hint: str) -> Any:
+    """With ``--executor ray``: one Ray connection for fvrs's agents and the peers (a cluster that cannot be
+    joined is a one-line error ending with ``hint``); nothing with the local pool."""
+    import contextlib
+
+    if args.executor != "ray":
+        return contextlib.nullcontext()
+    from learning.runs import executors
+
+    workers = args.workers or os.cpu_count() or 1
+    return executors.ray_connection(args.address, workers, f"{hint} once the cluster takes this machine")
 
 
 def _train_fvrs(cfg: Any, args: argparse.Namespace) -> Path:
@@ -465,66 +543,140 @@ def _fvrs_methods(run_dir: Path, source: str) -> dict[str, Any]:
 
 
 def _train_peers(
-    methods: list[str], out: Path, opts: dict[str, Any], train: Any, evaluation: Any, workers: int
+    methods: list[str], out: Path, opts: dict[str, Any], train: Any, evaluation: Any, args: argparse.Namespace
 ) -> dict[str, Any]:
-    import multiprocessing as mp
-
+    """Train the SB3 agents of ``methods`` that have no result in ``out`` yet, on the executor of
+    ``--executor`` (:func:`learning.runs.executors.run_jobs`, as fvrs's agents); their records."""
     from learning.reports.peers import MethodRecord
     from learning.reports.results import AgentResult
-    from learning.runs import rundir
+    from learning.runs import executors
+    from learning.runs.experiment import AgentFailedError
+    from learning.runs.peers import checkpointed_tests
 
-    tasks = [
-        (
-            m,
-            i,
-            str(out / rundir.PLAN),
-            opts["seed"],
-            dataclasses.asdict(train),
-            dataclasses.asdict(evaluation),
-            str(out / "peers" / m / f"{i:03d}.ckpt"),  # its checkpoint after each test: a stop loses little
-        )
-        for i in range(opts["agents"])
-        for m in methods
-    ]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    keys = [(m, i) for i in range(opts["agents"]) for m in methods]
+    workers = max(1, min(args.workers or os.cpu_count() or 1, len(keys)))
     print(f"SB3 peers {','.join(methods)}: {opts['agents']} agent(s) each on {workers} worker(s)", flush=True)
     done: dict[tuple[str, int], dict[str, Any]] = {}
-    for t in list(tasks):  # agents an earlier invocation of this comparison finished are kept (--resume)
-        kept = out / "peers" / t[0] / f"{t[1]:03d}.json"
+    for m, i in keys:  # agents an earlier invocation of this comparison finished are kept (--resume)
+        kept = _peer_path(out, m, i, ".json")
         if kept.is_file():
-            done[(t[0], t[1])] = _finished_peer(kept)
-            tasks.remove(t)
+            done[(m, i)] = _finished_peer(kept)
     if done:
         print(f"  {len(done)} peer agent(s) already finished, kept", flush=True)
+    lines = _PeerLines(out, train.rollouts)
+    jobs = [_peer_job(out, key, opts, train, evaluation) for key in keys if key not in done]
+    for job in jobs:
+        # a checkpoint of another format is refused before anything trains, as fvrs's agents' broken ones are
+        checkpointed_tests(job.args["checkpoint_dir"])
+        lines.watch(job.key)
 
-    def finished(d: dict[str, Any]) -> None:
-        rundir.atomic_write_json(out / "peers" / d["method"] / f"{d['index']:03d}.json", d)
-        done[(d["method"], d["index"])] = d
+    def finished(key: tuple[str, int], d: dict[str, Any]) -> None:
+        done[key] = d
+        lines.finished(key, d)
+
+    failures = executors.run_jobs(
+        jobs, args.executor, workers, args.max_retries, lines.poll, address=args.address, on_result=finished
+    )
+    if failures:
+        (m, i), msg = next(iter(failures.items()))
+        raise AgentFailedError(f"{len(failures)} peer agent(s) failed, e.g. {m} #{i}: {msg}", "")
+    records = {}
+    for m in methods:
+        agents = [AgentResult.from_dict(PEER_LABELS[m], i, done[(m, i)]) for i in range(opts["agents"])]
+        settings = done[(m, opts["agents"] - 1)]["settings"]
+        records[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
+    return records
+
+
+def _peer_path(out: Path, method: str, index: int, suffix: str) -> Path:
+    """A peer agent's file in the comparison, absolute (workers and Ray nodes run elsewhere): ``.json``, its
+    result; ``.ckpt``, its checkpoint directory after each test (a stop loses little)."""
+    return (out / "peers" / method / f"{index:03d}{suffix}").absolute()
+
+
+def _peer_job(out: Path, key: tuple[str, int], opts: dict[str, Any], train: Any, evaluation: Any) -> Any:
+    """The executor's job (:class:`learning.runs.executors.Job`, plain data) that trains SB3 agent ``key``."""
+    from learning.runs import executors, rundir
+
+    method, index = key
+    result = str(_peer_path(out, method, index, ".json"))
+    args = {
+        "method": method,
+        "index": index,
+        "plan": str((out / rundir.PLAN).absolute()),
+        "seed": opts["seed"],
+        "train": dataclasses.asdict(train),
+        "evaluation": dataclasses.asdict(evaluation),
+        "checkpoint_dir": str(_peer_path(out, method, index, ".ckpt")),
+        "result_file": result,
+    }
+    return executors.Job(key, "peer", args, done=result)
+
+
+class _PeerLines:
+    """The lines printed of the SB3 agents: where each continues from its checkpoint and each of its tests
+    (read from the progress files of those training, :func:`learning.runs.peers.read_peer_progress`), then
+    its end. Tests not seen while an agent trained are printed when it ends."""
+
+    def __init__(self, out: Path, budget: int) -> None:
+        self.out, self.budget = out, budget
+        self.watched: set[tuple[str, int]] = set()
+        self.start: dict[tuple[str, int], str] = {}  # the start of each agent's progress file seen last
+        self.shown: dict[tuple[str, int], int] = {}  # the rollouts of each agent's last test printed
+
+    def watch(self, key: tuple[str, int]) -> None:
+        """Follow agent ``key`` (about to be started): its progress file of an earlier call is dropped."""
+        from learning.runs.peers import PROGRESS_FILE
+
+        (_peer_path(self.out, *key, ".ckpt") / PROGRESS_FILE).unlink(missing_ok=True)
+        self.watched.add(key)
+
+    def poll(self) -> None:
+        from learning.runs.peers import read_peer_progress
+
+        for key in sorted(self.watched):
+            progress = read_peer_progress(_peer_path(self.out, *key, ".ckpt"))
+            if progress is None:
+                continue
+            if progress.start != self.start.get(key):  # started (or restarted after its worker died)
+                self.start[key] = progress.start
+                self.shown[key] = -1 if progress.resumed_after is None else progress.resumed_after
+                if progress.resumed_after is not None:
+                    best = min(
+                        (d for r, d in progress.tests if r <= progress.resumed_after), default=float("nan")
+                    )
+                    print(
+                        f"  {_label(key)}: continues from its checkpoint after {progress.resumed_after} "
+                        f"rollouts (best d_a {best:.3f})",
+                        flush=True,
+                    )
+            self._tests(key, progress.tests)
+
+    def _tests(self, key: tuple[str, int], tests: Any) -> None:
+        """One line per test, so that an SB3 agent training for half an hour shows it is alive."""
+        for rollouts, d_a in tests:
+            if rollouts > self.shown.get(key, -1):
+                best = min(d for r, d in tests if r <= rollouts)
+                print(
+                    f"  {_label(key)}: rollout {rollouts}/{self.budget}, d_a {d_a:.3f} (best {best:.3f})",
+                    flush=True,
+                )
+                self.shown[key] = rollouts
+
+    def finished(self, key: tuple[str, int], d: dict[str, Any]) -> None:
+        self.watched.discard(key)
+        self._tests(key, [(h["rollouts"], h["d_a"]) for h in d["history"]])
         best = min((h["d_a"] for h in d["history"]), default=float("nan"))
         print(
-            f"  {PEER_LABELS[d['method']]} #{d['index']}: {d['rollouts']} rollouts, {d['transitions']} transitions, "
+            f"  {_label(key)}: {d['rollouts']} rollouts, {d['transitions']} transitions, "
             f"to success {d['rollouts_to_success'] if d['rollouts_to_success'] is not None else '-'}, "
             f"best d_a {best:.3f}, {d['wall_s']:.0f} s",
             flush=True,
         )
 
-    if workers == 1:
-        for t in tasks:
-            finished(_peer_task(t))
-    else:
-        with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:  # exit terminates it
-            for d in pool.imap_unordered(_peer_task, tasks):
-                finished(d)
-    records = {}
-    for m in methods:
-        agents = []
-        settings: dict[str, Any] = {}
-        for i in range(opts["agents"]):
-            d = done[(m, i)]
-            settings = d["settings"]
-            agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d))
-        records[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
-    return records
+
+def _label(key: tuple[str, int]) -> str:
+    return f"{PEER_LABELS[key[0]]} #{key[1]}"
 
 
 def _finished_peer(path: Path) -> dict[str, Any]:
@@ -546,57 +698,6 @@ def _finished_peer(path: Path) -> dict[str, Any]:
             "again"
         ) from None
     return d
-
-
-def _init_worker() -> None:
-    import signal
-
-    import torch
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it terminates the pool
-    torch.set_num_threads(1)
-
-
-def _peer_task(task: tuple) -> dict[str, Any]:
-    from learning.runs.evaluation import EvalConfig
-    from learning.runs.peers import checkpointed_tests, train_peer
-    from learning.runs.training import TrainConfig
-    from planning.plan import Plan
-
-    method, index, plan_path, seed, train, evaluation, ckpt = task
-    budget = train["rollouts"]
-    best = float("inf")
-    done = checkpointed_tests(ckpt)  # a complete checkpoint's tests: the best so far includes them
-    if done:
-        best = min(r.d_a for r in done)
-        print(
-            f"  {PEER_LABELS[method]} #{index}: continues from its checkpoint after "
-            f"{done[-1].rollouts} rollouts (best d_a {best:.3f})",
-            flush=True,
-        )
-
-    def progress(record: Any) -> None:
-        # One line per test, so that an SB3 agent training for half an hour shows it is alive (pool
-        # workers share stdout).
-        nonlocal best
-        best = min(best, record.d_a)
-        print(
-            f"  {PEER_LABELS[method]} #{index}: rollout {record.rollouts}/{budget}, d_a {record.d_a:.3f}"
-            f" (best {best:.3f})",
-            flush=True,
-        )
-
-    outcome = train_peer(
-        method,
-        Plan.load(plan_path),
-        index=index,
-        seed=seed,
-        train=TrainConfig(**train),
-        evaluation=EvalConfig(**evaluation),
-        on_test=progress,
-        checkpoint_dir=ckpt,
-    )
-    return outcome.to_dict()
 
 
 def _scene_line(plan: Any) -> str:

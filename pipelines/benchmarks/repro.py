@@ -3,7 +3,7 @@
 One example, or with ``--all`` every named example of both tasks (push ``paper``,
 ``easy``, ``hard``; pick-and-place ``paper``, ``second``), each in its own run
 directory ``OUT/<task>-<example>``. ``--resume`` continues unfinished runs as their
-``config.json`` has them (agents that finished are kept; the wall time adds up over sessions; with
+``config.json`` has them (agents that finished are kept; the wall time adds up over the training invocations; with
 ``--all`` an example not started yet takes the started ones' settings), and ``--results DIR``
 copies each run's report, figures, ``config.json`` and ``summary.json`` (never
 checkpoints or replay buffers) to ``DIR/<task>-<example>/``. The learner is fvrs's default
@@ -39,7 +39,7 @@ ALL_EXAMPLES: tuple[tuple[str, str], ...] = (
 )
 # A new run's values for the options not given (a resumed run keeps its own).
 DEFAULTS: dict[str, Any] = {**RUN_OPTION_DEFAULTS, "strategies": "fv,pb,none", "workers": 0}
-WALL_FILE = "bench_wall.json"  # the run's wall time, summed over the sessions that ran it
+WALL_FILE = "bench_wall.json"  # the run's wall time, summed over the invocations that trained it
 PUBLISHED = (
     "report.md",
     "success_fraction.png",
@@ -131,7 +131,7 @@ def _one(
     from learning.runs import rundir
     from learning.runs.experiment import ExperimentConfig
     from learning.runs.experiment_config import read_run_config
-    from learning.runs.provenance import read_sessions, wall_time_s
+    from learning.runs.provenance import read_invocations, wall_time_s
     from pipelines.commands.train import preset_ddpg
     from pipelines.config import dataclass_from_args
     from planning.plan import Plan
@@ -182,11 +182,11 @@ def _one(
     )
     cfg = dataclass_from_args(ExperimentConfig, args, cfg)  # the --ddpg.* options given
     # Earlier calls' time: bench_wall.json holds the completed calls' (planning included), the run's
-    # sessions.json counts a killed call's training up to its last heartbeat; the larger of the two.
+    # invocations.json counts a killed call's training up to its last heartbeat; the larger of the two.
     before = 0.0
     if resume:
         written = float(rundir.read_json(out / WALL_FILE)["wall_s"]) if (out / WALL_FILE).exists() else 0.0
-        before = max(written, wall_time_s(read_sessions(out)))
+        before = max(written, wall_time_s(read_invocations(out)))
     t0 = time.perf_counter()
     run_dir = run_with_progress(
         cfg, show=not args.no_progress, every_s=args.progress_every, title=f"fvrs bench repro {out.name}"

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from pipelines.options import integer_at_least
+from pipelines.config import field_help
+from pipelines.options import integer_at_least, rule_value
 from sim.errors import ConfigError
 from sim.panda_scene import PANDA_SCALE
 
@@ -12,6 +13,8 @@ PAPER_EE_Z = 0.14  # m: the end effector's height in the paper's Fig. 7 slices (
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from learning.runs.strategies import SHAPING_RULES, ShapingConfig
+
     p = sub.add_parser(
         "plot-shaping",
         help="slices of Phi_FV over the table for three plan indices (paper Fig. 7)",
@@ -39,25 +42,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"end-effector height with --vary ee, m (default: the paper's {PAPER_EE_Z:g} at the plan's scene scale, "
         f"{PAPER_EE_Z * PANDA_SCALE:g} for the Panda tasks)",
     )
-    p.add_argument(
+    p.add_argument(  # the config field's help, check and default (the plan's task's)
         "--sigma",
-        type=float,
+        type=rule_value(SHAPING_RULES["sigma"]),
         default=None,
-        help="width of the Gaussian potential, m (default: the plan's task's, 0.2 for the sphere tasks as the "
-        "paper, 0.05 for the Panda tasks)",
+        help=field_help(ShapingConfig, "sigma"),
     )
     p.add_argument("--resolution", type=integer_at_least(2), default=121, help="grid points per axis")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from learning.runs.strategies import ShapingConfig
     from planning.plan import Plan
     from shaping.figures import potential_slices_figure, save_png
-    from shaping.rewards import default_sigma
     from sim.panda_scene import length_scale
 
     plan = Plan.load(args.plan)
-    sigma = default_sigma(plan.task) if args.sigma is None else args.sigma
+    sigma = ShapingConfig(sigma=args.sigma).for_task(plan.task).sigma
+    assert sigma is not None  # for_task resolved it
     z = PAPER_EE_Z * length_scale(plan.task) if args.z is None else args.z
     L = len(plan)
     indices = (
@@ -66,8 +69,6 @@ def run(args: argparse.Namespace) -> int:
     bad = [i for i in indices if not 0 <= i < L]
     if bad:
         raise ConfigError(f"--indices {bad} outside the plan's 0..{L - 1}")
-    if not sigma > 0:
-        raise ConfigError(f"--sigma must be positive, got {sigma}")
     fig = potential_slices_figure(plan, indices, args.vary, z, sigma, args.resolution)
     save_png(fig, args.output)
     height = f", end effector at z {z:g}" if args.vary == "ee" else ""

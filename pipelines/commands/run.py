@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from pipelines.commands.train import add_experiment_arguments, config_from_args, print_finished
-from pipelines.config import option_given
+from pipelines.config import add_help_all_argument, option_given
 from pipelines.options import add_scene_arguments, scene_from_args
 from pipelines.progress import run_with_progress
 from sim.panda_scene import PANDA_EXAMPLES
@@ -22,6 +22,7 @@ SCENE_OPTIONS = ("example", "ee_start", "object_start", "goal", "noise", "subste
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
+        usage="%(prog)s [TASK] [options]",
         help="end to end: plan for a task and start/goal, train agents per strategy, write the report",
         description="Plans a noise-free approximate plan for the task's start and goal (OMPL, CasADi, toppra), "
         "saves it (plan.npz, plan.png) in the run directory, trains A agents per shaping strategy with the "
@@ -40,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_scene_arguments(p, task_positional=False, tasks=TASK_CHOICES)
     add_experiment_arguments(p, skip=("task", "example"))
+    add_help_all_argument(p)
     p.set_defaults(func=run)
 
 

@@ -9,18 +9,33 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pipelines.config import add_dataclass_arguments, dataclass_from_args
+from pipelines.config import add_dataclass_arguments, add_help_all_argument, dataclass_from_args
 from pipelines.progress import add_progress_arguments, run_with_progress
 
 if TYPE_CHECKING:
     from learning.agents.ddpg_config import DDPGConfig
 
 PRESETS = ("paper", "ddpg", "authors")  # --preset's choices (:func:`preset_ddpg`)
+# What `fvrs train --help` and `fvrs run --help` leave to --help-all (still accepted): the learners'
+# hyper-parameters, the training schedule's details (--rollouts stays), the executor's and two of the
+# test protocol's switches.
+RARE_OPTIONS = (
+    "ddpg",
+    "ppo",
+    "train",
+    "executor",
+    "address",
+    "max_retries",
+    "shaping.index_convention",
+    "eval.at_start",
+    "eval.halt_on_success",
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
+        usage="%(prog)s [--plan FILE | --resume --out RUN_DIR] [options]",
         help="train agents per shaping strategy on a saved plan (learn-from-saved-plans job)",
         description="Train A agents per strategy (shaping: fv, pb, none; or her: HER on the sparse reward) on "
         "the env rebuilt from a plan's scene, testing each every E rollouts with the paper's protocol; writes "
@@ -36,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="leave out report.md, summary.json and the figures (fvrs report RUN_DIR writes them at any time)",
     )
+    add_help_all_argument(p)
     p.set_defaults(func=run)
 
 
@@ -67,7 +83,9 @@ def preset_ddpg(name: str) -> DDPGConfig:
 
 
 def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
-    """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``."""
+    """--config, --preset, progress options and one option per ExperimentConfig field but ``skip``;
+    ``--help`` leaves out :data:`RARE_OPTIONS` (call :func:`pipelines.config.add_help_all_argument`
+    once the command's options are all added)."""
     from learning.runs.experiment_config import ExperimentConfig
 
     p.add_argument(
@@ -78,7 +96,7 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
     )
     add_preset_argument(p)
     add_progress_arguments(p)
-    add_dataclass_arguments(p, ExperimentConfig, skip=skip)
+    add_dataclass_arguments(p, ExperimentConfig, skip=skip, more=RARE_OPTIONS)
 
 
 def config_from_args(args: argparse.Namespace):
