@@ -20,7 +20,7 @@ $(BIN)/fvrs: pyproject.toml
 	touch $(BIN)/fvrs
 
 demo: $(BIN)/fvrs
-	$(BIN)/fvrs run push --example paper --agents 2 --rollouts 30 --eval-every 10 --test-episodes 5
+	$(BIN)/fvrs run push --example easy --agents 2 --rollouts 30 --eval-every 10 --test-episodes 5
 
 test: $(BIN)/fvrs
 	$(BIN)/ruff check .

@@ -15,6 +15,7 @@ import os
 import pkgutil
 import sys
 import textwrap
+from typing import Any, NoReturn
 
 import pipelines.commands
 from pipelines.config import help_with_default
@@ -42,6 +43,11 @@ class _DefaultsOnceFormatter(argparse.HelpFormatter):
             break_on_hyphens=False,
         )
 
+    def _get_default_metavar_for_optional(self, action: argparse.Action) -> str:
+        """A number's placeholder is its type (``--noise FLOAT``, as ``--agents INT``); a text's, its name."""
+        named = getattr(action.type, "metavar", None) or {int: "INT", float: "FLOAT"}.get(action.type)  # type: ignore[call-overload]
+        return named or super()._get_default_metavar_for_optional(action)
+
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         if (
@@ -60,12 +66,12 @@ class FvrsArgumentParser(argparse.ArgumentParser):
     options, a prefix that argparse completes silently is a typo more often than not.
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("allow_abbrev", False)
         kwargs.setdefault("formatter_class", _DefaultsOnceFormatter)
         super().__init__(*args, **kwargs)
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}{self._did_you_mean(message)} (see {self.prog} --help)\n")
 
     def _did_you_mean(self, message: str) -> str:

@@ -105,10 +105,7 @@ def add_dataclass_arguments(
     a field of such a section with a short option of its own (``--rollouts``) stays in ``--help``.
     """
     if defaults is None:
-        try:
-            defaults = cls()
-        except TypeError:  # a dataclass with required fields: the fields' own defaults
-            defaults = None
+        defaults = _default_instance(cls)
     hints = field_types(cls)
     section = prefix.rstrip(".")
     group: argparse.ArgumentParser | argparse._ArgumentGroup = parser
@@ -123,23 +120,13 @@ def add_dataclass_arguments(
         if is_dataclass_type(tp):
             nested.append((f, tp))
             continue
-        if defaults is not None:
-            default = getattr(defaults, f.name)
-        else:
-            default = f.default_factory() if callable(f.default_factory) else f.default
-        text = help_with_default(field_help(cls, f.name), default)
+        text = help_with_default(field_help(cls, f.name), _field_default(f, defaults))
         kwargs: dict[str, Any] = {
             "dest": _DEST + (prefix + f.name).replace(".", "__"),
             "default": argparse.SUPPRESS,
             "help": text,
+            **_value_arguments(tp, hints[f.name], f.metadata.get("metavar") or f.name.upper()),
         }
-        if tp is bool:
-            kwargs["action"] = argparse.BooleanOptionalAction
-        elif get_origin(tp) is Literal:
-            kwargs["choices"] = list(get_args(tp))
-        else:
-            kwargs["type"] = _converter(hints[f.name])
-            kwargs["metavar"] = _metavar(tp)
         dotted = "--" + (prefix + f.name).replace("_", "-")
         flag = option_name(cls, section, f.name) or dotted
         rare = prefix + f.name in more or (section in more and not f.metadata.get("flag"))
@@ -156,6 +143,33 @@ def add_dataclass_arguments(
     for f, tp in nested:
         sub = getattr(defaults, f.name) if defaults is not None else None
         add_dataclass_arguments(parser, tp, prefix=f"{prefix}{f.name}.", defaults=sub, more=more)
+
+
+def _default_instance(cls: type) -> Any:
+    """``cls()``, the instance whose values ``--help`` shows; None for a dataclass with required fields."""
+    try:
+        return cls()
+    except TypeError:  # a dataclass with required fields: the fields' own defaults
+        return None
+
+
+def _field_default(f: dataclasses.Field[Any], defaults: Any) -> Any:
+    """The default that field ``f``'s help shows: its value in ``defaults``, else the field's own default."""
+    if defaults is not None:
+        return getattr(defaults, f.name)
+    return f.default_factory() if callable(f.default_factory) else f.default
+
+
+def _value_arguments(tp: Any, hint: Any, name: str) -> dict[str, Any]:
+    """The argparse keyword arguments that read the value of a field of type ``tp`` (``hint``, before
+    :func:`~learning.config.files.strip_optional`): a ``--x/--no-x`` pair for a bool, the choices of a
+    Literal, else a converter and a metavar (a number's type, ``INT``/``FLOAT``; a text's meaning,
+    ``name``: the field's ``metadata["metavar"]`` or its name)."""
+    if tp is bool:
+        return {"action": argparse.BooleanOptionalAction}
+    if get_origin(tp) is Literal:
+        return {"choices": list(get_args(tp))}
+    return {"type": _converter(hint), "metavar": name if tp is str else _metavar(tp)}
 
 
 class _HelpAllAction(argparse.Action):

@@ -106,6 +106,7 @@ def integer_at_least(low: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
         return value
 
+    parse.metavar = "INT"  # type: ignore[attr-defined]  # the help's placeholder (pipelines.cli)
     return parse
 
 
@@ -129,6 +130,7 @@ def rule_value(rule: Rule) -> Callable[[str], float]:
             raise argparse.ArgumentTypeError(f"expected {given.describe()}, got {value!r}")
         return value
 
+    parse.metavar = "INT" if rule.integer else "FLOAT"  # type: ignore[attr-defined]
     return parse
 
 
@@ -141,6 +143,9 @@ def positive_seconds(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text}")
     return value
+
+
+positive_seconds.metavar = "S"  # type: ignore[attr-defined]  # the help's placeholder (pipelines.cli)
 
 
 def output_file(path: str, option: str) -> Path:

@@ -16,12 +16,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from learning.runs.budget import clock
+
 PROGRESS_EVERY_S = 60.0
-
-
-def _clock(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
 class ProgressClock:
@@ -53,11 +50,11 @@ class ProgressClock:
 
     def status(self, snapshot: dict[str, Any], workers: int) -> str:
         """``elapsed 0:01:02, ETA at most 0:20:00`` (or that the workers are still starting)."""
-        text = f"elapsed {_clock(self.elapsed_s())}"
+        text = f"elapsed {clock(self.elapsed_s())}"
         if not self.started(snapshot) and any(p.left for p in snapshot.values()):
             return f"{text}; starting {workers} worker(s): loading torch and SAPIEN"
         eta = self.eta_s(snapshot)
-        return f"{text}, ETA at most {_clock(eta)}" if eta is not None else text
+        return f"{text}, ETA at most {clock(eta)}" if eta is not None else text
 
 
 def progress_table(snapshot: dict[str, Any], status: str = "", title: str = "fvrs train") -> Any:

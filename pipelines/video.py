@@ -6,6 +6,7 @@ import logging
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -35,11 +36,11 @@ def render_rollout(
         scene, terminate_on_success=stop_on_success, max_episode_steps=max_steps, render_mode="rgb_array"
     )
     obs, info = env.reset(seed=seed)
-    frames = [env.render()]
+    frames = [cast(np.ndarray, env.render())]  # render_mode rgb_array: one H x W x 3 array
     done = False
     while not done:
         obs, _, terminated, truncated, info = env.step(policy(obs))
-        frames.append(env.render())
+        frames.append(cast(np.ndarray, env.render()))
         done = terminated or truncated
     env.close()
     return frames, info

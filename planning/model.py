@@ -12,7 +12,9 @@ flyer (x, y, z, w). Everything here takes and returns env-ordered states.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import coal
 import numpy as np
@@ -20,6 +22,9 @@ import pinocchio as pin
 
 from sim.layout import EE, IDENTITY_QUAT_WXYZ, OBJ_POS, OBJ_QUAT
 from sim.scene import BoxObject, DiskObject, Scene, Table
+
+# An orientation quaternion in (w, x, y, z) order, as IDENTITY_QUAT_WXYZ.
+QuatWXYZ: TypeAlias = Sequence[float] | np.ndarray
 
 
 def object_shape(o: BoxObject | DiskObject) -> coal.CollisionGeometry:
@@ -107,7 +112,7 @@ class KinematicModel:
         return np.concatenate([q[EE], q[OBJ_POS], [w, x, y, z], tail])
 
     def configuration_at(
-        self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ
+        self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz: QuatWXYZ = IDENTITY_QUAT_WXYZ
     ) -> np.ndarray:
         """Configuration from an end-effector position, object position and (w, x, y, z) quaternion."""
         w, x, y, z = quat_wxyz
@@ -127,7 +132,9 @@ class KinematicModel:
         """Signed distances in an env state."""
         return self.distances(self.configuration(state))
 
-    def ee_object_distance(self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz=IDENTITY_QUAT_WXYZ) -> float:
+    def ee_object_distance(
+        self, ee: np.ndarray, obj_pos: np.ndarray, quat_wxyz: QuatWXYZ = IDENTITY_QUAT_WXYZ
+    ) -> float:
         """Signed distance between the end-effector sphere and the object, without updating the table pairs."""
         q = self.configuration_at(ee, obj_pos, quat_wxyz)
         pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data, q)

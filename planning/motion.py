@@ -18,7 +18,7 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from planning.errors import PlanningError
-from planning.model import KinematicModel
+from planning.model import KinematicModel, QuatWXYZ
 from sim.errors import ConfigError
 from sim.layout import IDENTITY_QUAT_WXYZ
 
@@ -89,7 +89,7 @@ class MotionPlanner(OmplPlanner):
         self._low = np.array(ws.low, dtype=float)
         self._high = np.array(ws.high, dtype=float)
 
-    def clearance(self, p: np.ndarray, obj_pos: np.ndarray, quat=IDENTITY_QUAT_WXYZ) -> float:
+    def clearance(self, p: np.ndarray, obj_pos: np.ndarray, quat: QuatWXYZ = IDENTITY_QUAT_WXYZ) -> float:
         """Clearance of end-effector position ``p`` to the object (world frame)."""
         return self.model.ee_object_distance(p, obj_pos, quat)
 
@@ -148,7 +148,7 @@ class MotionPlanner(OmplPlanner):
         space.setup()  # before copyFromReals, which crashes on a space that is not set up
         ss = og.SimpleSetup(space)
 
-        def valid(s) -> bool:
+        def valid(s: ob.State) -> bool:
             return self.is_valid(np.array([s[0], s[1], s[2]]), obj_pos)
 
         ss.setStateValidityChecker(valid)

@@ -17,7 +17,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from planning.model import object_shape, table_geometry
+from planning.model import QuatWXYZ, object_shape, table_geometry
 from sim.layout import IDENTITY_QUAT_WXYZ
 from sim.panda_robot import ARM_JOINTS, EE_FRAME, package_dir, urdf_path
 from sim.panda_scene import PandaScene
@@ -92,7 +92,7 @@ class PandaCollisionModel:
         return self.data.oMf[self.ee_frame].translation + self.base
 
     def distances(
-        self, q: np.ndarray, object_position: np.ndarray, object_quat_wxyz=IDENTITY_QUAT_WXYZ
+        self, q: np.ndarray, object_position: np.ndarray, object_quat_wxyz: QuatWXYZ = IDENTITY_QUAT_WXYZ
     ) -> ArmDistances:
         """Smallest signed distances of the arm's links to the table and to the object at the given pose."""
         q = np.asarray(q, dtype=np.float64)

@@ -98,12 +98,12 @@ class _HandDown(ob.Constraint):
         self._model, self._data, self._frame = kin.model, kin.data, kin.frame_id
         self._rotation = np.array(EE_ROTATION)
 
-    def function(self, x, out) -> None:
+    def function(self, x: np.ndarray, out: np.ndarray) -> None:
         pin.forwardKinematics(self._model, self._data, np.asarray(x))
         m = pin.updateFramePlacement(self._model, self._data, self._frame)
         out[:] = -pin.log3(self._rotation @ m.rotation.T)
 
-    def jacobian(self, x, out) -> None:
+    def jacobian(self, x: np.ndarray, out: np.ndarray) -> None:
         # At the manifold, d(-log3(R_t R^T))/dq is the angular rows of the world-aligned frame Jacobian.
         jac = pin.computeFrameJacobian(
             self._model, self._data, np.asarray(x), self._frame, pin.LOCAL_WORLD_ALIGNED
@@ -231,7 +231,7 @@ class PandaMotionPlanner(OmplPlanner):
 
         checks = [0]
 
-        def valid(s) -> bool:
+        def valid(s: ob.State) -> bool:
             checks[0] += 1
             q = np.array([s[0], s[1], s[2], s[3], s[4], s[5], s[6]])
             return bool(np.all(q >= low) and np.all(q <= high)) and self.is_valid(q, finger)

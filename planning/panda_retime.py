@@ -99,7 +99,9 @@ class _EndEffectorVelocityConstraint(ta_constraint.JointVelocityConstraint):
         super().__init__(np.array([[-limit, limit]] * 3))
         self._arm = arm
 
-    def compute_constraint_params(self, path, gridpoints):
+    def compute_constraint_params(
+        self, path: toppra.SplineInterpolator, gridpoints: np.ndarray
+    ) -> tuple[np.ndarray | None, ...]:
         return super().compute_constraint_params(_EndEffectorPath(path, self._arm), gridpoints)
 
 
@@ -110,7 +112,9 @@ class _EndEffectorAccelerationConstraint(ta_constraint.JointAccelerationConstrai
         super().__init__(np.array([[-limit, limit]] * 3))
         self._arm = arm
 
-    def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+    def compute_constraint_params(
+        self, path: toppra.SplineInterpolator, gridpoints: np.ndarray, *args: Any, **kwargs: Any
+    ) -> tuple[np.ndarray | None, ...]:
         return super().compute_constraint_params(
             _EndEffectorPath(path, self._arm), gridpoints, *args, **kwargs
         )

@@ -336,45 +336,12 @@ class Plan:
         if missing:
             raise PlanError(f"{where}: metadata lacks the field(s) {', '.join(missing)}")
         _check_metadata_types(meta, where)
-        version = meta["schema_version"]
-        if version < 1:
-            raise PlanError(f"{where}: schema_version must be a positive integer, got {version!r}")
-        if version > SCHEMA_VERSION:
-            raise PlanError(
-                f"{where}: schema version {version} is newer than this fvrs reads ({SCHEMA_VERSION}); upgrade fvrs"
-            )
+        _check_schema_version(meta["schema_version"], where)
         task = meta["task"]
-        if task not in _ALL_LAYOUTS:
-            raise PlanError(
-                f"{where}: unknown task {task!r}: expected one of {', '.join((*TASKS, *PANDA_TASKS))}"
-            )
-        if list(meta["layout"]) != list(_ALL_LAYOUTS[task]):
-            raise PlanError(
-                f"{where}: state layout {meta['layout']} does not match the {task} layout {list(_ALL_LAYOUTS[task])}"
-            )
-        if list(meta["compared"]) != list(_ALL_COMPARED[task]):
-            raise PlanError(
-                f"{where}: compared coordinates {meta['compared']} do not match {list(_ALL_COMPARED[task])}"
-            )
+        _check_task_layout(meta, task, where)
         if joint_velocities is not None and joint_velocities.dtype.kind not in "fiu":
             raise PlanError(f"{where}: joint_velocities must be numeric, got dtype {joint_velocities.dtype}")
-        scene: Scene | PandaScene
-        try:
-            scene = (
-                PandaScene.from_dict(meta["scene"]) if task in PANDA_TASKS else Scene.from_dict(meta["scene"])
-            )
-        except FvrsError as e:
-            raise PlanError(f"{where}: {e}") from None
-        if scene.task != task:
-            raise PlanError(f"{where}: scene is for task {scene.task!r} but the plan says {task!r}")
-        # The plan's times are the scene's control steps (Plan.control_step_s reads the scene's); a copy that
-        # disagrees (negative, or another step) means the file was edited or mixed up.
-        step = meta["control_step_s"]
-        if not (math.isfinite(step) and math.isclose(step, scene.control.step_s, rel_tol=1e-9)):
-            raise PlanError(
-                f"{where}: metadata field control_step_s: expected the scene's control.step_s "
-                f"{scene.control.step_s:g} s, got {step!r}"
-            )
+        scene = _metadata_scene(meta, task, where)
         if states.dtype.kind not in "fiu":
             raise PlanError(f"{where}: states must be numeric, got dtype {states.dtype}")
         plan = cls(
@@ -402,6 +369,54 @@ class Plan:
                 raise PlanError(
                     f"{where}: plan's {name} {tuple(a.tolist())} does not match the env's {tuple(b.tolist())}"
                 )
+
+
+def _check_schema_version(version: int, where: str) -> None:
+    """Raise :class:`PlanError` unless ``version`` is a schema version this fvrs reads."""
+    if version < 1:
+        raise PlanError(f"{where}: schema_version must be a positive integer, got {version!r}")
+    if version > SCHEMA_VERSION:
+        raise PlanError(
+            f"{where}: schema version {version} is newer than this fvrs reads ({SCHEMA_VERSION}); upgrade fvrs"
+        )
+
+
+def _check_task_layout(meta: dict[str, Any], task: str, where: str) -> None:
+    """Raise :class:`PlanError` unless ``task`` is known and the metadata's layout and compared coordinates
+    are its own."""
+    if task not in _ALL_LAYOUTS:
+        raise PlanError(
+            f"{where}: unknown task {task!r}: expected one of {', '.join((*TASKS, *PANDA_TASKS))}"
+        )
+    if list(meta["layout"]) != list(_ALL_LAYOUTS[task]):
+        raise PlanError(
+            f"{where}: state layout {meta['layout']} does not match the {task} layout {list(_ALL_LAYOUTS[task])}"
+        )
+    if list(meta["compared"]) != list(_ALL_COMPARED[task]):
+        raise PlanError(
+            f"{where}: compared coordinates {meta['compared']} do not match {list(_ALL_COMPARED[task])}"
+        )
+
+
+def _metadata_scene(meta: dict[str, Any], task: str, where: str) -> Scene | PandaScene:
+    """The metadata's scene (a :class:`PandaScene` for a Panda ``task``), checked against ``task`` and the
+    metadata's ``control_step_s``."""
+    scene: Scene | PandaScene
+    try:
+        scene = PandaScene.from_dict(meta["scene"]) if task in PANDA_TASKS else Scene.from_dict(meta["scene"])
+    except FvrsError as e:
+        raise PlanError(f"{where}: {e}") from None
+    if scene.task != task:
+        raise PlanError(f"{where}: scene is for task {scene.task!r} but the plan says {task!r}")
+    # The plan's times are the scene's control steps (Plan.control_step_s reads the scene's); a copy that
+    # disagrees (negative, or another step) means the file was edited or mixed up.
+    step = meta["control_step_s"]
+    if not (math.isfinite(step) and math.isclose(step, scene.control.step_s, rel_tol=1e-9)):
+        raise PlanError(
+            f"{where}: metadata field control_step_s: expected the scene's control.step_s "
+            f"{scene.control.step_s:g} s, got {step!r}"
+        )
+    return scene
 
 
 def _is_number(v: Any) -> bool:

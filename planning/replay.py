@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from planning.plan import Plan
 from sim.layout import EE, OBJ_POS
 from sim.panda_layout import JOINTS
+
+if TYPE_CHECKING:
+    from sim.task_env import TaskEnv
 
 
 @dataclass(frozen=True)
@@ -46,17 +50,18 @@ def replay_open_loop(plan: Plan, substeps: int | None = None) -> ReplayResult:
     if substeps is not None:
         scene = dataclasses.replace(scene, control=dataclasses.replace(scene.control, substeps=int(substeps)))
     env = sim.make_env(scene, max_episode_steps=len(plan) + 1)
+    task_env = cast("TaskEnv", env.unwrapped)  # every fvrs env is a TaskEnv
     try:
         obs, _ = env.reset(seed=0)
         states = [np.asarray(obs, dtype=np.float64)]
         actions = np.diff(plan.states[:, EE], axis=0)
-        info = {"distance": env.unwrapped.object_distance(), "is_success": False}
+        info = {"distance": task_env.object_distance(), "is_success": False}
         for a in actions:
             obs, _, _, truncated, info = env.step(a)
             states.append(np.asarray(obs, dtype=np.float64))
             if truncated:
                 break
-        distance = float(env.unwrapped.object_distance())
+        distance = float(task_env.object_distance())
     finally:
         env.close()
     sim_states = np.stack(states)

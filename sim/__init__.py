@@ -10,6 +10,7 @@ and the Franka Panda versions ``fvrs/PandaPush-v0`` and ``fvrs/PandaPickPlace-v0
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import gymnasium as gym
 
@@ -66,8 +67,8 @@ def make_env(
     terminate_on_success: bool = False,
     max_episode_steps: int = MAX_EPISODE_STEPS,
     goal_conditioned: bool = False,
-    **kw,
-):
+    **kw: Any,
+) -> gym.Env:
     """Make the registered env of ``scene.task`` from a scene description (e.g. a plan's).
 
     ``goal_conditioned=True`` makes its goal-conditioned view (``GOAL_ENV_IDS``, ``PANDA_GOAL_ENV_IDS``,

@@ -7,6 +7,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 # A temporary is named ``.<stem>.<random>.tmp<suffix>`` beside its target: hidden, marked as a
 # temporary, and ending in the target's suffix. TEMPORARY_GLOB matches them (and no file
@@ -54,7 +55,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", fsync: bool = True, **kwargs) -> Iterator:
+def atomic_open(
+    path: str | os.PathLike, mode: str = "w", fsync: bool = True, **kwargs: Any
+) -> Iterator[IO[Any]]:
     """Open a temporary file for writing that replaces ``path`` once closed without error.
 
     With ``fsync`` the data reaches the disk before the rename, so even a power cut

@@ -277,7 +277,7 @@ def add_camera(
     at: tuple[float, float, float],
     near: float,
     far: float,
-):
+) -> sapien.render.RenderCameraComponent:
     """A 480 x 360 camera at ``eye`` looking at ``at`` (world frame, m), with lights; clipping at ``near``, ``far`` (m)."""
     scene.set_ambient_light([0.5, 0.5, 0.5])
     scene.add_directional_light([0.3, 0.3, -1.0], [0.8, 0.8, 0.8])

@@ -97,3 +97,17 @@ def record_td3_models(monkeypatch) -> list:
 
     monkeypatch.setattr(peers, "TD3", Recorded)
     return models
+
+
+def pool_workers(pid: int) -> list[int]:
+    """The process pool's workers started by ``pid`` (found through /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"spawn_main" in cmd and b"resource_tracker" not in cmd:
+            out.append(int(stat.parent.name))
+    return out

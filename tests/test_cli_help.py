@@ -77,3 +77,27 @@ def test_an_option_value_error_suggests_no_other_option(capsys):
     code, _, err = fvrs_in_process(capsys, "bench", "env", "--steps", "0")
     assert code == 2 and "argument --steps: expected an integer >= 1, got 0" in err
     assert "did you mean" not in err
+
+
+def _subcommands() -> list[str]:
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sorted(sub.choices)
+
+
+@pytest.mark.parametrize("command", _subcommands())
+def test_a_numbers_placeholder_names_its_type(command, capsys, monkeypatch):
+    """``--noise FLOAT`` beside ``--agents INT``: no option that takes a number shows its own name instead."""
+    args = [command, "--help-all"] if command in ("train", "run") else [command, "--help"]
+    shown = _help(capsys, monkeypatch, *args)
+    numeric = {
+        a.option_strings[-1]
+        for a in _parser(command)._actions
+        if a.option_strings
+        and (a.type in (int, float) or getattr(a.type, "metavar", None) in ("INT", "FLOAT", "S"))
+    }
+    for option in numeric:
+        placeholder = re.search(rf"{re.escape(option)} (\S+)", shown)
+        assert placeholder and placeholder.group(1).rstrip(",]") in ("INT", "FLOAT", "S"), (
+            option,
+            placeholder,
+        )

@@ -11,6 +11,7 @@ import time
 from pathlib import Path, PurePosixPath
 
 import pytest
+from learning_helpers import pool_workers
 
 from learning.runs import executors
 
@@ -40,20 +41,6 @@ def test_every_job_kind_is_a_task_of_fvrs():
     from learning.runs.peers import run_peer_task
 
     assert executors._task("peer") is run_peer_task
-
-
-def _pool_workers(pid: int) -> list[int]:
-    """The process pool's workers started by ``pid`` (found through /proc)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            cmd = (stat.parent / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and b"spawn_main" in cmd and b"resource_tracker" not in cmd:
-            out.append(int(stat.parent.name))
-    return out
 
 
 def _seed_with_a_short_first_rollout() -> int:
@@ -101,7 +88,7 @@ def test_a_peer_whose_pool_worker_is_killed_is_restarted_and_continues_as_if_nev
     def kill_the_worker_after_the_first_checkpoint() -> None:
         deadline = time.time() + 300
         while not finished.is_set() and time.time() < deadline:
-            workers = _pool_workers(os.getpid())
+            workers = pool_workers(os.getpid())
             if workers and (ckpt / "current.json").is_file():
                 for pid in workers:
                     os.kill(pid, signal.SIGKILL)

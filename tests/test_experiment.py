@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from learning_helpers import short_push_plan, tiny_config
+from learning_helpers import pool_workers, short_push_plan, tiny_config
 
 from learning.runs import provenance, rundir
 from learning.runs.agent_task import agent_seed
@@ -207,19 +207,6 @@ def test_bad_strategy_and_resume_without_run_are_one_line_errors(plan_file, tmp_
     assert r.returncode == 2 and "not a run directory" in r.stderr
 
 
-def _pool_workers(pid: int) -> list[int]:
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            cmd = (stat.parent / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and b"spawn_main" in cmd and b"resource_tracker" not in cmd:
-            out.append(int(stat.parent.name))
-    return out
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the pool's worker through /proc")
 def test_a_killed_pool_worker_is_restarted_and_its_agent_continues(plan_file, tmp_path):
@@ -230,14 +217,14 @@ def test_a_killed_pool_worker_is_restarted_and_its_agent_continues(plan_file, tm
     try:
         while time.time() < deadline:
             try:
-                if json.loads(status.read_text())["rollouts"] >= 2 and _pool_workers(proc.pid):
+                if json.loads(status.read_text())["rollouts"] >= 2 and pool_workers(proc.pid):
                     break
             except (OSError, ValueError):
                 pass
             time.sleep(0.05)
         else:
             pytest.fail("agent 0 never reached its second rollout")
-        for pid in _pool_workers(proc.pid):
+        for pid in pool_workers(proc.pid):
             os.kill(pid, signal.SIGKILL)
         assert proc.wait(timeout=180) == 0
     finally:

@@ -16,7 +16,7 @@ import dataclasses
 import json
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin
 
@@ -67,49 +67,84 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         raise ConfigError(f"{where}: a value is required, got none")
     origin = get_origin(inner)
     if origin is Literal:
-        choices = get_args(inner)
-        for c in choices:
-            if value == c or str(value) == str(c):
-                return c
-        raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
+        return _convert_literal(inner, value, where)
     if origin in (tuple, list):
-        item_tp = get_args(inner)[0]
-        if not isinstance(value, str | list | tuple):
-            raise ConfigError(f"{where}: expected a list (or comma-separated string), got {value!r}")
-        items = split_list(value) if isinstance(value, str) else list(value)
-        vals = [convert(item_tp, v, where) for v in items]
-        return tuple(vals) if origin is tuple else vals
-    if inner is bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.lower() in ("true", "yes", "1", "on"):
-            return True
-        if isinstance(value, str) and value.lower() in ("false", "no", "0", "off"):
-            return False
-        raise ConfigError(f"{where}: expected true or false, got {value!r}")
-    if inner is int:
-        if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        try:
-            return int(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}") from None
-    if inner is float:
-        if isinstance(value, bool):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
-    if inner is str:
-        if not isinstance(value, str | int | float):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return str(value)
+        return _convert_sequence(inner, value, where)
+    scalar = _SCALAR_CONVERTERS.get(inner) if isinstance(inner, type) else None
+    if scalar is not None:
+        return scalar(value, where)
     if is_dataclass_type(inner):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a table of {inner.__name__} fields, got {value!r}")
-        return from_dict(inner, value, where)
+        return _convert_dataclass(inner, value, where)
     return value
+
+
+def _convert_literal(tp: Any, value: Any, where: str) -> Any:
+    """The choice of ``Literal[...]`` type ``tp`` that ``value`` is or spells."""
+    choices = get_args(tp)
+    for c in choices:
+        if value == c or str(value) == str(c):
+            return c
+    raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
+
+
+def _convert_sequence(tp: Any, value: Any, where: str) -> tuple[Any, ...] | list[Any]:
+    """``value`` (a list, or a comma-separated string) as ``tuple[T, ...]`` or ``list[T]`` type ``tp``."""
+    item_tp = get_args(tp)[0]
+    if not isinstance(value, str | list | tuple):
+        raise ConfigError(f"{where}: expected a list (or comma-separated string), got {value!r}")
+    items = split_list(value) if isinstance(value, str) else list(value)
+    vals = [convert(item_tp, v, where) for v in items]
+    return tuple(vals) if get_origin(tp) is tuple else vals
+
+
+def _convert_bool(value: Any, where: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in ("true", "yes", "1", "on"):
+        return True
+    if isinstance(value, str) and value.lower() in ("false", "no", "0", "off"):
+        return False
+    raise ConfigError(f"{where}: expected true or false, got {value!r}")
+
+
+def _convert_int(value: Any, where: str) -> int:
+    if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+        raise ConfigError(f"{where}: expected an integer, got {value!r}")
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: expected an integer, got {value!r}") from None
+
+
+def _convert_float(value: Any, where: str) -> float:
+    if isinstance(value, bool):
+        raise ConfigError(f"{where}: expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+
+
+def _convert_str(value: Any, where: str) -> str:
+    if not isinstance(value, str | int | float):
+        raise ConfigError(f"{where}: expected a string, got {value!r}")
+    return str(value)
+
+
+def _convert_dataclass(cls: type, value: Any, where: str) -> Any:
+    """A nested dataclass ``cls`` from a table (a dictionary) of its fields."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: expected a table of {cls.__name__} fields, got {value!r}")
+    return from_dict(cls, value, where)
+
+
+# The converters of the scalar field types, by type (:func:`convert`).
+_SCALAR_CONVERTERS: dict[type, Callable[[Any, str], Any]] = {
+    bool: _convert_bool,
+    int: _convert_int,
+    float: _convert_float,
+    str: _convert_str,
+}
 
 
 def split_list(text: str) -> list[str]:

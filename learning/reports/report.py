@@ -241,6 +241,35 @@ def outcome_line(strategy: str, table: dict) -> str:
     )
 
 
+def reading_lines(tables: dict[str, dict], rollouts: int, success_distance: float) -> list[str]:
+    """What a run's outcome shows, in words, for the last lines a terminal prints: which strategy has
+    the most consistently successful agents (or that none leads), and where to look and go next."""
+    counts = {s: t["successful"] for s, t in tables.items()}
+    if not counts:
+        return []
+    top = max(counts.values())
+    leaders = [s for s, c in counts.items() if c == top]
+    others = ", ".join(f"{s} {c} of {tables[s]['agents']}" for s, c in counts.items() if s not in leaders)
+    budget = f"within {rollouts} training rollouts per agent"
+    if top == 0:
+        lead = f"No strategy made an agent consistently successful {budget}: the budget was too small to tell them apart."
+    elif len(leaders) == len(counts):
+        lead = f"{', '.join(leaders)} tie at {top} consistently successful agent(s) each {budget}."
+    else:
+        who = " and ".join(leaders)
+        lead = (
+            f"{who} {'leads' if len(leaders) == 1 else 'lead'}: {top} of {tables[leaders[0]]['agents']} agents "
+            f"consistently successful {budget}, against {others}."
+        )
+    return [
+        lead,
+        "success_fraction.png draws each strategy's share of consistently successful agents at each test;"
+        f" top_quartile.png the d_a of its best quarter of agents (below {success_distance:g} is a success).",
+        "The paper's comparison at the final runs' budget (8 agents x 300 rollouts per strategy, 1 to 1.5 hours"
+        " on 2 cores): fvrs bench repro push --example paper --agents 8 --rollouts 300 (docs/benchmarks.md).",
+    ]
+
+
 def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.0f}"
 

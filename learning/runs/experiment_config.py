@@ -30,7 +30,7 @@ from sim.errors import ConfigError
 class ExperimentConfig:
     """Everything that defines an experiment; ``config.json`` of a run directory is this, resolved."""
 
-    plan: str = ""
+    plan: str = field(default="", metadata={"metavar": "FILE"})
     """plan file (.npz) the agents are shaped with and whose scene they train in"""
     task: str = ""
     """with no plan: the task to plan for first (push, pick-place, panda-push, panda-pick-place); with one:
@@ -47,7 +47,7 @@ class ExperimentConfig:
     """learning algorithm"""
     seed: int = field(default=0, metadata={"flag": "--seed"})
     """experiment seed; agents' seeds derive from it"""
-    out: str = field(default="", metadata={"flag": "--out"})
+    out: str = field(default="", metadata={"flag": "--out", "metavar": "DIR"})
     """run directory: new, empty or holding a run to --resume (default: runs/<task>-<time>)"""
     resume: bool = field(default=False, metadata={"flag": "--resume"})
     """continue the run in --out from its config.json and checkpoints; a larger --rollouts extends it, and

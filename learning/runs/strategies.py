@@ -110,33 +110,45 @@ def parse_strategy(text: str, defaults: ShapingConfig | None = None) -> Strategy
     if rest:
         if not rest.endswith("]"):
             raise ConfigError(f"strategy {text!r}: parameters must end with ']'")
-        for item in filter(None, (p.strip() for p in rest[:-1].split(";"))):
-            key, eq, val = item.partition("=")
-            key = key.strip()
-            if not eq or key not in keys:
-                raise ConfigError(
-                    f"strategy {text!r}: unknown parameter {item!r} (known for {name}: {', '.join(keys)})"
-                )
-            if key == "k":
-                values["her_k"] = _her_k(text, val.strip())
-            elif key in ("potential", "index_convention"):
-                values[key] = val.strip()
-            else:
-                try:
-                    values[key] = float(val)
-                except ValueError:
-                    raise ConfigError(f"strategy {text!r}: {key} must be a number, got {val!r}") from None
+        values.update(_strategy_parameters(text, name, rest[:-1], keys))
     if values["potential"] not in ("gauss", "dist"):
         raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
     if values["index_convention"] not in ("paper", "authors"):
         raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
     strategy = Strategy(label=text, mode=name, **values)
+    _check_strategy_rules(text, strategy)
+    return strategy
+
+
+def _strategy_parameters(text: str, name: str, params: str, keys: tuple[str, ...]) -> dict[str, Any]:
+    """The ``key=value;...`` parameters ``params`` of strategy ``text`` (mode ``name``) as Strategy fields."""
+    values: dict[str, Any] = {}
+    for item in filter(None, (p.strip() for p in params.split(";"))):
+        key, eq, val = item.partition("=")
+        key = key.strip()
+        if not eq or key not in keys:
+            raise ConfigError(
+                f"strategy {text!r}: unknown parameter {item!r} (known for {name}: {', '.join(keys)})"
+            )
+        if key == "k":
+            values["her_k"] = _her_k(text, val.strip())
+        elif key in ("potential", "index_convention"):
+            values[key] = val.strip()
+        else:
+            try:
+                values[key] = float(val)
+            except ValueError:
+                raise ConfigError(f"strategy {text!r}: {key} must be a number, got {val!r}") from None
+    return values
+
+
+def _check_strategy_rules(text: str, strategy: Strategy) -> None:
+    """Raise a ConfigError naming strategy ``text``'s first parameter outside :data:`SHAPING_RULES`."""
     for key, rule in SHAPING_RULES.items():
         if not rule.accepts(getattr(strategy, key)):
             raise ConfigError(
                 f"strategy {text!r}: {key}: expected {rule.describe()}, got {getattr(strategy, key)!r}"
             )
-    return strategy
 
 
 def _her_k(text: str, val: str) -> int:

@@ -29,11 +29,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipelines.options import count_value
+
+if TYPE_CHECKING:
+    from shaping import PlanShapingWrapper
 
 NAME = "learn"
 HELP = "DDPG gradient updates/s and training transitions/s, fvrs vs Stable-Baselines3, one core"
@@ -62,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--skip-sb3", action="store_true", help="measure fvrs only")
 
 
-def _env():
+def _env() -> PlanShapingWrapper:
     import sim
     from planning.handmade import straight_plan
     from shaping import PlanShapingWrapper

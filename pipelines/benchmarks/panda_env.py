@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+# The motion the raw baseline replays: per control step, the velocity targets and each substep's position targets.
+Motion = list[tuple[list[float], list[list[float]]]]
+
+
 def measure_panda(env_id: str, steps: int, repeats: int) -> dict:
     """Steps/s of one Panda env: bare (``gym.make``), unwrapped, and raw physics replaying its motion; ratios."""
     env = gym.make(env_id, max_episode_steps=10**9)
@@ -44,20 +49,8 @@ def measure_panda(env_id: str, steps: int, repeats: int) -> dict:
         raise TypeError(f"{env_id} is not a fvrs Panda env (got {type(base).__name__})")
     m = base.desc.control.max_step
     actions = np.random.default_rng(0).uniform(-m, m, size=(steps, 3)).astype(np.float32)
-    p = base.physics
     fractions = base.desc.control.substeps
-    step_s = base.desc.control.step_s
-    # The motion to replay: each step's velocity targets and its substeps' position targets.
-    base.reset(seed=0)
-    motion: list[tuple[list[float], list[list[float]]]] = []
-    for a in actions:
-        q0 = base.commanded_joint_positions
-        base.step(a)
-        dq = base.commanded_joint_positions - q0
-        subs = [(q0 + (k + 1) / fractions * dq).tolist() for k in range(fractions)]
-        motion.append(((dq / step_s).tolist(), subs))
-    set_t = [j.set_drive_target for j in p.arm_joints]
-    set_v = [j.set_drive_velocity_target for j in p.arm_joints]
+    motion = _record_motion(base, actions)
 
     def run_env(n: int) -> None:
         env.reset(seed=0)
@@ -68,6 +61,41 @@ def measure_panda(env_id: str, steps: int, repeats: int) -> dict:
         base.reset(seed=0)
         for a in actions[:n]:
             base.step(a)
+
+    fns = {"env": run_env, "unwrapped": run_unwrapped, "raw": _raw_replay(base, motion)}
+    best = _best_times(fns, steps, repeats)
+    rates = {name: steps / t for name, t in best.items()}
+    return {
+        "substeps": fractions,
+        "env_steps_per_s": round(rates["env"], 1),
+        "unwrapped_steps_per_s": round(rates["unwrapped"], 1),
+        "raw_physics_control_steps_per_s": round(rates["raw"], 1),
+        "raw_scene_steps_per_s": round(rates["raw"] * fractions, 1),
+        "ratio": round(rates["env"] / rates["raw"], 3),
+        "ratio_unwrapped": round(rates["unwrapped"] / rates["raw"], 3),
+    }
+
+
+def _record_motion(base: PandaTabletopEnv, actions: np.ndarray) -> Motion:
+    """The motion to replay: each step's velocity targets and its substeps' position targets (from seed 0)."""
+    fractions = base.desc.control.substeps
+    step_s = base.desc.control.step_s
+    base.reset(seed=0)
+    motion: Motion = []
+    for a in actions:
+        q0 = base.commanded_joint_positions
+        base.step(a)
+        dq = base.commanded_joint_positions - q0
+        subs = [(q0 + (k + 1) / fractions * dq).tolist() for k in range(fractions)]
+        motion.append(((dq / step_s).tolist(), subs))
+    return motion
+
+
+def _raw_replay(base: PandaTabletopEnv, motion: Motion) -> Callable[[int], None]:
+    """Raw physics replaying the first n steps of ``motion``: only the drive-target calls and ``scene.step()``."""
+    p = base.physics
+    set_t = [j.set_drive_target for j in p.arm_joints]
+    set_v = [j.set_drive_velocity_target for j in p.arm_joints]
 
     def run_raw(n: int) -> None:
         base.reset(seed=0)
@@ -80,23 +108,18 @@ def measure_panda(env_id: str, steps: int, repeats: int) -> dict:
                     s(v)
                 scene.step()
 
-    fns = {"env": run_env, "unwrapped": run_unwrapped, "raw": run_raw}
+    return run_raw
+
+
+def _best_times(fns: dict[str, Callable[[int], None]], steps: int, repeats: int) -> dict[str, float]:
+    """The best of ``repeats`` timings (s) of ``steps`` steps of each variant, the variants in turn each repeat."""
     best = {name: float("inf") for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
             t0 = time.perf_counter()
             fn(steps)
             best[name] = min(best[name], time.perf_counter() - t0)
-    rates = {name: steps / t for name, t in best.items()}
-    return {
-        "substeps": fractions,
-        "env_steps_per_s": round(rates["env"], 1),
-        "unwrapped_steps_per_s": round(rates["unwrapped"], 1),
-        "raw_physics_control_steps_per_s": round(rates["raw"], 1),
-        "raw_scene_steps_per_s": round(rates["raw"] * fractions, 1),
-        "ratio": round(rates["env"] / rates["raw"], 3),
-        "ratio_unwrapped": round(rates["unwrapped"] / rates["raw"], 3),
-    }
+    return best
 
 
 def run_panda(steps: int, repeats: int) -> dict:

@@ -22,11 +22,16 @@ import os
 import subprocess
 import sys
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipelines.options import count_value, integer_at_least, seed_value
+
+if TYPE_CHECKING:
+    from planning.plan import Plan
+    from shaping.rewards import RewardShaper
 
 NAME = "shaping"
 HELP = (
@@ -59,7 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed_value, default=0, help="seed of the random states and plan queries")
 
 
-def _bench_plan(L: int):
+def _bench_plan(L: int) -> Plan:
     from planning.handmade import straight_push_plan
     from planning.plan import Plan
     from sim.scene import make_scene
@@ -73,7 +78,7 @@ def _bench_plan(L: int):
     return Plan(states, base.scene)
 
 
-def _loop_fv_reward(plan, states: np.ndarray, sigma: float = 0.2) -> np.ndarray:
+def _loop_fv_reward(plan: Plan, states: np.ndarray, sigma: float = 0.2) -> np.ndarray:
     """The authors' style: per state, a Gaussian of the distance to every plan point, its argmax, the goal test."""
     from sim.layout import OBJ_POS
 
@@ -93,7 +98,7 @@ def _loop_fv_reward(plan, states: np.ndarray, sigma: float = 0.2) -> np.ndarray:
     return out
 
 
-def _best_rate(fn, n: int, repeats: int) -> float:
+def _best_rate(fn: Callable[..., object], n: int, repeats: int) -> float:
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -139,7 +144,7 @@ def measure(
     return {"rows": rows}
 
 
-def _single_state_costs(sh, states: np.ndarray, repeats: int) -> dict[str, float]:
+def _single_state_costs(sh: RewardShaper, states: np.ndarray, repeats: int) -> dict[str, float]:
     """Microseconds per state of the single-state path and of the batched API called on one state."""
     few = states[: max(1, len(states) // 10)]  # the batched API is ~10x slower per call
     pairs = [sh.sparse_and_potential(s) for s in few]
@@ -147,11 +152,11 @@ def _single_state_costs(sh, states: np.ndarray, repeats: int) -> dict[str, float
     if pairs != want:  # same function measured, bit for bit
         raise AssertionError("the single-state path disagrees with the batched API")
 
-    def single(x=states) -> None:
+    def single(x: np.ndarray = states) -> None:
         for s in x:
             sh.sparse_and_potential(s)
 
-    def batched_one(x=few) -> None:
+    def batched_one(x: np.ndarray = few) -> None:
         for s in x:
             sh.sparse(s)
             sh.shaping_potential(s)

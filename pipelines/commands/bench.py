@@ -6,6 +6,7 @@ import argparse
 import importlib
 import json
 import pkgutil
+import types
 
 import pipelines.benchmarks
 
@@ -28,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         bp.set_defaults(func=lambda args, m=module: _run(m, args))
 
 
-def _run(module, args: argparse.Namespace) -> int:
+def _run(module: types.ModuleType, args: argparse.Namespace) -> int:
     result = module.run(args)
     print(json.dumps({"benchmark": module.NAME, **result}, sort_keys=True))
     return 0

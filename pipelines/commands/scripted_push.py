@@ -7,11 +7,16 @@ was ``fvrs demo``, which read like ``make demo`` (the end-to-end run) but is not
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pipelines.options import add_scene_arguments, count_value, scene_from_args, seed_value
 from sim.layout import EE, OBJ_XY
+
+if TYPE_CHECKING:
+    from sim.panda_scene import PandaScene
+    from sim.scene import Scene
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run, task="push")
 
 
-def scripted_push_waypoints(scene) -> list[np.ndarray]:
+def scripted_push_waypoints(scene: Scene | PandaScene) -> list[np.ndarray]:
     """Waypoints of a two-push script (x first, then y) for an axis-aligned box."""
     (bx, by), (gx, gy) = scene.example.object_start, scene.example.goal
     z = 0.09

@@ -14,6 +14,7 @@ from pipelines.progress import add_progress_arguments, run_with_progress
 
 if TYPE_CHECKING:
     from learning.agents.ddpg_config import DDPGConfig
+    from learning.runs.experiment_config import ExperimentConfig
 
 PRESETS = ("paper", "ddpg", "authors")  # --preset's choices (:func:`preset_ddpg`)
 # What `fvrs train --help` and `fvrs run --help` leave to --help-all (still accepted): the learners'
@@ -96,10 +97,16 @@ def add_experiment_arguments(p: argparse.ArgumentParser, skip: tuple[str, ...] =
     )
     add_preset_argument(p)
     add_progress_arguments(p)
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help="start a run estimated at over an hour without asking (on a terminal it asks; in a script it "
+        "prints the budget and starts)",
+    )
     add_dataclass_arguments(p, ExperimentConfig, skip=skip, more=RARE_OPTIONS)
 
 
-def config_from_args(args: argparse.Namespace):
+def config_from_args(args: argparse.Namespace) -> ExperimentConfig:
     """The ExperimentConfig the options describe: defaults < --preset < --config file < options.
 
     With ``--resume`` the run's own ``config.json`` takes the defaults' place, so the options
@@ -137,10 +144,34 @@ def config_from_args(args: argparse.Namespace):
                 file=sys.stderr,
             )
     check_resources(cfg, task=getattr(args, "task", None))  # fvrs run's task is its positional argument
+    if not cfg.resume:
+        confirm_budget(cfg, getattr(args, "command", "train"), yes=getattr(args, "yes", False))
     return cfg
 
 
-def _where(cfg) -> str:
+def confirm_budget(cfg: ExperimentConfig, command: str, yes: bool = False) -> None:
+    """Print the budget and time estimate of a new run estimated at over an hour
+    (:func:`learning.runs.budget.estimate`) and, on a terminal without ``--yes``, ask before it starts."""
+    from learning.runs.budget import CONFIRM_ABOVE_S, estimate
+    from sim.errors import ConfigError
+
+    budget = estimate(cfg)
+    if budget.seconds <= CONFIRM_ABOVE_S:
+        return
+    print(f"fvrs {command}: {budget.line()}", flush=True)
+    if yes or not sys.stdin.isatty():
+        return
+    try:
+        answer = input("start it? [y/N] ")
+    except EOFError:
+        answer = ""
+    if answer.strip().lower() not in ("y", "yes"):
+        raise ConfigError(
+            "not started: --agents and --rollouts choose a smaller budget; --yes starts it without asking"
+        )
+
+
+def _where(cfg: ExperimentConfig) -> str:
     return f"--executor {cfg.executor}" + (f" --address {cfg.address}" if cfg.address else "")
 
 
@@ -165,8 +196,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def print_finished(run_dir: Path, report: bool = True) -> None:
-    """Write the run's report (unless ``report`` is False) and print the outcome and where everything is."""
-    from learning.reports.report import write_report
+    """Write the run's report (unless ``report`` is False), print the outcome, where everything is and,
+    last, what the outcome shows (:func:`learning.reports.report.reading_lines`)."""
+    from learning.reports.report import reading_lines, write_report
+    from learning.reports.results import load_results, success_table
+    from learning.runs.evaluation import default_success_distance
+    from learning.runs.experiment_config import read_run_config
 
     paths = write_report(run_dir, None, include_running=False) if report else {}
     print_outcome(run_dir)
@@ -175,3 +210,8 @@ def print_finished(run_dir: Path, report: bool = True) -> None:
         print(f"{name}: {path}")
     if not report:
         print(f"the report: fvrs report {run_dir}")
+    tables = {s: success_table(r) for s, r in load_results(run_dir).items()}
+    cfg = read_run_config(run_dir)
+    distance = cfg.eval.success_distance or default_success_distance(cfg.task or None)
+    for line in reading_lines(tables, cfg.train.rollouts, distance):
+        print(line)
