@@ -4,8 +4,10 @@ Stages compose: :class:`KinematicModel` -> :class:`MotionPlanner` ->
 :class:`ContactOptimizer` -> :class:`Retimer` -> :class:`Plan`, with
 :class:`Planner` / :func:`plan_scene` running them all; the Panda tasks' planner
 (:class:`PandaPlanner`, ``planning.panda_*``) composes the same stages in the arm's
-joint space, and :func:`plan_scene` takes their scenes too. The heavy stages import
-their libraries lazily, so ``from planning import Plan`` stays cheap.
+joint space, and :func:`plan_scene` takes their scenes too. :func:`make_bank` plans many random
+configurations of a task on a process pool into one :class:`PlanBank` file
+(``planning.bank``). The heavy stages import their libraries lazily, so ``from planning import
+Plan`` stays cheap.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from planning.errors import PlanningError
 from planning.plan import SCHEMA_VERSION, Plan, PlanError
 
 if TYPE_CHECKING:
+    from planning.bank import BankError, PlanBank, make_bank
     from planning.contact import ContactOptimizer
     from planning.model import KinematicModel
     from planning.motion import MotionPlanner
@@ -26,22 +29,28 @@ if TYPE_CHECKING:
 
 __all__ = [
     "SCHEMA_VERSION",
+    "BankError",
     "ContactOptimizer",
     "KinematicModel",
     "MotionPlanner",
     "PandaPlanner",
     "Plan",
+    "PlanBank",
     "PlanError",
     "Planner",
     "PlannerSettings",
     "PlanningError",
     "Retimer",
+    "make_bank",
     "plan_panda_scene",
     "plan_scene",
     "replay_open_loop",
 ]
 
 _LAZY = {
+    "BankError": "planning.bank",
+    "PlanBank": "planning.bank",
+    "make_bank": "planning.bank",
     "ContactOptimizer": "planning.contact",
     "KinematicModel": "planning.model",
     "MotionPlanner": "planning.motion",
