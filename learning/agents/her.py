@@ -61,7 +61,7 @@ class GoalColumns:
 class GoalInObservation(gym.ObservationWrapper):
     """The flat observation ``[observation | desired_goal]`` (float32) of a goal-conditioned env.
 
-    ``env`` follows the Gymnasium-Robotics convention (:class:`sim.goal_env.GoalConditionedWrapper`)
+    ``env`` follows the Gymnasium-Robotics convention (:class:`sim.goal_env.GoalConditionedEnv`)
     and says where its achieved goal lies in ``"observation"`` (``achieved_goal_columns``); rewards,
     ``info`` and termination are the env's. :attr:`columns` tells HER where the goals are.
     """
