@@ -58,6 +58,7 @@ from sim.errors import ConfigError, FvrsError
 from sim.layout import LAYOUTS
 from sim.panda_layout import PANDA_LAYOUTS, PANDA_TASKS
 from sim.panda_scene import PandaScene
+from sim.processes import die_with_parent
 from sim.scene import Scene
 from sim.task_family import FAMILIES, TaskFamily, sample_scenes, task_family
 
@@ -579,27 +580,11 @@ def _init_worker(parent_pid: int, tasks: tuple[str, ...]) -> None:
     """A pool worker: Ctrl-C is the parent's to handle, it exits when the parent dies, and the planners are
     imported before the first plan is timed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent(parent_pid)
+    die_with_parent(parent_pid)
     import planning.planner  # noqa: F401
 
     if any(t in PANDA_TASKS for t in tasks):
         import planning.panda_planner  # noqa: F401
-
-
-def _exit_with_parent(parent_pid: int) -> None:
-    """Exit when the process ``parent_pid`` has gone (checked every second)."""
-    import threading
-
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="fvrs-bank-parent-watchdog", daemon=True).start()
 
 
 def _plan_on_pool(

@@ -28,16 +28,12 @@ stop (each task checkpoints or keeps its last checkpoint, then raises), waits
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import importlib
 import logging
 import multiprocessing as mp
 import os
 import signal
-import sys
 import tempfile
-import threading
-import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -48,6 +44,7 @@ from typing import Any
 from learning.config.validation import DivergedError
 from learning.runs import rundir
 from sim.errors import FvrsError, MissingDependencyError
+from sim.processes import die_with_parent
 
 logger = logging.getLogger(__name__)
 
@@ -139,35 +136,12 @@ def _init_worker(stop: Any = None, parent_pid: int | None = None) -> None:
     _stop = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides how to stop
     if parent_pid is not None:
-        _die_with_parent(parent_pid)
+        die_with_parent(parent_pid)
     # One agent per core: intra-op threads would only contend with the other workers.
     import torch
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """Exit when ``parent_pid`` dies: at once by the kernel on Linux, else within a second."""
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent_pid:  # died before prctl took effect
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="fvrs-parent-watchdog", daemon=True).start()
-
-
-_PR_SET_PDEATHSIG = 1
 
 
 def _stop_requested() -> bool:
