@@ -81,21 +81,28 @@ def use_autograd(agent: DDPG) -> DDPG:
     return agent
 
 
-def record_td3_models(monkeypatch) -> list:
-    """Make ``learning.runs.peers`` build TD3 models that are appended to the returned list as they are made
-    (the tests read a peer's SB3 model after its training stopped)."""
+def record_sb3_models(monkeypatch) -> list:
+    """Make ``learning.runs.peers`` build TD3 and TQC models that are appended to the returned list as they
+    are made (the tests read a peer's SB3 model after its training stopped)."""
+    from sb3_contrib import TQC
     from stable_baselines3 import TD3
 
     from learning.runs import peers
 
     models: list = []
 
-    class Recorded(TD3):
+    class RecordedTD3(TD3):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             models.append(self)
 
-    monkeypatch.setattr(peers, "TD3", Recorded)
+    class RecordedTQC(TQC):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            models.append(self)
+
+    monkeypatch.setattr(peers, "TD3", RecordedTD3)
+    monkeypatch.setattr(peers, "tqc_class", lambda: RecordedTQC)
     return models
 
 

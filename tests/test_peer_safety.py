@@ -22,7 +22,7 @@ import torch
 pytest.importorskip("stable_baselines3")
 
 from cli_helpers import fvrs_in_process  # noqa: E402
-from learning_helpers import record_td3_models  # noqa: E402
+from learning_helpers import record_sb3_models  # noqa: E402
 
 from learning.runs import checkpoint  # noqa: E402
 from learning.runs.evaluation import EvalConfig  # noqa: E402
@@ -68,7 +68,7 @@ def _stop_after_6(plan, method: str, ckpt: Path) -> object:
             raise _Stop
 
     with pytest.MonkeyPatch.context() as mp:
-        models = record_td3_models(mp)
+        models = record_sb3_models(mp)
         with pytest.raises(_Stop):
             train_peer(
                 method, plan, seed=3, train=TRAIN, evaluation=EVAL, settings=SMALL, on_test=stop,

@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from learning_helpers import record_td3_models  # noqa: E402
+from learning_helpers import record_sb3_models  # noqa: E402
 
 import sim  # noqa: E402
 from learning.runs.evaluation import EvalConfig  # noqa: E402
@@ -116,7 +116,7 @@ class _Stop(Exception):
     pass
 
 
-@pytest.mark.parametrize("method", ["td3-fv", "td3-her"])
+@pytest.mark.parametrize("method", ["td3-fv", "td3-her", "tqc-her-zoo"])
 def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
     plan, method, tmp_path, monkeypatch
 ):
@@ -124,7 +124,7 @@ def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
 
     from learning.runs import peers
 
-    models = record_td3_models(monkeypatch)
+    models = record_sb3_models(monkeypatch)
     train, evaluation = TrainConfig(rollouts=8, max_rollout_steps=20), _eval(every=2, episodes=2)
     whole = train_peer(method, plan, seed=3, train=train, evaluation=evaluation, settings=SMALL).result
 
@@ -161,6 +161,9 @@ def test_a_stopped_peer_continues_from_its_checkpoint_as_if_never_stopped(
     assert first.num_timesteps == last.num_timesteps and first._n_updates == last._n_updates > 0
     for name, p in first.policy.state_dict().items():
         assert torch.equal(p, last.policy.state_dict()[name]), name
+    if method.startswith("tqc"):  # TQC's learnt entropy coefficient, which the policy does not hold
+        assert torch.equal(first.log_ent_coef, last.log_ent_coef)
+        assert not torch.equal(first.log_ent_coef, torch.zeros(1))  # it did learn
     buf_a, buf_b = first.replay_buffer, last.replay_buffer
     assert buf_a.pos == buf_b.pos
     obs_a, obs_b = buf_a.observations, buf_b.observations

@@ -1,6 +1,6 @@
-"""Stable-Baselines3 TD3 trained under the paper's protocol: the peers fvrs's agents are compared with.
+"""Stable-Baselines3 TD3 and TQC trained under the paper's protocol: the peers fvrs's agents are compared with.
 
-A peer is SB3's TD3 with SB3's own training loop, fitted to the protocol that
+A peer is an SB3 algorithm with SB3's own training loop, fitted to the protocol that
 :mod:`learning.runs.training` runs for fvrs's agents (paper Sec. 5.2) by two pieces of SB3's and
 Gymnasium's API, not by a loop of its own:
 
@@ -14,15 +14,21 @@ Gymnasium's API, not by a loop of its own:
 
 The methods (:data:`PEER_METHODS`): ``td3-her``, TD3 with SB3's ``HerReplayBuffer`` on the
 goal-conditioned env (``sim.goal_env``; sparse reward, goals relabelled by the "future"
-strategy, 4 per transition), and ``td3-fv`` (``td3-pb``, ``td3-none``), TD3 on the env seen
-through :class:`shaping.PlanShapingWrapper` with the plan's FV-RS (PB-RS, sparse) reward.
+strategy, 4 per transition), ``td3-fv`` (``td3-pb``, ``td3-none``), TD3 on the env seen
+through :class:`shaping.PlanShapingWrapper` with the plan's FV-RS (PB-RS, sparse) reward, and
+the zoo-tuned HER peers ``tqc-her-zoo`` (sb3-contrib's TQC) and ``td3-her-zoo`` (TD3) with
+rl-zoo3's tuned settings for the Fetch task of the same kind (:mod:`learning.runs.zoo`: gamma
+0.95, batch 2048, tau 0.05, 3 x 512 networks, two critics; rl-zoo3 tunes only TQC for Fetch,
+so ``td3-her-zoo`` is TD3 with the same settings).
 
-Settings are SB3's defaults for TD3 (:func:`td3_settings` reads back what ran; networks
-400 x 300), except two: the exploration noise (SB3's default is none; as SB3's documentation
-and RL Zoo do for TD3, Gaussian noise of standard deviation 0.1 in SB3's [-1, 1] action scale),
-and, for HER, random actions for the first 300 steps instead of 100 (``HerReplayBuffer`` cannot
-sample before the first episode has ended). The replay buffer holds every transition of the
-budget (SB3's 10^6, or fewer when the budget has fewer), so it never drops one, as SB3's default.
+Settings of the ``td3-*`` peers but the zoo's are SB3's defaults for TD3 (:func:`peer_settings`
+reads back what ran; networks 400 x 300). For every TD3 peer the exploration noise is Gaussian of
+standard deviation 0.1 in SB3's [-1, 1] action scale (SB3's default is none; SB3's documentation
+and RL Zoo use 0.1 for TD3); TQC explores by its stochastic policy (entropy coefficient learnt, as
+SB3's default and the zoo's). HER peers take random actions for the first 300 steps instead of
+SB3's 100 (``HerReplayBuffer`` cannot sample before the first episode has ended). The replay
+buffer holds every transition of the budget (SB3's and the zoo's 10^6, or fewer when the budget
+has fewer), so it never drops one.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import gymnasium as gym
 import numpy as np
@@ -53,8 +59,26 @@ from sim.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
-# method -> the shaping mode of its training env (None: HER on the goal-conditioned env, sparse reward)
-PEER_METHODS: dict[str, Mode | None] = {"td3-her": None, "td3-fv": "fv", "td3-pb": "pb", "td3-none": "none"}
+
+@dataclass(frozen=True)
+class PeerMethod:
+    """A peer: its SB3 algorithm, the shaping mode of its training env (None: HER on the goal-conditioned
+    env, sparse reward) and whether its settings are rl-zoo3's tuned ones (:mod:`learning.runs.zoo`)
+    rather than SB3's defaults."""
+
+    algo: Literal["td3", "tqc"]
+    mode: Mode | None
+    zoo: bool = False
+
+
+PEER_METHODS: dict[str, PeerMethod] = {
+    "td3-her": PeerMethod("td3", None),
+    "td3-fv": PeerMethod("td3", "fv"),
+    "td3-pb": PeerMethod("td3", "pb"),
+    "td3-none": PeerMethod("td3", "none"),
+    "tqc-her-zoo": PeerMethod("tqc", None, zoo=True),
+    "td3-her-zoo": PeerMethod("td3", None, zoo=True),
+}
 
 
 class RolloutLengthWrapper(gym.Wrapper):
@@ -262,6 +286,7 @@ class PeerCheckpoint:
                 "policy": model.policy.state_dict(),
                 "actor_optimizer": model.actor.optimizer.state_dict(),
                 "critic_optimizer": model.critic.optimizer.state_dict(),
+                **_entropy_state(model),
                 "last_obs": model._last_obs,
                 "last_episode_starts": model._last_episode_starts,
                 "replay": replay,
@@ -329,6 +354,16 @@ class PeerCheckpoint:
             ("actor_optimizer", model.actor.optimizer),
             ("critic_optimizer", model.critic.optimizer),
         ]
+        if getattr(model, "ent_coef_optimizer", None) is not None:  # TQC's learnt entropy coefficient
+            modules.append(("ent_coef_optimizer", model.ent_coef_optimizer))
+            saved = algo["log_ent_coef"]
+            if not isinstance(saved, torch.Tensor) or saved.shape != model.log_ent_coef.shape:
+                raise CheckpointError(
+                    f"{path}: algo.log_ent_coef: expected a tensor of shape {tuple(model.log_ent_coef.shape)}, "
+                    f"found {saved!r}"
+                )
+            with torch.no_grad():
+                model.log_ent_coef.copy_(saved)  # in place: the optimiser holds this tensor
         for name, target in modules:
             try:
                 target.load_state_dict(algo[name])
@@ -454,8 +489,9 @@ def _one_line(e: BaseException) -> str:
 
 
 def _hyper_parameters(model: Any) -> dict[str, Any]:
-    """What a checkpoint records of how ``model`` was built, so that it is loaded only into a model built the same."""
-    return {
+    """What a checkpoint records of how ``model`` (TD3 or TQC) was built, so that it is loaded only into a model
+    built the same."""
+    out: dict[str, Any] = {
         "policy": type(model.policy).__name__,
         "replay_buffer": type(model.replay_buffer).__name__,
         "learning_rate": float(model.learning_rate) if not callable(model.learning_rate) else "schedule",
@@ -466,9 +502,27 @@ def _hyper_parameters(model: Any) -> dict[str, Any]:
         "gamma": float(model.gamma),
         "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
         "gradient_steps": int(model.gradient_steps),
-        "policy_delay": int(model.policy_delay),
-        "target_policy_noise": float(model.target_policy_noise),
-        "target_noise_clip": float(model.target_noise_clip),
+    }
+    if isinstance(model, TD3):
+        out["policy_delay"] = int(model.policy_delay)
+        out["target_policy_noise"] = float(model.target_policy_noise)
+        out["target_noise_clip"] = float(model.target_noise_clip)
+    else:  # TQC
+        out["n_critics"] = int(model.critic.n_critics)
+        out["n_quantiles"] = int(model.critic.n_quantiles)
+        out["top_quantiles_to_drop_per_net"] = int(model.top_quantiles_to_drop_per_net)
+        out["ent_coef"] = str(model.ent_coef)
+        out["target_entropy"] = float(model.target_entropy)
+    return out
+
+
+def _entropy_state(model: Any) -> dict[str, Any]:
+    """TQC's learnt entropy coefficient and its optimiser's state, for a checkpoint (nothing for TD3)."""
+    if getattr(model, "ent_coef_optimizer", None) is None:
+        return {}
+    return {
+        "log_ent_coef": model.log_ent_coef.detach().clone(),
+        "ent_coef_optimizer": model.ent_coef_optimizer.state_dict(),
     }
 
 
@@ -697,26 +751,27 @@ def peer_seeds(seed: int, index: int) -> dict[str, int]:
     }
 
 
-def check_method(method: str) -> Mode | None:
-    """The shaping mode of ``method`` (None for HER); a ConfigError naming the methods if unknown."""
+def check_method(method: str) -> PeerMethod:
+    """What peer ``method`` is; a ConfigError naming the methods if unknown."""
     if method not in PEER_METHODS:
         raise ConfigError(f"unknown peer method {method!r}: expected one of {', '.join(PEER_METHODS)}")
     return PEER_METHODS[method]
 
 
 def _peer_model(
-    mode: Mode | None,
+    method: PeerMethod,
     plan: Any,
     train: TrainConfig,
     evaluation: EvalConfig,
     settings: PeerSettings,
     seeds: dict[str, int],
-) -> tuple[Any, Any, Any, float | None]:
-    """:func:`train_peer`'s SB3 TD3 model, its training and test envs and the shaped reward's width
-    (None for HER)."""
+) -> tuple[Any, Any, Any, float | None, str | None]:
+    """:func:`train_peer`'s SB3 model, its training and test envs, the shaped reward's width (None for
+    HER) and where its tuned settings came from (None: SB3's defaults)."""
     import sim
     from shaping import PlanShapingWrapper
 
+    mode = method.mode
     her = mode is None
 
     base = sim.make_env(
@@ -728,13 +783,22 @@ def _peer_model(
     # Never full within the budget, so it learns as SB3's default 10^6 would, without allocating (for HER:
     # filling) 10^6 rows up front.
     kwargs: dict[str, Any] = {"buffer_size": min(1_000_000, train.rollouts * train.max_rollout_steps)}
+    her_kwargs = {
+        "n_sampled_goal": settings.her_n_sampled_goal,
+        "goal_selection_strategy": settings.her_goal_selection_strategy,
+    }
+    source = None
+    if method.zoo:
+        from learning.runs.zoo import zoo_settings
+
+        zoo = zoo_settings(plan.task)
+        kwargs.update(zoo.model_kwargs())
+        her_kwargs.update(zoo.her_kwargs())
+        source = zoo.source
     sigma = None  # the shaped reward's width, as its shaper resolved it (the task's unless given)
     if mode is None:
         kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = {
-            "n_sampled_goal": settings.her_n_sampled_goal,
-            "goal_selection_strategy": settings.her_goal_selection_strategy,
-        }
+        kwargs["replay_buffer_kwargs"] = her_kwargs
         # SB3's HerReplayBuffer cannot sample before an episode has ended (a RuntimeError says so and
         # recommends this): random actions until then, instead of SB3's default of 100 steps.
         kwargs["learning_starts"] = train.max_rollout_steps
@@ -750,12 +814,15 @@ def _peer_model(
     )
     test_env.reset(seed=seeds["test"])
     act_dim = int(np.prod(train_env.action_space.shape or ()))
-    if settings.action_noise_sigma > 0:
+    if method.algo == "td3" and settings.action_noise_sigma > 0:
         kwargs["action_noise"] = NormalActionNoise(
             np.zeros(act_dim), np.full(act_dim, settings.action_noise_sigma)
         )
     kwargs.update(settings.td3_kwargs)
-    model = TD3(
+    algo = TD3
+    if method.algo == "tqc":
+        algo = tqc_class()
+    model = algo(
         "MultiInputPolicy" if her else "MlpPolicy",
         train_env,
         seed=seeds["sb3"],
@@ -763,7 +830,20 @@ def _peer_model(
         verbose=0,
         **kwargs,
     )
-    return model, train_env, test_env, sigma
+    return model, train_env, test_env, sigma, source
+
+
+def tqc_class() -> Any:
+    """sb3-contrib's TQC; a MissingDependencyError saying what to install when it is not there."""
+    from sim.errors import MissingDependencyError
+
+    try:
+        from sb3_contrib import TQC
+    except ImportError:
+        raise MissingDependencyError(
+            "the tqc-her-zoo peer is sb3-contrib's TQC: pip install -e '.[peers]' (or pip install sb3-contrib)"
+        ) from None
+    return TQC
 
 
 def train_peer(
@@ -792,15 +872,14 @@ def train_peer(
     ``should_stop``: see :class:`ProtocolCallback`. ``result_file``: where the outcome is written
     (:meth:`PeerOutcome.to_dict`, JSON) once the agent has finished, before its checkpoint is removed.
     """
-    mode = check_method(method)
+    peer = check_method(method)
     train = train or TrainConfig()
     evaluation = evaluation or EvalConfig()
     train.validate()
     evaluation.validate()
     settings = settings or PeerSettings()
     seeds = peer_seeds(seed, index)
-    her = mode is None
-    model, train_env, test_env, sigma = _peer_model(mode, plan, train, evaluation, settings, seeds)
+    model, train_env, test_env, sigma, source = _peer_model(peer, plan, train, evaluation, settings, seeds)
     ckpt = PeerCheckpoint(checkpoint_dir, train_env, test_env) if checkpoint_dir is not None else None
     callback = ProtocolCallback(test_env, train, evaluation, on_test, ckpt, should_stop)
     resumed = ckpt is not None and ckpt.exists()
@@ -821,7 +900,7 @@ def train_peer(
         transitions_to_success=callback.transitions_to_success,
         wall_s=wall,
     )
-    out = PeerOutcome(method, index, result, td3_settings(model, settings, her, sigma), seeds)
+    out = PeerOutcome(method, index, result, peer_settings(model, settings, sigma, source), seeds)
     train_env.close()
     test_env.close()
     if result_file is not None:
@@ -924,22 +1003,31 @@ def read_peer_progress(checkpoint_dir: str | Path) -> PeerProgress | None:
         return None
 
 
-def td3_settings(model: Any, settings: PeerSettings, her: bool, sigma: float | None) -> dict[str, Any]:
-    """The settings a TD3 model really ran with, read back from it (for the report); ``sigma``: the
-    shaped reward's width (``None`` for HER, which learns from the sparse reward)."""
+def peer_settings(
+    model: Any, settings: PeerSettings, sigma: float | None, source: str | None = None
+) -> dict[str, Any]:
+    """The settings an SB3 model really ran with, read back from it (for the report); ``sigma``: the
+    shaped reward's width (``None`` for HER, which learns from the sparse reward); ``source``: where its
+    tuned settings came from (None: SB3's defaults)."""
     import stable_baselines3
 
     policy = model.policy
-    out: dict[str, Any] = {
-        "sb3_version": stable_baselines3.__version__,
-        "net_arch": list(policy.net_arch) if isinstance(policy.net_arch, list) else policy.net_arch,
-        "activation": policy.activation_fn.__name__,
-        **_hyper_parameters(model),
-        "action_noise_sigma": settings.action_noise_sigma,
-    }
-    if her:
-        out["her_n_sampled_goal"] = settings.her_n_sampled_goal
-        out["her_goal_selection_strategy"] = settings.her_goal_selection_strategy
+    out: dict[str, Any] = {"algorithm": type(model).__name__, "sb3_version": stable_baselines3.__version__}
+    if source is not None:
+        out["tuned_settings"] = source
+    out.update(
+        {
+            "net_arch": list(policy.net_arch) if isinstance(policy.net_arch, list) else policy.net_arch,
+            "activation": policy.activation_fn.__name__,
+            **_hyper_parameters(model),
+        }
+    )
+    if isinstance(model, TD3):
+        out["action_noise_sigma"] = settings.action_noise_sigma
+    buffer = model.replay_buffer
+    if isinstance(buffer, HerReplayBuffer):
+        out["her_n_sampled_goal"] = int(buffer.n_sampled_goal)
+        out["her_goal_selection_strategy"] = buffer.goal_selection_strategy.name.lower()
     else:
         out["sigma"] = sigma
     return out

@@ -1,10 +1,11 @@
-"""``fvrs bench peers``: fvrs's agents against Stable-Baselines3 TD3 (with HER, and on FV-RS), same protocol.
+"""``fvrs bench peers``: fvrs's agents against Stable-Baselines3 TD3 and TQC (with HER, and on FV-RS), same protocol.
 
 For one task and example it plans (as ``fvrs run`` does: ``plan_scene`` with the seed), trains
 A agents of fvrs's own DDPG per strategy (``--strategies``, default ``fv``) and A agents of
 each SB3 peer (``--peers``: ``td3-her``, SB3's TD3 with ``HerReplayBuffer`` on the
 goal-conditioned env; ``td3-fv``, SB3's TD3 on the same plan's FV-RS reward through
-``PlanShapingWrapper``; also ``td3-pb`` and ``td3-none``), every agent with at most N rollouts
+``PlanShapingWrapper``; also ``td3-pb`` and ``td3-none``; and ``tqc-her-zoo``, ``td3-her-zoo``,
+sb3-contrib's TQC and TD3 with HER and rl-zoo3's tuned settings for Fetch, :mod:`learning.runs.zoo`), every agent with at most N rollouts
 of length uniform on 1..300, tested every E rollouts on M episodes by the same test code and
 halted once consistently successful (:mod:`learning.runs.peers`). ``--fvrs-run DIR`` takes fvrs's
 agents from a finished run instead, with its plan and protocol.
@@ -36,7 +37,8 @@ from pipelines.progress import add_progress_arguments, run_with_progress
 
 NAME = "peers"
 HELP = (
-    "fvrs's agents against Stable-Baselines3 TD3 + HER and TD3 on the FV-RS reward, same protocol and tests: "
+    "fvrs's agents against Stable-Baselines3 TD3 + HER (SB3's defaults or rl-zoo3's tuned settings), TQC + HER "
+    "(tuned) and TD3 on the FV-RS reward, same protocol and tests: "
     "one table (rollouts to success, best d_a, transitions, wall time) and one figure"
 )
 
@@ -45,6 +47,8 @@ PEER_LABELS = {
     "td3-fv": "SB3 TD3 fv",
     "td3-pb": "SB3 TD3 pb",
     "td3-none": "SB3 TD3 none",
+    "tqc-her-zoo": "SB3 TQC+HER (zoo-tuned)",
+    "td3-her-zoo": "SB3 TD3+HER (zoo-tuned)",
 }
 # What a command line gives when --fvrs-run does not supply it.
 DEFAULTS = {**RUN_OPTION_DEFAULTS, "strategies": "fv"}
@@ -76,7 +80,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--peers",
         default=PEERS_DEFAULT,
-        help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (default: td3-her,td3-fv)",
+        help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (SB3's defaults), tqc-her-zoo, "
+        "td3-her-zoo (rl-zoo3's tuned Fetch settings, read from the installed rl_zoo3) (default: td3-her,td3-fv)",
     )
     p.add_argument(
         "--strategies",
@@ -141,6 +146,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(1)  # one agent per core, as fvrs's workers
     fvrs_cfg = _read_fvrs_run(args.fvrs_run) if args.fvrs_run else None
     opts = _resolve(args, fvrs_cfg)
+    _check_zoo(peers, opts["task"])
     out = (
         Path(args.out)
         if args.out
@@ -346,6 +352,19 @@ def _require_sb3() -> None:
         raise MissingDependencyError(
             f"fvrs bench peers needs Stable-Baselines3 ({e}): pip install -e '.[peers]'"
         ) from None
+
+
+def _check_zoo(peers: list[str], task: str) -> None:
+    """The zoo-tuned peers' settings and algorithms can be had (before anything trains): a one-line error
+    naming what is missing otherwise."""
+    from learning.runs.peers import PEER_METHODS, tqc_class
+    from learning.runs.zoo import zoo_settings
+
+    methods = [PEER_METHODS[m] for m in peers]
+    if any(m.zoo for m in methods):
+        zoo_settings(task)
+    if any(m.algo == "tqc" for m in methods):
+        tqc_class()
 
 
 def _read_fvrs_run(run_dir: str) -> Any:
