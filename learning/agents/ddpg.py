@@ -5,7 +5,9 @@ random action with probability epsilon, else the actor's action, optionally with
 Gaussian noise), stores every transition in a preallocated replay buffer, and after
 every rollout takes a configurable number of gradient steps: critic towards the
 one-step TD target of the target networks, actor up the critic's gradient, soft
-target updates with rate tau.
+target updates with rate tau. For residual learning on a plan tracker (Silver et al. 2018) the
+actor's output layer can start at zero (``zero_actor_output``) and the first gradient steps can
+train the critic only (``critic_warmup``).
 
 Its hyper-parameters are :class:`learning.agents.ddpg_config.DDPGConfig`; its networks and the
 hand-written gradient passes are in :mod:`learning.agents.networks`.
@@ -90,6 +92,10 @@ class DDPG:
         # Drawn in this order from torch's seed.
         self.actor, self.critic = new_actor(), new_critic()
         self.actor_target, self.critic_target = new_actor(), new_critic()
+        if c.zero_actor_output:  # the fresh action is tanh(0) = 0; the target copies it below
+            with torch.no_grad():
+                for p in self.actor.net.flat_params()[-2:]:  # the last layer's weight and bias
+                    p.zero_()
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
@@ -101,6 +107,12 @@ class DDPG:
         self._params, self._grads = flatten_(self._online), flat_grads_(self._online)
         self._target_params = flatten_(self._target)
         self.optimizers, self._flat_adams, self._optimizer_steps = self._optimizers()
+        # Critic warm-up: the first ``critic_warmup`` gradient steps zero the actor's gradients (the first
+        # ``_actor_size`` of the flat ones) and restart the actor's Adam state, if Adam it is (Adadelta has
+        # no step count; with zero gradients from the start its state stays zero).
+        self.critic_warmup = c.critic_warmup
+        self._actor_size = sum(p.numel() for p in self.actor.parameters())
+        self._actor_adam = self._flat_adams[0] if c.actor_optimizer == "adam" else None
         # ``buffer``: another agent's, shared (the heads of learning.agents.heads.HeadsDDPG).
         self.buffer = (
             buffer if buffer is not None else ReplayBuffer(c.buffer_size, obs_dim, act_dim, path=buffer_path)
@@ -412,12 +424,26 @@ class DDPG:
         if v.pre is not None:
             v.d_pre_tanh.addcmul_(v.pre, v.pre_grad_factor)  # d(penalty mean(z^2))/dz = 2 penalty z / size
         v.actor.backward()
-        for step in self._optimizer_steps:
-            step()
+        if self.gradient_steps < self.critic_warmup:
+            self._critic_only_step()
+        else:
+            for step in self._optimizer_steps:
+                step()
         if soft_update:
             self._soft_update()
         self.gradient_steps += 1
         return critic_loss, actor_loss
+
+    def _critic_only_step(self) -> None:
+        """A critic warm-up step's optimiser steps: the actor's gradients zeroed first, so that it keeps its
+        weights (Adam's and Adadelta's moments stay zero under zero gradients from the start), and the
+        actor's Adam state restarted after, so that its first real step is a fresh Adam's (no step count
+        run on through the warm-up)."""
+        self._grads[: self._actor_size].zero_()
+        for step in self._optimizer_steps:
+            step()
+        if self._actor_adam is not None:
+            self._actor_adam.restart_group(0)
 
     def _critic_action_into(
         self, z: torch.Tensor, actor: Actor, out: torch.Tensor

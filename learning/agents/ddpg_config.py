@@ -114,6 +114,10 @@ class DDPGConfig:
     """weight of mean(z^2), z the tanh actor's pre-activation, in the actor's loss: keeps the tanh out of
     saturation, where the actor's gradient vanishes and its action can no longer change (SAC's code: 1e-3);
     0: off"""
+    zero_actor_output: bool = False
+    """zero the actor's last layer (weights and bias) when the agent is built, so that the fresh policy's
+    action is 0 (tanh(0)) everywhere: a residual on a plan tracker starts as the tracker (Silver et al.
+    2018, residual policy learning; needs actor_output tanh; off: the default initialisation)"""
     epsilon: float = 0.2
     """probability of a uniformly random action while exploring (paper: 0.2; authors: 0.8)"""
     random_action_scale: float = 1.0
@@ -132,6 +136,11 @@ class DDPGConfig:
     target update per pass (the authors' scheme: 10)"""
     learning_starts: int = 256
     """no gradient steps until the buffer holds this many transitions"""
+    critic_warmup: int = 0
+    """the agent's first this many gradient steps (each head's own) train the critic only: the actor's
+    gradient is zeroed and its Adam state starts afresh after them, so that the actor first climbs a
+    critic that has seen data (residual policy learning, Silver et al. 2018, first trains its critic
+    alone; 0: off)"""
     heads: int = 1
     """actor-critic heads sharing one replay buffer (bootstrapped DDPG, after Osband et al. 2016): each
     rollout explores epsilon-greedily with respect to one head drawn at random, every head trains on all
@@ -187,6 +196,7 @@ class DDPGConfig:
                 "updates_per_transition": NON_NEGATIVE,
                 "buffer_epochs": NON_NEGATIVE,
                 "learning_starts": at_least(0),
+                "critic_warmup": at_least(0),
                 "heads": at_least(1),
                 "bootstrap_p": DISCOUNT,
                 "goal_replay": FRACTION,
@@ -196,6 +206,12 @@ class DDPGConfig:
             raise ConfigError(
                 f"{field_label(type(self), section, 'preact_penalty')}: needs actor_output tanh, "
                 f"not {self.actor_output!r}"
+            )
+        if self.zero_actor_output and self.actor_output != "tanh":
+            raise ConfigError(
+                f"{field_label(type(self), section, 'zero_actor_output')}: needs actor_output tanh, "
+                f"not {self.actor_output!r} (a LayerNorm output rescales any non-zero output to unit "
+                "variance, so the zero action would not outlast the first actor step)"
             )
         if self.bootstrap_p < 1 and self.heads == 1:
             raise ConfigError(

@@ -119,6 +119,8 @@ class FlatAdam:
 
         self._spans: list[Span] = []
         bounds = []
+        # Per group: the range of its parameters' indices (k) and its range in the flat tensor.
+        self._groups: list[tuple[int, int, int, int]] = []
         for g in groups:
             k, start = len(self._offsets), self._offset(g["params"][0], flat)
             end = start
@@ -131,9 +133,12 @@ class FlatAdam:
                 end += p.numel()
             self._spans.append(span(start, end, k))
             bounds.append((start, end))
-        # All groups as one stretch, for when their hyper-parameters agree (their steps always do).
+            self._groups.append((k, len(self._offsets), start, end))
+        # All groups as one stretch, for when their hyper-parameters agree and so do their steps (they
+        # do unless a group was restarted, :meth:`restart_group`).
         adjacent = all(a[1] == b[0] for a, b in zip(bounds, bounds[1:], strict=False))
         self._all = span(bounds[0][0], bounds[-1][1], 0) if adjacent else None
+        self._steps_agree = True
         self.adopt_state()
 
     @staticmethod
@@ -160,6 +165,24 @@ class FlatAdam:
                 v.zero_()
                 self._steps[k].zero_()
             self.opt.state[p] = {"step": self._steps[k], "exp_avg": m, "exp_avg_sq": v}
+        # One kernel call for all groups takes the first parameter's step count for every parameter.
+        self._steps_agree = bool((self._steps == self._steps[0]).all())
+
+    def restart_group(self, i: int) -> None:
+        """Forget parameter group ``i``'s Adam state: its moments and step counts become a fresh Adam's
+        (zero), so that its next step is Adam's first, bias correction included. DDPG's critic warm-up
+        restarts the actor's group after each of its steps: its gradients were zero, its moments still
+        are, but its step count would otherwise have run on, and with it the bias correction that keeps
+        Adam's first steps at the learning rate (a counter run on makes them several times larger)."""
+        if not self.fast:
+            for p in self.opt.param_groups[i]["params"]:
+                self.opt.state.pop(p, None)  # Adam starts a parameter without state afresh
+            return
+        k0, k1, start, end = self._groups[i]
+        self._exp_avg[start:end].zero_()
+        self._exp_avg_sq[start:end].zero_()
+        self._steps[k0:k1].zero_()
+        self._steps_agree = len(self._groups) == 1
 
     def step(self) -> None:
         """One Adam step of every parameter from its ``.grad`` (the flat gradient tensor)."""
@@ -171,7 +194,7 @@ class FlatAdam:
             (g["lr"], g["betas"], g["eps"], g["weight_decay"], g["maximize"]) for g in self.opt.param_groups
         ]
         runs = zip(self._spans, hyper)
-        if self._all is not None and hyper.count(hyper[0]) == len(hyper):
+        if self._all is not None and self._steps_agree and hyper.count(hyper[0]) == len(hyper):
             runs = zip([self._all], hyper)
         for (params, grads, exp_avgs, exp_avg_sqs, steps), (lr, (beta1, beta2), eps, decay, maximize) in runs:
             self._kernel(  # type: ignore[misc]
