@@ -125,7 +125,7 @@ class PlanTracker(PlanExecutor):
 
 
 @dataclass(frozen=True)
-class ExecutionOutcome:
+class PlanExecutionOutcome:
     """What :func:`execute_plans` measured, one entry per episode in the order run (configuration after
     configuration of the bank, ``episodes_per_config`` rounds): the bank index of its configuration, the
     object's final distance to the goal, success at its end and at any step, its steps, how many of them
@@ -190,7 +190,7 @@ def execute_plans(
     seed: int = 0,
     noise_p: float | None = None,
     gain: float = 1.0,
-) -> ExecutionOutcome:
+) -> PlanExecutionOutcome:
     """Execute every planned configuration of ``bank`` (a :class:`~planning.bank.PlanBank`, a bank file or
     a list of plans of one task) with a :class:`PlanExecutor` of ``mode`` (and ``gain``), in order,
     ``episodes_per_config`` rounds, each episode ``max_steps`` control steps in the noisy env (the test
@@ -241,7 +241,7 @@ def execute_plans(
     finally:
         env.close()
     columns = list(zip(*rows, strict=True))
-    outcome = ExecutionOutcome(
+    outcome = PlanExecutionOutcome(
         mode=mode,
         configs=[int(x) for x in columns[0]],
         distances=[float(x) for x in columns[1]],

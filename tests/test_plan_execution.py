@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from planning.bank import make_bank
-from planning.execution import ExecutionOutcome, PlanExecutor, PlanTracker, execute_plans
+from planning.execution import PlanExecutionOutcome, PlanExecutor, PlanTracker, execute_plans
 from planning.replay import replay_open_loop
 from sim.errors import ConfigError
 from sim.layout import EE
@@ -76,7 +76,7 @@ def test_the_tracker_steps_toward_the_next_waypoint_from_the_observed_position(p
 # -- noise off ------------------------------------------------------------------------------------------
 def test_without_noise_the_tracker_follows_the_plan_and_reaches_the_goal(push_bank):
     out = execute_plans(push_bank, "closed", noise_p=0.0)
-    assert isinstance(out, ExecutionOutcome) and out.mode == "closed"
+    assert isinstance(out, PlanExecutionOutcome) and out.mode == "closed"
     assert out.configs == [0, 1, 2, 3] and out.steps == [300] * 4 and out.noisy_steps == [0] * 4
     assert out.success_rate >= 0.75 and out.success_any_rate >= 0.75
     assert out.d_a < push_bank.plans[0].scene.goal_tolerance

@@ -41,7 +41,7 @@ class UnsolvableTaskError(FvrsError):
 
 
 @dataclass
-class ExecutionOutcome:
+class TaskOutcome:
     """What :func:`execute_task` measured: the plan it made, and the agent's test episodes on it."""
 
     run: Path
@@ -98,7 +98,7 @@ def execute_task(
     episodes: int = 30,
     seed: int = 0,
     plan_seed: int = 0,
-) -> ExecutionOutcome:
+) -> TaskOutcome:
     """Plan ``scene`` (with ``plan_seed``) and run agent ``index`` of ``strategy`` of the plan bank run
     ``run_dir`` on the plan for ``episodes`` test episodes (noise seeded with ``seed``); the module
     docstring says how.
@@ -132,7 +132,7 @@ def execute_task(
     tested = policy.test_on([plan], episodes, max_steps, seed, order="cycle")
     success_distance = cfg.eval.success_distance
     assert success_distance is not None  # read_run_config resolves it for the task
-    return ExecutionOutcome(
+    return TaskOutcome(
         run=run,
         policy=policy,
         scene=scene,

@@ -13,7 +13,7 @@ from sim.panda_scene import PANDA_EXAMPLES
 from sim.scene import EXAMPLES
 
 if TYPE_CHECKING:
-    from learning.runs.execute import ExecutionOutcome
+    from learning.runs.execute import TaskOutcome
     from sim.panda_scene import PandaScene
     from sim.scene import Scene
 
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def outcome_lines(o: ExecutionOutcome) -> list[str]:
+def outcome_lines(o: TaskOutcome) -> list[str]:
     """What ``fvrs execute`` prints of an outcome."""
     ex, n = o.scene.example, o.episodes
     kind = "plan-conditioned" if o.policy.family == "plan" else "goal-conditioned"
@@ -158,7 +158,7 @@ def _point(v: tuple[float, ...]) -> str:
     return "(" + ", ".join(f"{x:g}" for x in v) + ")"
 
 
-def _render(o: ExecutionOutcome, path: Path) -> str:
+def _render(o: TaskOutcome, path: Path) -> str:
     """Render one episode of the outcome's agent on its plan to ``path``; the line to print."""
     from pipelines.video import render_rollout, write_video
 
