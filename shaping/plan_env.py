@@ -367,6 +367,9 @@ class GoalFamilyEnv(ConfigurationsEnv):
 
 
 RESIDUAL_SCALE: Final = 0.25  # the policy's share of the action bounds in TrackerResidual
+RESIDUAL_FEATURES: Final = (
+    4  # TrackerResidual's observation columns after the env's: progress, tracker action
+)
 
 
 class _TrackerWrapper(gym.Wrapper):
@@ -408,11 +411,18 @@ class TrackerResidual(_TrackerWrapper):
     """Residual learning on the plan tracker: the action taken is the closed-loop tracker's of the episode's
     plan (:class:`planning.execution.PlanTracker`: towards the plan's next end-effector position) plus
     ``scale`` times the policy's action, clipped to the action bounds. Over a :class:`PlanConditionedEnv`:
-    the observation and the reward are its own; ``info["tracker_action"]`` is the tracker's part. A zero
-    policy executes the plan closed loop; the agent learns the corrections that the plan, made without
-    noise, lacks. ``scale`` (default :data:`RESIDUAL_SCALE`): at 1 the residuals of a young actor were as
-    large as the tracker's steps (0.09 of 0.1 on average after 250 rollouts of the push bank run) and
-    held-out success at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge."""
+    the reward is its own; ``info["tracker_action"]`` is the tracker's part. A zero policy executes the
+    plan closed loop; the agent learns the corrections that the plan, made without noise, lacks.
+
+    The observation is the env's ``[state | plan encoding]`` followed by what the tracker will do
+    (:data:`RESIDUAL_FEATURES` columns): its progress along the plan, ``min(t, L - 1) / (L - 1)`` for the
+    step ``t`` about to be taken, and its action at that step over the step limit (in [-1, 1]). The
+    tracker is time-indexed (it heads for waypoint ``t + 1``), so without them the same state and plan
+    call for different actions at different times, which the agent's critic cannot tell apart.
+
+    ``scale`` (default :data:`RESIDUAL_SCALE`): at 1 the residuals of a young actor were as large as the
+    tracker's steps (0.09 of 0.1 on average after 250 rollouts of the push bank run) and held-out success
+    at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge."""
 
     def __init__(self, env: gym.Env, scale: float = RESIDUAL_SCALE) -> None:
         if not 0 < scale <= 1:
@@ -422,15 +432,33 @@ class TrackerResidual(_TrackerWrapper):
         space = env.action_space
         assert isinstance(space, gym.spaces.Box)
         self._low, self._high = space.low, space.high
+        inner = env.observation_space
+        assert isinstance(inner, gym.spaces.Box)
+        low = np.concatenate([inner.low, np.array([0.0, -1.0, -1.0, -1.0], dtype=np.float32)])
+        high = np.concatenate([inner.high, np.ones(RESIDUAL_FEATURES, dtype=np.float32)])
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self._base = np.zeros(3, dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        obs, info = super().reset(seed=seed, options=options)
+        return self._observe(obs), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         if self._tracker is None:
             raise RuntimeError("call reset() before step()")
-        base = self._tracker_action()
+        base = self._base
         total = np.clip(base + self.scale * np.asarray(action, dtype=np.float32), self._low, self._high)
         obs, reward, terminated, truncated, info = self._step(total)
         info["tracker_action"] = base
-        return obs, reward, terminated, truncated, info
+        return self._observe(obs), reward, terminated, truncated, info
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the tracker's progress and its action at the coming step, which it computes now."""
+        last = max(len(self._tracker.plan) - 1, 1)
+        progress = min(self._tracker.t, last) / last
+        self._base = self._tracker_action()
+        extra = np.concatenate([[progress], self._base / self._tracker.max_step]).astype(np.float32)
+        return np.concatenate([np.asarray(obs, dtype=np.float32), extra])
 
 
 class TrackerDemonstrations(_TrackerWrapper):

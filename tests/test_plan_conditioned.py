@@ -384,11 +384,20 @@ def test_a_residual_agent_s_zero_action_executes_the_plan_closed_loop(banks):
     obs_r, _ = residual.reset(seed=7, options={"config": 1})
     obs_p, _ = plain.reset(seed=7, options={"config": 1})
     tracker = PlanTracker(plain.unwrapped.plan)
+    last = len(tracker.plan) - 1
+    assert residual.observation_space.shape == (plain.observation_space.shape[0] + 4,)
+    assert residual.observation_space.contains(obs_r)
     zero = np.zeros(3, dtype=np.float32)
-    for _ in range(40):
+    for t in range(40):
+        # what the tracker will do at step t: its progress along the plan and its action over the step limit
+        assert obs_r[-4] == pytest.approx(min(t, last) / last)
+        action = tracker(obs_p)
+        np.testing.assert_allclose(obs_r[-3:], action / tracker.max_step, rtol=1e-6)
         obs_r, r_r, *_, info = residual.step(zero)
-        obs_p, r_p, *_ = plain.step(tracker(obs_p))
-        np.testing.assert_array_equal(obs_r, obs_p)
+        obs_p, r_p, *_ = plain.step(action)
+        np.testing.assert_array_equal(obs_r[:-4], obs_p)
+        assert residual.observation_space.contains(obs_r)
+        np.testing.assert_array_equal(info["tracker_action"], action)
         assert r_r == r_p and np.abs(info["tracker_action"]).max() <= 0.1 + 1e-6
     obs_r, _ = residual.reset(seed=7, options={"config": 1})
     big = np.full(3, 0.1, dtype=np.float32)
