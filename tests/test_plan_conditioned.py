@@ -253,6 +253,11 @@ def test_plan_replay_ddpg_stores_one_plus_k_rows_per_transition(banks):
     assert none.buffer.size == 12
     with pytest.raises(ConfigError, match="observations of 10 numbers"):
         PlanReplayDDPG(10, 3, 0.1, ps, env.state_dim)
+    # Columns after the encoding (a residual agent's tracker features) only without relabelling.
+    wider = env.observation_space.shape[0] + 4
+    assert PlanReplayDDPG(wider, 3, 0.1, ps, env.state_dim, "none").obs_dim == wider
+    with pytest.raises(ConfigError, match="only replay none keeps further columns"):
+        PlanReplayDDPG(wider, 3, 0.1, ps, env.state_dim, "uniform")
 
 
 def test_experiment_config_keeps_plan_banks_and_single_plans_apart(banks):
@@ -272,7 +277,7 @@ def test_experiment_config_keeps_plan_banks_and_single_plans_apart(banks):
 def test_train_on_a_plan_bank_end_to_end_and_resume(banks, tmp_path, capsys):
     _, train_file, test, test_file = banks
     run = tmp_path / "run"
-    strategies = "l2e,l2e[replay=none],her"
+    strategies = "l2e,l2e[replay=none],l2e[replay=none;residual=tracker],her"
     args = ("train", "--plans", str(train_file), "--test-plans", str(test_file), "--agents", "1",
             "--strategies", strategies)  # fmt: skip
     code, out, err = fvrs_in_process(

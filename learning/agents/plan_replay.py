@@ -98,7 +98,9 @@ def relabel_plans(
 class PlanReplayDDPG(DDPG):
     """fvrs's DDPG whose replay buffer also gets each rollout under k other plans of ``plans``.
 
-    ``obs_dim`` is the width of ``[state | plan encoding]`` (``state_dim`` + ``plans.encoding_size``).
+    ``obs_dim`` is the width of ``[state | plan encoding]`` (``state_dim`` + ``plans.encoding_size``), or
+    more with ``replay`` ``none``: further columns after the encoding (:class:`shaping.plan_env.TrackerResidual`'s
+    tracker features), which relabelling under another plan could not recompute.
     ``replay`` ``none`` stores rollouts as they happened (k = 0). The plan draws come from ``rng``, the
     agent's generator, which its checkpoint saves. :attr:`relabel_s` sums the time spent relabelling.
     """
@@ -118,10 +120,13 @@ class PlanReplayDDPG(DDPG):
     ) -> None:
         if replay not in REPLAYS:
             raise ConfigError(f"plan replay: expected one of {', '.join(REPLAYS)}, got {replay!r}")
-        if obs_dim != state_dim + plans.encoding_size:
+        width = state_dim + plans.encoding_size
+        # Without relabelling, columns after the encoding (TrackerResidual's) are kept as they are.
+        if obs_dim != width and not (replay == "none" and obs_dim > width):
             raise ConfigError(
                 f"plan replay: observations of {obs_dim} numbers, but a state of {state_dim} and a plan "
                 f"encoding of {plans.encoding_size}"
+                + ("" if replay == "none" else " (only replay none keeps further columns)")
             )
         c = config or DDPGConfig()
         self.plans, self.state_dim, self.replay = plans, int(state_dim), replay
