@@ -107,7 +107,9 @@ def _entry(path: Path, env_id: str) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
         what = " ".join(str(e).split())
-        raise ConfigError(f"{path}: unreadable rl-zoo3 hyper-parameters ({type(e).__name__}: {what})") from None
+        raise ConfigError(
+            f"{path}: unreadable rl-zoo3 hyper-parameters ({type(e).__name__}: {what})"
+        ) from None
     entry = data.get(env_id) if isinstance(data, dict) else None
     if not isinstance(entry, dict):
         raise ConfigError(f"{path}: no entry {env_id} (the zoo's tuned settings of that task)")
