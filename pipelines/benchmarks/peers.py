@@ -80,7 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--peers",
         default=PEERS_DEFAULT,
-        help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (SB3's defaults), tqc-her-zoo, "
+        help="comma-separated SB3 peers: td3-her, td3-fv, td3-pb, td3-none (SB3's own settings), tqc-her-zoo, "
         "td3-her-zoo (rl-zoo3's tuned Fetch settings, read from the installed rl_zoo3) (default: td3-her,td3-fv)",
     )
     p.add_argument(
