@@ -48,7 +48,15 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-MODES: Final = ("closed", "open")
+MODES: Final = ("closed", "open", "lift")
+MODE_LABELS: Final = {"closed": "closed loop", "open": "open loop", "lift": "closed loop, then lifted"}
+LIFT_HEIGHT: Final = 0.35  # m above the plan's last waypoint (sphere scenes; scaled for the Panda's)
+LIFT_TASKS: Final = ("push", "panda-push")  # the tasks whose object is not held: lifting leaves it be
+
+
+def execution_modes(task: str) -> tuple[str, ...]:
+    """The executor modes of ``task``: every mode for a push task, closed and open loop for the others."""
+    return MODES if task in LIFT_TASKS else tuple(m for m in MODES if m != "lift")
 
 
 def check_mode(mode: str) -> str:
@@ -74,6 +82,10 @@ class PlanExecutor:
         if not isinstance(plan, Plan):
             raise ConfigError(f"plan: expected a Plan, got {type(plan).__name__}")
         self.mode = check_mode(mode)
+        if mode == "lift":
+            raise ConfigError(
+                "execution mode lift: its executor is a LiftingTracker (make_executor makes it)"
+            )
         if isinstance(gain, bool) or not isinstance(gain, int | float) or not 0.0 < float(gain) <= 10.0:
             raise ConfigError(f"gain: expected a number in (0, 10], got {gain!r}")
         self.plan = plan
@@ -124,6 +136,50 @@ class PlanTracker(PlanExecutor):
         super().__init__(plan, "closed", gain)
 
 
+class LiftingTracker(PlanTracker):
+    """:class:`PlanTracker` until the plan's end, then up: its waypoints after the plan's last one rise
+    straight up from it, one step limit per control step, to ``lift`` above it (default
+    :data:`LIFT_HEIGHT` at the plan scene's scale), where they stay. For push tasks only
+    (:data:`LIFT_TASKS`); ``mode`` is ``"lift"``."""
+
+    def __init__(self, plan: Plan, gain: float = 1.0, lift: float | None = None) -> None:
+        super().__init__(plan, gain)
+        if plan.task not in LIFT_TASKS:
+            raise ConfigError(
+                f"lift: a {plan.task} plan's object is held to its end (never released), lifting would carry it "
+                f"off its goal; the mode is for {', '.join(LIFT_TASKS)}"
+            )
+        from sim.panda_scene import length_scale
+
+        height = LIFT_HEIGHT * length_scale(plan.task) if lift is None else lift
+        if (
+            isinstance(height, bool)
+            or not isinstance(height, int | float)
+            or not 0.0 <= float(height) <= 10.0
+        ):
+            raise ConfigError(f"lift: expected a height in [0, 10] m, got {lift!r}")
+        self.mode = "lift"
+        self.lift = float(height)
+
+    def waypoint(self, t: int) -> np.ndarray:
+        """The plan's end-effector position at index ``t``; after the plan's end, its last one raised by
+        ``min(lift, (t - L + 1) * max_step)``."""
+        last = len(self._path) - 1
+        if t <= last:
+            return super().waypoint(t)
+        raised = self._path[last].copy()
+        raised[2] += min(self.lift, (int(t) - last) * self.max_step)
+        return raised
+
+
+def make_executor(plan: Plan, mode: str = "closed", gain: float = 1.0) -> PlanExecutor:
+    """The executor of ``mode`` (:data:`MODES`) for ``plan``: a :class:`LiftingTracker` for ``"lift"``, else a
+    :class:`PlanExecutor` of that mode."""
+    if check_mode(mode) == "lift":
+        return LiftingTracker(plan, gain)
+    return PlanExecutor(plan, mode, gain)
+
+
 @dataclass(frozen=True)
 class PlanExecutionOutcome:
     """What :func:`execute_plans` measured, one entry per episode in the order run (configuration after
@@ -164,7 +220,7 @@ class PlanExecutionOutcome:
     def summary(self) -> str:
         """One line: the mode, the episodes, the rates, d_a and the time."""
         return (
-            f"{self.mode} loop: {len(self)} episode(s), success at the end {self.success_rate:.2f}, at any "
+            f"{MODE_LABELS[self.mode]}: {len(self)} episode(s), success at the end {self.success_rate:.2f}, at any "
             f"time {self.success_any_rate:.2f}, d_a {self.d_a:.3f} m, {self.wall_s:.1f} s"
         )
 
@@ -192,7 +248,7 @@ def execute_plans(
     gain: float = 1.0,
 ) -> PlanExecutionOutcome:
     """Execute every planned configuration of ``bank`` (a :class:`~planning.bank.PlanBank`, a bank file or
-    a list of plans of one task) with a :class:`PlanExecutor` of ``mode`` (and ``gain``), in order,
+    a list of plans of one task) with the executor of ``mode`` (:func:`make_executor`, and ``gain``), in order,
     ``episodes_per_config`` rounds, each episode ``max_steps`` control steps in the noisy env (the test
     protocol of the module docstring). ``noise_p`` overrides the scenes' noise probability; ``seed``
     seeds the env's generator once, at the first episode, and so every episode's noise."""
@@ -227,7 +283,7 @@ def execute_plans(
         for episode in range(episodes):
             obs, info = env.reset(seed=int(seed) if episode == 0 else None)
             plan = inner.plan
-            executor = PlanExecutor(plan, mode, gain)
+            executor = make_executor(plan, mode, gain)
             executor.check_env(env)
             rows.append(_run_episode(env, executor, obs, info, int(max_steps)))
             logger.debug(

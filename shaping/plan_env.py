@@ -374,16 +374,20 @@ RESIDUAL_FEATURES: Final = (
 
 class _TrackerWrapper(gym.Wrapper):
     """A wrapper of a :class:`PlanConditionedEnv` that can run the closed-loop tracker of each episode's plan
-    (:class:`planning.execution.PlanTracker`) on the latest observation: :meth:`_tracks` says, at each
+    (:class:`planning.execution.PlanTracker`; with ``tracker="lift"`` the one that lifts the end effector
+    after the plan's end, :class:`planning.execution.LiftingTracker`) on the latest observation: :meth:`_tracks` says, at each
     reset, whether this episode's tracker runs; :meth:`_tracker_action` is its action, :meth:`_step` steps
     the env and keeps the observation."""
 
-    def __init__(self, env: gym.Env) -> None:
+    def __init__(self, env: gym.Env, tracker: str = "closed") -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, PlanConditionedEnv):
             raise ConfigError(
                 f"{type(self).__name__}: expected a plan-conditioned env (fvrs/PushPlan-v0 and the others)"
             )
+        if tracker not in ("closed", "lift"):
+            raise ConfigError(f"{type(self).__name__}: tracker must be closed or lift, got {tracker!r}")
+        self.tracker_mode = tracker
         self._tracker: Any = None
         self._obs: Any = None
 
@@ -391,10 +395,11 @@ class _TrackerWrapper(gym.Wrapper):
         return True
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
-        from planning.execution import PlanTracker
+        from planning.execution import make_executor
 
         obs, info = self.env.reset(seed=seed, options=options)
-        self._tracker = PlanTracker(self.env.unwrapped.plan) if self._tracks() else None  # type: ignore[attr-defined]
+        plan = self.env.unwrapped.plan  # type: ignore[attr-defined]
+        self._tracker = make_executor(plan, self.tracker_mode) if self._tracks() else None
         self._obs = obs
         return obs, info
 
@@ -422,12 +427,14 @@ class TrackerResidual(_TrackerWrapper):
 
     ``scale`` (default :data:`RESIDUAL_SCALE`): at 1 the residuals of a young actor were as large as the
     tracker's steps (0.09 of 0.1 on average after 250 rollouts of the push bank run) and held-out success
-    at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge."""
+    at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge. ``tracker``:
+    ``"closed"`` (:class:`planning.execution.PlanTracker`) or ``"lift"``
+    (:class:`planning.execution.LiftingTracker`, push tasks)."""
 
-    def __init__(self, env: gym.Env, scale: float = RESIDUAL_SCALE) -> None:
+    def __init__(self, env: gym.Env, scale: float = RESIDUAL_SCALE, tracker: str = "closed") -> None:
         if not 0 < scale <= 1:
             raise ConfigError(f"TrackerResidual: scale must lie in (0, 1], got {scale!r}")
-        super().__init__(env)
+        super().__init__(env, tracker)
         self.scale = float(scale)
         space = env.action_space
         assert isinstance(space, gym.spaces.Box)

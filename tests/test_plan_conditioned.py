@@ -277,7 +277,7 @@ def test_experiment_config_keeps_plan_banks_and_single_plans_apart(banks):
 def test_train_on_a_plan_bank_end_to_end_and_resume(banks, tmp_path, capsys):
     _, train_file, test, test_file = banks
     run = tmp_path / "run"
-    strategies = "l2e,l2e[replay=none],l2e[replay=none;residual=tracker],her"
+    strategies = "l2e,l2e[replay=none],l2e[replay=none;residual=tracker],l2e[replay=none;residual=lift],her"
     args = ("train", "--plans", str(train_file), "--test-plans", str(test_file), "--agents", "1",
             "--strategies", strategies)  # fmt: skip
     code, out, err = fvrs_in_process(
@@ -305,13 +305,22 @@ def test_train_on_a_plan_bank_end_to_end_and_resume(banks, tmp_path, capsys):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["kind"] == "plan bank" and summary["test_configurations"] == len(test.plans)
     execution = summary["baselines"]["plan_execution"]
-    assert set(execution) == {"closed", "open"} and all(len(o["distances"]) == 3 for o in execution.values())
+    assert set(execution) == {"closed", "open", "lift"}
+    assert all(len(o["distances"]) == 3 for o in execution.values())
+    # A run measured before the lifting tracker existed gets its row, the others kept as they were.
+    from learning.runs.baselines import BASELINES_JSON, measure_plan_execution
+
+    stored = json.loads((run / BASELINES_JSON).read_text())
+    lift = stored["plan_execution"].pop("lift")
+    (run / BASELINES_JSON).write_text(json.dumps(stored))
+    assert measure_plan_execution(run) == {**stored["plan_execution"], "lift": lift}
     for label in strategies.split(","):
         s = summary["strategies"][label]
         assert s["curves"]["rollouts"] == [0, 1, 2, 3] and len(s["agents"]) == 1
         assert 0 <= s["final_success"]["median"] <= s["final_success_any"]["median"] <= 1
     md = (run / "report.md").read_text()
-    assert "## Held-out success" in md and "plan executed, closed loop" in md and "heldout_success.png" in md
+    assert "## Held-out success" in md and "heldout_success.png" in md
+    assert "plan executed, closed loop (no" in md and "plan executed, closed loop, then lifted (no" in md
     assert (run / "heldout_success.png").stat().st_size > 10_000
     assert "the median agent succeeds on" in out and "No strategy made" not in out
     code, out, err = fvrs_in_process(
@@ -378,39 +387,55 @@ def json_scene(run):
     return Plan.load(run / "plan.npz").scene
 
 
-def test_a_residual_agent_s_zero_action_executes_the_plan_closed_loop(banks):
+@pytest.mark.parametrize("residual", ["tracker", "lift"])
+def test_a_residual_agent_s_zero_action_executes_the_plan_closed_loop(banks, residual):
     from learning.runs.agent_task import make_bank_env
     from learning.runs.strategies import parse_strategy
-    from planning.execution import PlanTracker
+    from planning.execution import LiftingTracker, PlanTracker
 
     cfg = ExperimentConfig(plans="bank.npz", task="push")
-    residual = make_bank_env(cfg, parse_strategy("l2e[replay=none;residual=tracker]"), banks[0], 40)
-    plain = make_bank_env(cfg, parse_strategy("l2e[replay=none]"), banks[0], 40)
-    obs_r, _ = residual.reset(seed=7, options={"config": 1})
+    kwargs = {"terminate_on_success": False}
+    residual_env = make_bank_env(
+        cfg, parse_strategy(f"l2e[replay=none;residual={residual}]"), banks[0], 200, **kwargs
+    )
+    plain = make_bank_env(cfg, parse_strategy("l2e[replay=none]"), banks[0], 200, **kwargs)
+    obs_r, _ = residual_env.reset(seed=7, options={"config": 1})
     obs_p, _ = plain.reset(seed=7, options={"config": 1})
-    tracker = PlanTracker(plain.unwrapped.plan)
+    tracker = (PlanTracker if residual == "tracker" else LiftingTracker)(plain.unwrapped.plan)
     last = len(tracker.plan) - 1
-    assert residual.observation_space.shape == (plain.observation_space.shape[0] + 4,)
-    assert residual.observation_space.contains(obs_r)
+    assert residual_env.observation_space.shape == (plain.observation_space.shape[0] + 4,)
+    assert residual_env.observation_space.contains(obs_r)
     zero = np.zeros(3, dtype=np.float32)
-    for t in range(40):
+    for t in range(last + 8):  # past the plan's end, where the lifting tracker rises
         # what the tracker will do at step t: its progress along the plan and its action over the step limit
         assert obs_r[-4] == pytest.approx(min(t, last) / last)
         action = tracker(obs_p)
         np.testing.assert_allclose(obs_r[-3:], action / tracker.max_step, rtol=1e-6)
-        obs_r, r_r, *_, info = residual.step(zero)
+        obs_r, r_r, *_, info = residual_env.step(zero)
         obs_p, r_p, *_ = plain.step(action)
         np.testing.assert_array_equal(obs_r[:-4], obs_p)
-        assert residual.observation_space.contains(obs_r)
+        assert residual_env.observation_space.contains(obs_r)
         np.testing.assert_array_equal(info["tracker_action"], action)
         assert r_r == r_p and np.abs(info["tracker_action"]).max() <= 0.1 + 1e-6
-    obs_r, _ = residual.reset(seed=7, options={"config": 1})
+    rose = obs_p[2] - tracker.plan.states[-1, 2]  # the end effector's height above the plan's last waypoint
+    assert rose > 0.3 if residual == "lift" else abs(rose) < 0.05
+    obs_r, _ = residual_env.reset(seed=7, options={"config": 1})
     big = np.full(3, 0.1, dtype=np.float32)
-    assert np.all(np.abs(residual.step(big)[0][:3] - obs_r[:3]) <= 0.1 + 1e-4)  # the sum stays in the bounds
+    assert np.all(
+        np.abs(residual_env.step(big)[0][:3] - obs_r[:3]) <= 0.1 + 1e-4
+    )  # the sum stays in the bounds
     with pytest.raises(ConfigError, match="give replay=none"):
-        parse_strategy("l2e[residual=tracker]")
-    with pytest.raises(ConfigError, match="residual must be none or tracker"):
+        parse_strategy(f"l2e[residual={residual}]")
+    with pytest.raises(ConfigError, match="residual must be one of none, tracker, lift"):
         parse_strategy("l2e[replay=none;residual=open]")
+
+
+def test_residual_lift_is_refused_for_pick_and_place_in_one_line(banks, tmp_path):
+    from learning.runs.experiment_config import ExperimentConfig as Config
+
+    with pytest.raises(ConfigError, match="residual=lift is for push, panda-push") as e:
+        Config(plans="bank.npz", task="pick-place", strategies=["l2e[replay=none;residual=lift]"]).validate()
+    assert "\n" not in str(e.value)
 
 
 def test_run_trains_universal_agents_on_a_bank_and_refuses_scene_options(banks, tmp_path, capsys):

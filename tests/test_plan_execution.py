@@ -16,7 +16,16 @@ import numpy as np
 import pytest
 
 from planning.bank import make_bank
-from planning.execution import PlanExecutionOutcome, PlanExecutor, PlanTracker, execute_plans
+from planning.execution import (
+    LIFT_HEIGHT,
+    LiftingTracker,
+    PlanExecutionOutcome,
+    PlanExecutor,
+    PlanTracker,
+    execute_plans,
+    execution_modes,
+    make_executor,
+)
 from planning.replay import replay_open_loop
 from sim.errors import ConfigError
 from sim.layout import EE
@@ -73,6 +82,27 @@ def test_the_tracker_steps_toward_the_next_waypoint_from_the_observed_position(p
     np.testing.assert_allclose(tracker(held), [-0.01, 0.0, 0.0], atol=1e-7)
 
 
+def test_the_lifting_tracker_tracks_the_plan_then_rises_clear_of_the_box(push_bank, pick_place_bank):
+    plan = push_bank.plans[2]
+    lifting, tracker = make_executor(plan, "lift"), PlanTracker(plan)
+    assert isinstance(lifting, LiftingTracker) and lifting.mode == "lift" and lifting.lift == LIFT_HEIGHT
+    last, m = len(plan) - 1, plan.scene.control.max_step
+    for t in range(last + 1):
+        np.testing.assert_array_equal(lifting.waypoint(t), tracker.waypoint(t))
+    rises = [lifting.waypoint(last + k)[2] - plan.states[-1, 2] for k in range(1, 12)]
+    np.testing.assert_allclose(rises, np.minimum(np.arange(1, 12) * m, LIFT_HEIGHT), atol=1e-12)
+    np.testing.assert_array_equal(lifting.waypoint(last + 50)[:2], plan.states[-1, :2])  # straight up
+    lifting.t = last  # at the plan's last step it heads one step limit up
+    np.testing.assert_allclose(lifting(plan.states[-1]), [0.0, 0.0, m], atol=1e-7)
+    assert execution_modes("push") == ("closed", "open", "lift")
+    assert execution_modes("pick-place") == ("closed", "open")
+    with pytest.raises(ConfigError, match="never released") as e:
+        make_executor(pick_place_bank.plans[0], "lift")
+    _one_line(e)
+    with pytest.raises(ConfigError, match="LiftingTracker"):
+        PlanExecutor(plan, mode="lift")
+
+
 # -- noise off ------------------------------------------------------------------------------------------
 def test_without_noise_the_tracker_follows_the_plan_and_reaches_the_goal(push_bank):
     out = execute_plans(push_bank, "closed", noise_p=0.0)
@@ -81,6 +111,13 @@ def test_without_noise_the_tracker_follows_the_plan_and_reaches_the_goal(push_ba
     assert out.success_rate >= 0.75 and out.success_any_rate >= 0.75
     assert out.d_a < push_bank.plans[0].scene.goal_tolerance
     assert max(out.max_ee_deviation) < 0.01  # m: on the plan's path at every step (measured: 0)
+
+
+def test_without_noise_lifting_leaves_the_box_where_the_tracker_put_it(push_bank):
+    closed = execute_plans(push_bank, "closed", noise_p=0.0)
+    lifted = execute_plans(push_bank, "lift", noise_p=0.0)
+    assert lifted.mode == "lift" and lifted.success == closed.success
+    np.testing.assert_allclose(lifted.distances, closed.distances, atol=0.01)  # m: lifting drags no box
 
 
 def test_without_noise_the_open_loop_is_the_replay(push_bank, pick_place_bank):
@@ -111,6 +148,15 @@ def test_in_the_noisy_scene_the_tracker_does_better_than_the_open_loop(push_bank
     assert sum(closed.noisy_steps) > 0
 
 
+def test_in_the_noisy_scene_lifting_keeps_more_boxes_at_the_goal(push_bank):
+    # The noisy steps after the plan's end push a box the end effector rests against: lifted, fewer leave
+    # (measured on a 100-configuration bank: 30 % against 68 % at the end; here 4 configurations x 5).
+    closed = execute_plans(push_bank, "closed", seed=0, episodes_per_config=5)
+    lifted = execute_plans(push_bank, "lift", seed=0, episodes_per_config=5)
+    assert lifted.success_rate > closed.success_rate
+    assert lifted.success_rate <= lifted.success_any_rate
+
+
 def test_the_tracker_puts_the_disk_down_where_the_open_loop_does_not(pick_place_bank):
     for seed in (0, 1):
         closed = execute_plans(pick_place_bank, "closed", seed=seed, episodes_per_config=2)
@@ -134,7 +180,7 @@ def test_bad_input_is_one_clear_line(push_bank, pick_place_bank, tmp_path):
     assert "pick-place" in _one_line(e) and "push" in _one_line(e)
     with pytest.raises(ConfigError, match="execution mode") as e:
         execute_plans(push_bank, "sideways")
-    assert "closed, open" in _one_line(e)
+    assert "closed, open, lift" in _one_line(e)
     with pytest.raises(ValueError, match="execution mode"):
         PlanExecutor(push_plan, mode="sideways")
     with pytest.raises(ConfigError, match="gain"):

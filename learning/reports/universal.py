@@ -41,6 +41,7 @@ from learning.runs import rundir
 from learning.runs.baselines import PER_PLAN_DIR, read_baselines
 from learning.runs.experiment_config import ExperimentConfig, stored_run_config
 from learning.runs.provenance import read_invocations, wall_time_s
+from planning.execution import MODE_LABELS
 
 logger = logging.getLogger(__name__)
 
@@ -219,7 +220,11 @@ def heldout_figure(strategies: dict[str, Any], baselines: dict[str, Any], cfg: E
             ax.fill_between(x, c[f"{key}_min"], c[f"{key}_max"], color=line.get_color(), alpha=0.12, lw=0)
         for j, (mode, outcome) in enumerate(sorted(execution.items())):
             ax.axhline(
-                outcome[key], color="0.35", ls=(":", "--")[j % 2], lw=1.2, label=f"plan executed, {mode} loop"
+                outcome[key],
+                color="0.35",
+                ls=(":", "--", "-.")[j % 3],
+                lw=1.2,
+                label=f"plan executed, {MODE_LABELS[mode]}",
             )
         ax.set_title(f"held-out success {title}")
         ax.set_xlabel("training transitions per agent (thousands)")
@@ -281,7 +286,7 @@ def _markdown(
     execution = summary["baselines"].get("plan_execution", {})
     for mode, o in sorted(execution.items()):
         lines.append(
-            f"| plan executed, {mode} loop (no learning) | - | 0 | {_pct(o['success_rate'])} | "
+            f"| plan executed, {MODE_LABELS[mode]} (no learning) | - | 0 | {_pct(o['success_rate'])} | "
             f"{_pct(o['success_any_rate'])} | - |"
         )
     lines += ["", f"![held-out success]({HELDOUT_PNG})", ""]
@@ -300,7 +305,9 @@ def _baseline_lines(summary: dict[str, Any], cfg: ExperimentConfig) -> list[str]
             "",
             "Each held-out configuration's plan run in the same noisy scene by a controller: closed loop, "
             "the end effector steered towards the plan's next end-effector position from its observed one; "
-            "open loop, the plan's end-effector displacements replayed regardless of what happens.",
+            "open loop, the plan's end-effector displacements replayed regardless of what happens; "
+            "(push tasks) closed loop, then lifted: the closed loop until the plan's end, then the end "
+            "effector lifted clear of the box, out of the way of the noisy steps' random displacements.",
             "",
         ]
     paper = summary["baselines"].get("paper_example")
@@ -377,6 +384,6 @@ def reading_lines(summary: dict[str, Any]) -> list[str]:
             f"{d['transitions']:,} transitions."
         )
     for mode, o in sorted(summary["baselines"].get("plan_execution", {}).items()):
-        lines.append(f"The plans executed {mode} loop, without learning: {_pct(o['success_rate'])}.")
+        lines.append(f"The plans executed {MODE_LABELS[mode]}, without learning: {_pct(o['success_rate'])}.")
     lines.append(f"{HELDOUT_PNG} draws held-out success against transitions per strategy.")
     return lines

@@ -1,7 +1,8 @@
 """A plan bank run's baselines, measured on its held-out bank and kept in the run (``baselines.json``).
 
 - :func:`measure_plan_execution`: pure planning, each held-out configuration's plan run by a
-  controller in the noisy scene, closed and open loop (:func:`planning.execution.execute_plans`),
+  controller in the noisy scene, closed and open loop, and for push tasks closed loop then lifted
+  (:func:`planning.execution.execute_plans`),
   under the test protocol of the agents' tests (one episode per configuration, success at the end
   and at any time); measured once per run (a few seconds to a minute), at the end of
   ``fvrs train --plans``.
@@ -27,7 +28,6 @@ logger = logging.getLogger(__name__)
 
 BASELINES_JSON = "baselines.json"
 PER_PLAN_DIR = "per-plan"
-EXECUTION_MODES = ("closed", "open")
 
 
 def read_baselines(run_dir: str | Path) -> dict[str, Any]:
@@ -50,27 +50,28 @@ def _write(run: Path, key: str, value: Any) -> None:
 
 
 def measure_plan_execution(run_dir: str | Path, force: bool = False) -> dict[str, Any]:
-    """The held-out bank's plans executed closed and open loop (kept in :data:`BASELINES_JSON`; measured again
-    only with ``force``): per mode the success rates at the end and at any time, d_a and the distances."""
+    """The held-out bank's plans executed by each executor of the task (``planning.execution.execution_modes``:
+    closed and open loop, and for push tasks closed loop then lifted), kept in :data:`BASELINES_JSON`: a mode
+    measured before is measured again only with ``force``. Per mode the success rates at the end and at any
+    time, d_a and the distances."""
     run = Path(run_dir)
-    known = read_baselines(run).get("plan_execution")
-    if known and not force:
-        return known
-    from planning.execution import execute_plans
+    from planning.execution import MODE_LABELS, execute_plans, execution_modes
 
     cfg = read_run_config(run)
-    out = {}
-    for mode in EXECUTION_MODES:
+    known = {} if force else dict(read_baselines(run).get("plan_execution") or {})
+    missing = [mode for mode in execution_modes(cfg.task) if mode not in known]
+    for mode in missing:
         o = execute_plans(run / rundir.TEST_PLANS, mode, max_steps=cfg.eval.max_steps, seed=cfg.seed)
-        out[mode] = {
+        known[mode] = {
             "success_rate": o.success_rate,
             "success_any_rate": o.success_any_rate,
             "d_a": o.d_a,
             "distances": list(o.distances),
         }
-        logger.info("plans executed %s loop: %.0f %% at the end", mode, 100 * o.success_rate)
-    _write(run, "plan_execution", out)
-    return out
+        logger.info("plans executed %s: %.0f %% at the end", MODE_LABELS[mode], 100 * o.success_rate)
+    if missing:
+        _write(run, "plan_execution", known)
+    return known
 
 
 def measure_named_example(run_dir: str | Path, example: str = "paper", episodes: int = 30) -> dict[str, Any]:

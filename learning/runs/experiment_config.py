@@ -23,6 +23,7 @@ from learning.runs import rundir
 from learning.runs.evaluation import EvalConfig
 from learning.runs.strategies import PLAN_MODES, ShapingConfig, parse_strategy
 from learning.runs.training import TrainConfig
+from planning.execution import LIFT_TASKS
 from sim.errors import ConfigError
 
 
@@ -155,7 +156,13 @@ class ExperimentConfig:
             )
         self._check_plan_sources()
         for s in self.strategies:
-            mode = parse_strategy(s, self.shaping, self.plan_replay).mode
+            strategy = parse_strategy(s, self.shaping, self.plan_replay)
+            mode = strategy.mode
+            if strategy.residual == "lift" and self.task and self.task not in LIFT_TASKS:
+                raise ConfigError(
+                    f"{label}: {s} lifts the end effector after the plan's end, which would carry a held "
+                    f"{self.task} object off its goal; residual=lift is for {', '.join(LIFT_TASKS)}"
+                )
             if mode in ("her", "l2e") and self.algo != "ddpg":
                 raise ConfigError(
                     f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"

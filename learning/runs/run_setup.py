@@ -117,6 +117,7 @@ def _prepare_universal_run(
     bank = PlanBank.load(config.plans)
     if config.task and config.task != bank.task:
         raise ConfigError(f"{config.plans}: the bank is for task {bank.task!r}, not {config.task!r}")
+    dataclasses.replace(config, task=bank.task).validate()  # the checks that need the task
     if not bank.plans:
         raise ConfigError(f"{config.plans}: the bank holds no planned configuration")
     test = PlanBank.load(config.test_plans) if config.test_plans else None

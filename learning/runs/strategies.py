@@ -8,7 +8,9 @@ shaping modes :class:`ShapingConfig`'s, e.g. ``pb[potential=dist;K=50]`` or
 ``her[k=8]``; for ``l2e`` (a universal plan-conditioned agent trained on a plan bank, FV-RS of each
 episode's plan, :mod:`learning.agents.plan_replay`; runs with ``--plans`` only) the plan replay and
 its copies per transition, ``l2e[replay=reward;k=8]`` (the replay's default is ``--plan-replay``), and
-``l2e[replay=none;residual=tracker]``: the policy's action added to the closed-loop plan tracker's, and
+``l2e[replay=none;residual=tracker]``: the policy's action added to the closed-loop plan tracker's
+(``residual=lift``, push tasks: to the tracker that lifts the end effector clear of the box after the
+plan's end, ``planning.execution.LiftingTracker``), and
 ``l2e[demos=0.25]``: a quarter of the training rollouts driven by the plan tracker (demonstrations).
 :func:`parse_strategy` turns one into a :class:`Strategy`, for the shaping modes the keyword
 arguments of :class:`shaping.PlanShapingWrapper`.
@@ -29,7 +31,10 @@ PLAN_MODES = ("l2e",)  # the modes of runs on a plan bank (--plans)
 _STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
 _HER_KEYS = ("k",)
 _L2E_KEYS = ("replay", "k", "sigma", "residual", "demos")
-RESIDUALS = ("none", "tracker")  # l2e's residual: the policy's action alone, or added to the plan tracker's
+# l2e's residual: the policy's action alone, or added to the plan tracker's (closed loop), or to the tracker that
+# lifts the end effector after the plan's end (push tasks); the tracker's planning.execution mode of each
+RESIDUALS = ("none", "tracker", "lift")
+RESIDUAL_TRACKERS = {"tracker": "closed", "lift": "lift"}
 HER_K = 4  # HER's relabelled goals per transition (Andrychowicz et al. 2017: k = 4 worked best for "future")
 HER_K_MAX = 64  # the replay buffer holds (1 + k) rows per transition: bound its size
 
@@ -83,7 +88,8 @@ class Strategy:
     index_convention: str
     her_k: int = 0  # modes her and l2e: relabelled copies stored of each transition (goals, plans)
     plan_replay: str = ""  # mode l2e: none, uniform or reward (learning.agents.plan_replay)
-    # mode l2e: "tracker": the policy's action corrects the plan tracker's (shaping.plan_env.TrackerResidual)
+    # mode l2e: "tracker" ("lift"): the policy's action corrects the plan tracker's (the lifting tracker's;
+    # shaping.plan_env.TrackerResidual)
     residual: str = "none"
     # mode l2e: the share of training rollouts the plan tracker drives (shaping.plan_env.TrackerDemonstrations)
     demos: float = 0.0
@@ -138,7 +144,9 @@ def parse_strategy(
             f"strategy {text!r}: replay must be none, uniform or reward, got {values['plan_replay']!r}"
         )
     if values.get("residual", "none") not in RESIDUALS:
-        raise ConfigError(f"strategy {text!r}: residual must be none or tracker, got {values['residual']!r}")
+        raise ConfigError(
+            f"strategy {text!r}: residual must be one of {', '.join(RESIDUALS)}, got {values['residual']!r}"
+        )
     if values.get("residual", "none") != "none" and values["plan_replay"] != "none":
         raise ConfigError(
             f"strategy {text!r}: a residual agent's stored action corrects its own plan's tracker, so it cannot "

@@ -24,6 +24,7 @@ from typing import Any
 
 from pipelines.options import count_value
 from pipelines.progress import add_progress_arguments, run_with_progress
+from planning.execution import MODE_LABELS
 
 NAME = "l2e"
 HELP = (
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     execution = measure_plan_execution(run)
     for mode, o in execution.items():
-        print(f"plans executed {mode} loop: {100 * o['success_rate']:.0f} % at the end, "
+        print(f"plans executed {MODE_LABELS[mode]}: {100 * o['success_rate']:.0f} % at the end, "
               f"{100 * o['success_any_rate']:.0f} % at any time")  # fmt: skip
     example = measure_named_example(run, args.example)
     d = cfg.eval.success_distance
