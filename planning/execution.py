@@ -41,22 +41,33 @@ import numpy as np
 
 from planning.plan import Plan
 from sim.errors import ConfigError
-from sim.layout import EE
+from sim.layout import EE, OBJ_POS, OBJ_XY
 
 if TYPE_CHECKING:
     from planning.bank import PlanBank
 
 logger = logging.getLogger(__name__)
 
-MODES: Final = ("closed", "open", "lift")
-MODE_LABELS: Final = {"closed": "closed loop", "open": "open loop", "lift": "closed loop, then lifted"}
+MODES: Final = ("closed", "open", "lift", "replan")
+MODE_LABELS: Final = {
+    "closed": "closed loop",
+    "open": "open loop",
+    "lift": "closed loop, then lifted",
+    "replan": "closed loop, replanning, then lifted",
+}
 LIFT_HEIGHT: Final = 0.35  # m above the plan's last waypoint (sphere scenes; scaled for the Panda's)
 LIFT_TASKS: Final = ("push", "panda-push")  # the tasks whose object is not held: lifting leaves it be
+REPLAN_TASKS: Final = ("push",)  # the tasks a plan can be made again for mid-episode (sphere push)
+MAX_REPLANS: Final = 5  # planner calls per episode, at most (failed ones count)
+REPLAN_COOLDOWN: Final = 10  # control steps between two planner calls, at least
 
 
 def execution_modes(task: str) -> tuple[str, ...]:
-    """The executor modes of ``task``: every mode for a push task, closed and open loop for the others."""
-    return MODES if task in LIFT_TASKS else tuple(m for m in MODES if m != "lift")
+    """The executor modes of ``task``: closed and open loop for every task, lift for push tasks
+    (:data:`LIFT_TASKS`), replan for :data:`REPLAN_TASKS`."""
+    return tuple(
+        m for m in MODES if (m != "lift" or task in LIFT_TASKS) and (m != "replan" or task in REPLAN_TASKS)
+    )
 
 
 def check_mode(mode: str) -> str:
@@ -82,14 +93,16 @@ class PlanExecutor:
         if not isinstance(plan, Plan):
             raise ConfigError(f"plan: expected a Plan, got {type(plan).__name__}")
         self.mode = check_mode(mode)
-        if mode == "lift":
-            raise ConfigError(
-                "execution mode lift: its executor is a LiftingTracker (make_executor makes it)"
-            )
+        if mode in ("lift", "replan"):
+            raise ConfigError(f"execution mode {mode}: make_executor makes its executor")
         if isinstance(gain, bool) or not isinstance(gain, int | float) or not 0.0 < float(gain) <= 10.0:
             raise ConfigError(f"gain: expected a number in (0, 10], got {gain!r}")
-        self.plan = plan
         self.gain = float(gain)
+        self._track(plan)
+
+    def _track(self, plan: Plan) -> None:
+        """Execute ``plan`` from its start: the next call is its control step 0."""
+        self.plan = plan
         self.max_step = float(plan.scene.control.max_step)
         self._path = np.asarray(plan.states[:, EE], dtype=np.float64)
         self._steps = np.diff(self._path, axis=0)
@@ -172,11 +185,111 @@ class LiftingTracker(PlanTracker):
         return raised
 
 
-def make_executor(plan: Plan, mode: str = "closed", gain: float = 1.0) -> PlanExecutor:
-    """The executor of ``mode`` (:data:`MODES`) for ``plan``: a :class:`LiftingTracker` for ``"lift"``, else a
+class ReplanningTracker(LiftingTracker):
+    """:class:`LiftingTracker` that plans again when the box strays from its plan (the module docstring):
+    ``threshold`` (m; default the scene's goal tolerance) is how far the box's centre may lie from the
+    plan's box at the tracker's waypoint, ``max_replans`` and ``cooldown`` bound the planner calls, and
+    ``seed`` seeds them (call n's plan seed is ``planning.bank.plan_seed(seed, n)``), so the same seed and
+    observations give the same plans. :attr:`replans` and :attr:`failed_replans` count this episode's.
+    ``mode`` is ``"replan"``; for :data:`REPLAN_TASKS` only."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        gain: float = 1.0,
+        *,
+        seed: int = 0,
+        threshold: float | None = None,
+        max_replans: int = MAX_REPLANS,
+        cooldown: int = REPLAN_COOLDOWN,
+    ) -> None:
+        if isinstance(plan, Plan) and plan.task not in REPLAN_TASKS:
+            raise ConfigError(f"replan: plans are made again for {', '.join(REPLAN_TASKS)}, not {plan.task}")
+        super().__init__(plan, gain)
+        limit = float(plan.scene.goal_tolerance) if threshold is None else threshold
+        if isinstance(limit, bool) or not isinstance(limit, int | float) or not float(limit) > 0.0:
+            raise ConfigError(f"replan: threshold must be a positive distance in m, got {threshold!r}")
+        for name, value in (("max_replans", max_replans), ("cooldown", cooldown), ("seed", seed)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+                raise ConfigError(f"replan: {name} must be a whole number >= 0, got {value!r}")
+        self.mode = "replan"
+        self.seed, self.threshold = int(seed), float(limit)
+        self.max_replans, self.cooldown = int(max_replans), int(cooldown)
+        self._first = plan
+        self.reset()
+
+    def reset(self) -> None:
+        """Start the first plan again, with no planner call made."""
+        self._track(self._first)
+        self.replans = self.failed_replans = 0
+        self._since = self.cooldown  # steps since the last planner call: the first may come at once
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        state = np.asarray(obs, dtype=np.float64)
+        if state.ndim == 1 and state.shape[0] >= OBJ_POS.stop and self._strayed(state):
+            self._replan(state)
+        self._since += 1
+        return super().__call__(obs)
+
+    def _strayed(self, state: np.ndarray) -> bool:
+        """Whether a planner call is due: calls left, the cooldown past, the box neither at the goal nor
+        within ``threshold`` of the plan's box at the tracker's waypoint."""
+        if self.replans + self.failed_replans >= self.max_replans or self._since < self.cooldown:
+            return False
+        scene = self.plan.scene
+        if np.linalg.norm(state[OBJ_POS] - np.asarray(scene.goal_position)) < scene.goal_tolerance:
+            return False
+        planned = self.plan.states[min(self.t, len(self.plan) - 1), OBJ_XY]
+        return bool(np.linalg.norm(state[OBJ_XY] - planned) > self.threshold)
+
+    def _replan(self, state: np.ndarray) -> None:
+        """Plan from ``state``'s end effector and box; track the new plan, or keep the current one."""
+        from planning.bank import plan_configuration, plan_seed
+
+        seed = plan_seed(self.seed, self.replans + self.failed_replans)
+        self._since = 0
+        scene = self._scene_from(state)
+        plan, reason, _ = (None, "the observed state is no valid scene", 0.0) if scene is None else (
+            plan_configuration(scene, seed)
+        )  # fmt: skip
+        if plan is None:
+            self.failed_replans += 1
+            logger.debug("replan at step %d of the plan: none (%s)", self.t, reason)
+            return
+        self.replans += 1
+        self._track(plan)
+
+    def _scene_from(self, state: np.ndarray) -> Any:
+        """The plan's scene from ``state``'s end effector and box (the end effector inside the workspace and
+        raised, a step limit at a time, until it is clear of the box), or None when there is none."""
+        import dataclasses
+
+        scene = self.plan.scene
+        ws = scene.workspace
+        ee = np.clip(state[EE], [ws.x[0], ws.y[0], ws.z[0]], [ws.x[1], ws.y[1], ws.z[1]])
+        while ee[2] <= ws.z[1]:
+            example = dataclasses.replace(
+                scene.example,
+                ee_start=tuple(float(v) for v in ee),
+                object_start=tuple(float(v) for v in state[OBJ_XY]),
+            )
+            candidate = dataclasses.replace(scene, example=example)
+            try:
+                candidate.validate()
+                return candidate
+            except ConfigError:
+                ee[2] += self.max_step
+        return None
+
+
+def make_executor(plan: Plan, mode: str = "closed", gain: float = 1.0, seed: int = 0) -> PlanExecutor:
+    """The executor of ``mode`` (:data:`MODES`) for ``plan``: a :class:`LiftingTracker` for ``"lift"``, a
+    :class:`ReplanningTracker` (its planner calls seeded with ``seed``) for ``"replan"``, else a
     :class:`PlanExecutor` of that mode."""
     if check_mode(mode) == "lift":
         return LiftingTracker(plan, gain)
+    if mode == "replan":
+        return ReplanningTracker(plan, gain, seed=seed)
     return PlanExecutor(plan, mode, gain)
 
 
@@ -185,8 +298,8 @@ class PlanExecutionOutcome:
     """What :func:`execute_plans` measured, one entry per episode in the order run (configuration after
     configuration of the bank, ``episodes_per_config`` rounds): the bank index of its configuration, the
     object's final distance to the goal, success at its end and at any step, its steps, how many of them
-    were noisy, and the end effector's largest distance from the plan's (time-indexed) path, ``max_t
-    |ee_t - p_{min(t, L-1)}|``. The rates and ``d_a`` are those of
+    were noisy, the end effector's largest distance from the plan's (time-indexed) path, ``max_t
+    |ee_t - p_{min(t, L-1)}|`` (of the plan tracked at step t), and the plans made again (``"replan"``). The rates and ``d_a`` are those of
     ``learning.runs.evaluation.EpisodeOutcome``."""
 
     mode: str
@@ -197,6 +310,7 @@ class PlanExecutionOutcome:
     steps: list[int] = field(default_factory=list)
     noisy_steps: list[int] = field(default_factory=list)
     max_ee_deviation: list[float] = field(default_factory=list)
+    replans: list[int] = field(default_factory=list)  # plans made again mid-episode (mode replan; else 0)
     wall_s: float = field(default=0.0, compare=False)  # seconds, this machine's
 
     def __len__(self) -> int:
@@ -218,10 +332,11 @@ class PlanExecutionOutcome:
         return sum(self.success_any) / max(len(self.success_any), 1)
 
     def summary(self) -> str:
-        """One line: the mode, the episodes, the rates, d_a and the time."""
+        """One line: the mode, the episodes, the rates, d_a, the plans made again (``"replan"``) and the time."""
+        again = f", {sum(self.replans)} plan(s) made again" if self.mode == "replan" else ""
         return (
             f"{MODE_LABELS[self.mode]}: {len(self)} episode(s), success at the end {self.success_rate:.2f}, at any "
-            f"time {self.success_any_rate:.2f}, d_a {self.d_a:.3f} m, {self.wall_s:.1f} s"
+            f"time {self.success_any_rate:.2f}, d_a {self.d_a:.3f} m{again}, {self.wall_s:.1f} s"
         )
 
 
@@ -251,7 +366,10 @@ def execute_plans(
     a list of plans of one task) with the executor of ``mode`` (:func:`make_executor`, and ``gain``), in order,
     ``episodes_per_config`` rounds, each episode ``max_steps`` control steps in the noisy env (the test
     protocol of the module docstring). ``noise_p`` overrides the scenes' noise probability; ``seed``
-    seeds the env's generator once, at the first episode, and so every episode's noise."""
+    seeds the env's generator once, at the first episode, and so every episode's noise, and (``"replan"``)
+    episode i's planner calls with ``planning.bank.plan_seed(seed, i)``."""
+    from planning.bank import plan_seed
+
     check_mode(mode)
     for name, value in (("episodes_per_config", episodes_per_config), ("max_steps", max_steps)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
@@ -276,14 +394,14 @@ def execute_plans(
         max_episode_steps=int(max_steps),
     )
     inner: Any = env.unwrapped  # a shaping.plan_env.PlanConditionedEnv
-    rows: list[tuple[int, float, bool, bool, int, int, float]] = []
+    rows: list[tuple[int, float, bool, bool, int, int, float, int]] = []
     n_configs = len(inner)
     try:
         episodes = n_configs * int(episodes_per_config)
         for episode in range(episodes):
             obs, info = env.reset(seed=int(seed) if episode == 0 else None)
             plan = inner.plan
-            executor = make_executor(plan, mode, gain)
+            executor = make_executor(plan, mode, gain, seed=plan_seed(int(seed), episode))
             executor.check_env(env)
             rows.append(_run_episode(env, executor, obs, info, int(max_steps)))
             logger.debug(
@@ -306,6 +424,7 @@ def execute_plans(
         steps=[int(x) for x in columns[4]],
         noisy_steps=[int(x) for x in columns[5]],
         max_ee_deviation=[float(x) for x in columns[6]],
+        replans=[int(x) for x in columns[7]],
         wall_s=time.perf_counter() - t0,
     )
     logger.info("%s plans of %d configuration(s): %s", task, n_configs, outcome.summary())
@@ -314,10 +433,10 @@ def execute_plans(
 
 def _run_episode(
     env: Any, executor: PlanExecutor, obs: Any, info: dict, max_steps: int
-) -> tuple[int, float, bool, bool, int, int, float]:
+) -> tuple[int, float, bool, bool, int, int, float, int]:
     """One test episode from its first ``obs`` and ``info``, as ``run_test_episodes`` runs it: (its
     configuration's index, final distance, success at the end, at any step, steps, noisy steps, largest
-    end-effector deviation from the plan's path)."""
+    end-effector deviation from the plan's path, plans made again)."""
     state_dim = env.unwrapped.state_dim
     reached = bool(info.get("is_success", False))
     deviation = float(np.linalg.norm(np.asarray(obs[EE], dtype=np.float64) - executor.waypoint(0)))
@@ -339,4 +458,5 @@ def _run_episode(
         steps,
         noisy,
         deviation,
+        int(getattr(executor, "replans", 0)),
     )

@@ -242,6 +242,19 @@ def test_plan_check_summarises_a_bank(bank_file, capsys):
     assert code == 2 and err.count("\n") == 1 and "is a plan bank" in err
 
 
+def test_plan_check_executes_a_bank_s_plans_in_the_noisy_env(bank_file, capsys):
+    from planning.execution import execute_plans
+
+    code, out, err = fvrs_in_process(capsys, "plan-check", str(bank_file), "--execute", "closed", "--seed", "2",
+                                     "--episodes", "2")  # fmt: skip
+    assert code == 0, err
+    expected = execute_plans(bank_file, "closed", seed=2, episodes_per_config=2)
+    assert f"closed loop: 6 episode(s), success at the end {expected.success_rate:.2f}" in out
+    assert f"d_a {expected.d_a:.3f} m is" in out and "the paper's success criterion" in out
+    code, _, err = fvrs_in_process(capsys, "plan-check", str(bank_file), "--episodes", "2")
+    assert code == 2 and err.count("\n") == 1 and "--execute, which is not given" in err
+
+
 def test_fvrs_plan_bank_writes_the_bank_and_prints_its_summary(tmp_path, capsys):
     out_file = tmp_path / "sub" / "bank.npz"
     code, out, err = fvrs_in_process(

@@ -305,7 +305,7 @@ def test_train_on_a_plan_bank_end_to_end_and_resume(banks, tmp_path, capsys):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["kind"] == "plan bank" and summary["test_configurations"] == len(test.plans)
     execution = summary["baselines"]["plan_execution"]
-    assert set(execution) == {"closed", "open", "lift"}
+    assert set(execution) == {"closed", "open", "lift", "replan"}
     assert all(len(o["distances"]) == 3 for o in execution.values())
     # A run measured before the lifting tracker existed gets its row, the others kept as they were.
     from learning.runs.baselines import BASELINES_JSON, measure_plan_execution

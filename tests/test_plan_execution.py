@@ -22,13 +22,14 @@ from planning.execution import (
     PlanExecutionOutcome,
     PlanExecutor,
     PlanTracker,
+    ReplanningTracker,
     execute_plans,
     execution_modes,
     make_executor,
 )
 from planning.replay import replay_open_loop
 from sim.errors import ConfigError
-from sim.layout import EE
+from sim.layout import EE, OBJ_XY
 from sim.panda_robot import INSTALL_HINT, have_robot_files
 
 
@@ -94,13 +95,49 @@ def test_the_lifting_tracker_tracks_the_plan_then_rises_clear_of_the_box(push_ba
     np.testing.assert_array_equal(lifting.waypoint(last + 50)[:2], plan.states[-1, :2])  # straight up
     lifting.t = last  # at the plan's last step it heads one step limit up
     np.testing.assert_allclose(lifting(plan.states[-1]), [0.0, 0.0, m], atol=1e-7)
-    assert execution_modes("push") == ("closed", "open", "lift")
+    assert execution_modes("push") == ("closed", "open", "lift", "replan")
+    assert execution_modes("panda-push") == ("closed", "open", "lift")
     assert execution_modes("pick-place") == ("closed", "open")
     with pytest.raises(ConfigError, match="never released") as e:
         make_executor(pick_place_bank.plans[0], "lift")
     _one_line(e)
-    with pytest.raises(ConfigError, match="LiftingTracker"):
-        PlanExecutor(plan, mode="lift")
+    for mode in ("lift", "replan"):
+        with pytest.raises(ConfigError, match="make_executor makes"):
+            PlanExecutor(plan, mode=mode)
+
+
+def test_the_replanning_tracker_plans_from_the_observed_box_with_the_end_effector_clear_of_it(
+    push_bank, pick_place_bank
+):
+    plan = push_bank.plans[0]
+    tracker = make_executor(plan, "replan", seed=3)
+    assert isinstance(tracker, ReplanningTracker) and tracker.threshold == plan.scene.goal_tolerance
+    state = plan.states[0].copy()
+    assert not tracker._strayed(state)  # the box where the plan has it
+    state[OBJ_XY] += [0.3, -0.2]
+    assert tracker._strayed(state)
+    state[EE] = [*state[OBJ_XY], 0.1]  # the end effector inside the box: the new plan starts above it
+    scene = tracker._scene_from(state)
+    assert scene.start_distance() > 0 and scene.example.ee_start[:2] == tuple(state[EE][:2])
+    assert (
+        scene.example.object_start == tuple(state[OBJ_XY]) and scene.example.goal == plan.scene.example.goal
+    )
+    a = tracker(state)
+    assert tracker.replans == 1 and tracker.plan is not plan and tracker.t == 1
+    np.testing.assert_allclose(tracker.plan.states[0, OBJ_XY], state[OBJ_XY], atol=1e-9)
+    assert np.abs(a).max() <= plan.scene.control.max_step + 1e-7
+    assert not tracker._strayed(state)  # the cooldown: no second call at the next step
+    again = make_executor(plan, "replan", seed=3)
+    again(state)
+    np.testing.assert_array_equal(again.plan.states, tracker.plan.states)  # the seed gives the same plan
+    tracker.reset()
+    assert tracker.plan is plan and tracker.replans == tracker.failed_replans == 0 and tracker.t == 0
+    with pytest.raises(ConfigError, match="not pick-place"):
+        make_executor(pick_place_bank.plans[0], "replan")
+    with pytest.raises(ConfigError, match="threshold"):
+        ReplanningTracker(plan, threshold=0.0)
+    with pytest.raises(ConfigError, match="max_replans"):
+        ReplanningTracker(plan, max_replans=-1)
 
 
 # -- noise off ------------------------------------------------------------------------------------------
@@ -118,6 +155,13 @@ def test_without_noise_lifting_leaves_the_box_where_the_tracker_put_it(push_bank
     lifted = execute_plans(push_bank, "lift", noise_p=0.0)
     assert lifted.mode == "lift" and lifted.success == closed.success
     np.testing.assert_allclose(lifted.distances, closed.distances, atol=0.01)  # m: lifting drags no box
+
+
+def test_without_noise_the_replanning_tracker_needs_no_new_plan(push_bank):
+    lifted = execute_plans(push_bank, "lift", noise_p=0.0)
+    replanned = execute_plans(push_bank, "replan", noise_p=0.0)
+    assert replanned.replans == [0] * 4 and lifted.replans == [0] * 4
+    assert replanned.distances == lifted.distances
 
 
 def test_without_noise_the_open_loop_is_the_replay(push_bank, pick_place_bank):
@@ -157,6 +201,16 @@ def test_in_the_noisy_scene_lifting_keeps_more_boxes_at_the_goal(push_bank):
     assert lifted.success_rate <= lifted.success_any_rate
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_in_the_noisy_scene_replanning_brings_the_strayed_boxes_back(push_bank, seed):
+    # Measured on 100-configuration held-out banks: 100 % at the end against 61-68 % lifted without replanning.
+    lifted = execute_plans(push_bank, "lift", seed=seed, episodes_per_config=3)
+    replanned = execute_plans(push_bank, "replan", seed=seed, episodes_per_config=3)
+    assert replanned.success_rate > lifted.success_rate and replanned.d_a < lifted.d_a
+    assert sum(replanned.replans) > 0 and max(replanned.replans) <= 5
+    assert execute_plans(push_bank, "replan", seed=seed, episodes_per_config=3) == replanned
+
+
 def test_the_tracker_puts_the_disk_down_where_the_open_loop_does_not(pick_place_bank):
     for seed in (0, 1):
         closed = execute_plans(pick_place_bank, "closed", seed=seed, episodes_per_config=2)
@@ -180,7 +234,7 @@ def test_bad_input_is_one_clear_line(push_bank, pick_place_bank, tmp_path):
     assert "pick-place" in _one_line(e) and "push" in _one_line(e)
     with pytest.raises(ConfigError, match="execution mode") as e:
         execute_plans(push_bank, "sideways")
-    assert "closed, open, lift" in _one_line(e)
+    assert "closed, open, lift, replan" in _one_line(e)
     with pytest.raises(ValueError, match="execution mode"):
         PlanExecutor(push_plan, mode="sideways")
     with pytest.raises(ConfigError, match="gain"):

@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from pipelines.options import count_value, seed_value
+from planning.execution import MODES
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -16,10 +19,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         "prints the bank's summary (configurations, plan lengths, failures). --replay executes the plan's end-effector displacements open-loop in "
         "the SAPIEN env with noise off (a Panda plan's through the env's IK control) and reports the object's "
         "final distance to the goal; it exits with code 1 when the object misses the goal region (2 for an "
-        "invalid file).",
+        "invalid file). --execute MODE runs the plan (every plan of a bank) in noisy episodes with a controller "
+        "and no learning, as the pure-planning baselines of a bank run do: closed (the end effector steered "
+        "along the plan's path), open (its displacements replayed), lift (closed, then the end effector "
+        "lifted clear of the box; push tasks) or replan (lift, planning again from the observed box when it "
+        "strays from the plan; push), and prints the success at the episodes' end and at any time and d_a.",
     )
     p.add_argument("file", help="the plan file or plan bank (.npz)")
     p.add_argument("--replay", action="store_true", help="replay open-loop in the noise-free simulator")
+    p.add_argument(
+        "--execute", metavar="MODE", choices=MODES, help=f"run the plans in the noisy env: {', '.join(MODES)}"
+    )
+    p.add_argument(
+        "--episodes",
+        type=count_value,
+        metavar="INT",
+        help="with --execute: noisy episodes per plan (default: 30 for a plan file, 1 per configuration of a bank)",
+    )
+    p.add_argument(
+        "--seed", type=seed_value, default=0, metavar="INT", help="with --execute: the noise's seed"
+    )
     p.set_defaults(func=run)
 
 
@@ -29,7 +48,10 @@ def run(args: argparse.Namespace) -> int:
     from planning.plan import Plan
     from planning.summary import summary_lines
     from shaping.theory import fv_bound_line
+    from sim.errors import ConfigError
 
+    if args.episodes is not None and args.execute is None:
+        raise ConfigError("--episodes: counts the episodes of --execute, which is not given")
     if is_bank_file(args.file):
         return _check_bank(args)
     plan = Plan.load(args.file)
@@ -56,7 +78,23 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 1
+    if args.execute:
+        _execute(args, [plan], 30)
     return 0
+
+
+def _execute(args: argparse.Namespace, plans: list, default_episodes: int) -> None:
+    """Print what ``--execute`` measures on ``plans``: their success in noisy episodes, without learning."""
+    from planning.execution import execute_plans
+
+    episodes = default_episodes if args.episodes is None else args.episodes
+    o = execute_plans(plans, args.execute, episodes_per_config=episodes, seed=args.seed)
+    tolerance = plans[0].scene.goal_tolerance
+    print(o.summary())
+    print(
+        f"d_a {o.d_a:.3f} m is {'below' if o.d_a < tolerance else 'not below'} the goal tolerance {tolerance:g} "
+        f"(the paper's success criterion)"
+    )
 
 
 def _check_bank(args: argparse.Namespace) -> int:
@@ -71,4 +109,6 @@ def _check_bank(args: argparse.Namespace) -> int:
     print(f"{args.file}: valid plan bank ({len(bank.plans)} plans)")
     for line in bank.summary_lines():
         print(line)
+    if args.execute:
+        _execute(args, bank.plans, 1)
     return 0
