@@ -41,7 +41,7 @@ import numpy as np
 
 from planning.plan import Plan
 from sim.errors import ConfigError
-from sim.layout import EE, OBJ_POS, OBJ_XY
+from sim.layout import EE, GRASP, OBJ_POS, OBJ_XY
 
 if TYPE_CHECKING:
     from planning.bank import PlanBank
@@ -53,11 +53,11 @@ MODE_LABELS: Final = {
     "closed": "closed loop",
     "open": "open loop",
     "lift": "closed loop, then lifted",
-    "replan": "closed loop, replanning, then lifted",
+    "replan": "closed loop, replanning",
 }
 LIFT_HEIGHT: Final = 0.35  # m above the plan's last waypoint (sphere scenes; scaled for the Panda's)
 LIFT_TASKS: Final = ("push", "panda-push")  # the tasks whose object is not held: lifting leaves it be
-REPLAN_TASKS: Final = ("push",)  # the tasks a plan can be made again for mid-episode (sphere push)
+REPLAN_TASKS: Final = ("push", "pick-place")  # the tasks planned again mid-episode (the sphere's)
 MAX_REPLANS: Final = 5  # planner calls per episode, at most (failed ones count)
 REPLAN_COOLDOWN: Final = 10  # control steps between two planner calls, at least
 
@@ -149,36 +149,38 @@ class PlanTracker(PlanExecutor):
         super().__init__(plan, "closed", gain)
 
 
+def lift_height(plan: Plan, lift: float | None = None) -> float:
+    """How far the lifting trackers raise the end effector after ``plan``'s end: ``lift`` (m) checked, or
+    :data:`LIFT_HEIGHT` at the plan scene's scale; a one-line ConfigError for a task whose object is held
+    (not in :data:`LIFT_TASKS`)."""
+    if plan.task not in LIFT_TASKS:
+        raise ConfigError(
+            f"lift: a {plan.task} plan's object is held to its end (never released), lifting would carry it "
+            f"off its goal; the mode is for {', '.join(LIFT_TASKS)}"
+        )
+    from sim.panda_scene import length_scale
+
+    height = LIFT_HEIGHT * length_scale(plan.task) if lift is None else lift
+    if isinstance(height, bool) or not isinstance(height, int | float) or not 0.0 <= float(height) <= 10.0:
+        raise ConfigError(f"lift: expected a height in [0, 10] m, got {lift!r}")
+    return float(height)
+
+
 class LiftingTracker(PlanTracker):
     """:class:`PlanTracker` until the plan's end, then up: its waypoints after the plan's last one rise
-    straight up from it, one step limit per control step, to ``lift`` above it (default
-    :data:`LIFT_HEIGHT` at the plan scene's scale), where they stay. For push tasks only
-    (:data:`LIFT_TASKS`); ``mode`` is ``"lift"``."""
+    straight up from it, one step limit per control step, to ``lift`` above it (:func:`lift_height`), where
+    they stay. For push tasks only (:data:`LIFT_TASKS`); ``mode`` is ``"lift"``."""
 
     def __init__(self, plan: Plan, gain: float = 1.0, lift: float | None = None) -> None:
         super().__init__(plan, gain)
-        if plan.task not in LIFT_TASKS:
-            raise ConfigError(
-                f"lift: a {plan.task} plan's object is held to its end (never released), lifting would carry it "
-                f"off its goal; the mode is for {', '.join(LIFT_TASKS)}"
-            )
-        from sim.panda_scene import length_scale
-
-        height = LIFT_HEIGHT * length_scale(plan.task) if lift is None else lift
-        if (
-            isinstance(height, bool)
-            or not isinstance(height, int | float)
-            or not 0.0 <= float(height) <= 10.0
-        ):
-            raise ConfigError(f"lift: expected a height in [0, 10] m, got {lift!r}")
         self.mode = "lift"
-        self.lift = float(height)
+        self.lift = lift_height(plan, lift)
 
     def waypoint(self, t: int) -> np.ndarray:
         """The plan's end-effector position at index ``t``; after the plan's end, its last one raised by
         ``min(lift, (t - L + 1) * max_step)``."""
         last = len(self._path) - 1
-        if t <= last:
+        if t <= last or not self.lift:
             return super().waypoint(t)
         raised = self._path[last].copy()
         raised[2] += min(self.lift, (int(t) - last) * self.max_step)
@@ -186,12 +188,14 @@ class LiftingTracker(PlanTracker):
 
 
 class ReplanningTracker(LiftingTracker):
-    """:class:`LiftingTracker` that plans again when the box strays from its plan (the module docstring):
-    ``threshold`` (m; default the scene's goal tolerance) is how far the box's centre may lie from the
-    plan's box at the tracker's waypoint, ``max_replans`` and ``cooldown`` bound the planner calls, and
-    ``seed`` seeds them (call n's plan seed is ``planning.bank.plan_seed(seed, n)``), so the same seed and
-    observations give the same plans. :attr:`replans` and :attr:`failed_replans` count this episode's.
-    ``mode`` is ``"replan"``; for :data:`REPLAN_TASKS` only."""
+    """:class:`LiftingTracker` (for a pick-and-place plan the :class:`PlanTracker`: ``lift`` 0) that plans
+    again when the object strays from its plan (the module docstring): ``threshold`` (m; default the
+    scene's goal tolerance) is how far the object's centre may lie from the plan's object at the tracker's
+    waypoint, ``max_replans`` and ``cooldown`` bound the planner calls, and ``seed`` seeds them (call n's
+    plan seed is ``planning.bank.plan_seed(seed, n)``), so the same seed and observations give the same
+    plans. A held disk (pick-and-place) is never planned for again; one the plan holds by now but the
+    end effector does not (a missed grasp) is. :attr:`replans` and :attr:`failed_replans` count this
+    episode's planner calls. ``mode`` is ``"replan"``; for :data:`REPLAN_TASKS` only."""
 
     def __init__(
         self,
@@ -203,9 +207,13 @@ class ReplanningTracker(LiftingTracker):
         max_replans: int = MAX_REPLANS,
         cooldown: int = REPLAN_COOLDOWN,
     ) -> None:
-        if isinstance(plan, Plan) and plan.task not in REPLAN_TASKS:
+        if not isinstance(plan, Plan):
+            raise ConfigError(f"plan: expected a Plan, got {type(plan).__name__}")
+        if plan.task not in REPLAN_TASKS:
             raise ConfigError(f"replan: plans are made again for {', '.join(REPLAN_TASKS)}, not {plan.task}")
-        super().__init__(plan, gain)
+        self._held = plan.task not in LIFT_TASKS  # pick-and-place: a grasp flag in the state, no lift
+        PlanTracker.__init__(self, plan, gain)
+        self.lift = 0.0 if self._held else lift_height(plan)
         limit = float(plan.scene.goal_tolerance) if threshold is None else threshold
         if isinstance(limit, bool) or not isinstance(limit, int | float) or not float(limit) > 0.0:
             raise ConfigError(f"replan: threshold must be a positive distance in m, got {threshold!r}")
@@ -226,24 +234,29 @@ class ReplanningTracker(LiftingTracker):
 
     def __call__(self, obs: Any) -> np.ndarray:
         state = np.asarray(obs, dtype=np.float64)
-        if state.ndim == 1 and state.shape[0] >= OBJ_POS.stop and self._strayed(state):
-            self._replan(state)
+        dim = self.plan.states.shape[1]  # the task's state: a plan-conditioned env's encoding follows it
+        if state.ndim == 1 and state.shape[0] >= dim and self._strayed(state[:dim]):
+            self._replan(state[:dim])
         self._since += 1
         return super().__call__(obs)
 
     def _strayed(self, state: np.ndarray) -> bool:
-        """Whether a planner call is due: calls left, the cooldown past, the box neither at the goal nor
-        within ``threshold`` of the plan's box at the tracker's waypoint."""
+        """Whether a planner call is due: calls left, the cooldown past, the object neither at the goal nor
+        held, and either farther than ``threshold`` from the plan's object at the tracker's waypoint or (a
+        missed grasp) not held where the plan holds it."""
         if self.replans + self.failed_replans >= self.max_replans or self._since < self.cooldown:
             return False
         scene = self.plan.scene
         if np.linalg.norm(state[OBJ_POS] - np.asarray(scene.goal_position)) < scene.goal_tolerance:
             return False
-        planned = self.plan.states[min(self.t, len(self.plan) - 1), OBJ_XY]
-        return bool(np.linalg.norm(state[OBJ_XY] - planned) > self.threshold)
+        planned = self.plan.states[min(self.t, len(self.plan) - 1)]
+        if self._held and state[GRASP] > 0.5:
+            return False
+        missed = self._held and planned[GRASP] > 0.5
+        return bool(missed or np.linalg.norm(state[OBJ_XY] - planned[OBJ_XY]) > self.threshold)
 
     def _replan(self, state: np.ndarray) -> None:
-        """Plan from ``state``'s end effector and box; track the new plan, or keep the current one."""
+        """Plan from ``state``'s end effector and object; track the new plan, or keep the current one."""
         from planning.bank import plan_configuration, plan_seed
 
         seed = plan_seed(self.seed, self.replans + self.failed_replans)
@@ -260,8 +273,8 @@ class ReplanningTracker(LiftingTracker):
         self._track(plan)
 
     def _scene_from(self, state: np.ndarray) -> Any:
-        """The plan's scene from ``state``'s end effector and box (the end effector inside the workspace and
-        raised, a step limit at a time, until it is clear of the box), or None when there is none."""
+        """The plan's scene from ``state``'s end effector and object (the end effector inside the workspace and
+        raised, a step limit at a time, until it is clear of the object), or None when there is none."""
         import dataclasses
 
         scene = self.plan.scene
