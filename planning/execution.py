@@ -55,6 +55,14 @@ MODE_LABELS: Final = {
     "lift": "closed loop, then lifted",
     "replan": "closed loop, replanning",
 }
+MODE_DESCRIPTIONS: Final = {
+    "closed": "the end effector steered towards the plan's next end-effector position from its observed one",
+    "open": "the plan's end-effector displacements replayed regardless of what happens",
+    "lift": "the closed loop until the plan's end, then the end effector lifted clear of the box, out of the way "
+    "of the noisy steps' random displacements",
+    "replan": "the closed loop (lifted after the plan's end on push), planning again from the observed object "
+    "when it strays from the plan or a grasp is missed (at most 5 times an episode)",
+}
 LIFT_HEIGHT: Final = 0.35  # m above the plan's last waypoint (sphere scenes; scaled for the Panda's)
 LIFT_TASKS: Final = ("push", "panda-push")  # the tasks whose object is not held: lifting leaves it be
 REPLAN_TASKS: Final = ("push", "pick-place")  # the tasks planned again mid-episode (the sphere's)
@@ -68,6 +76,11 @@ def execution_modes(task: str) -> tuple[str, ...]:
     return tuple(
         m for m in MODES if (m != "lift" or task in LIFT_TASKS) and (m != "replan" or task in REPLAN_TASKS)
     )
+
+
+def in_mode_order(by_mode: dict[str, Any]) -> list[tuple[str, Any]]:
+    """``by_mode``'s items in :data:`MODES`' order (closed, open, lift, replan)."""
+    return sorted(by_mode.items(), key=lambda item: MODES.index(item[0]) if item[0] in MODES else len(MODES))
 
 
 def check_mode(mode: str) -> str:

@@ -41,7 +41,7 @@ from learning.runs import rundir
 from learning.runs.baselines import PER_PLAN_DIR, read_baselines
 from learning.runs.experiment_config import ExperimentConfig, stored_run_config
 from learning.runs.provenance import read_invocations, wall_time_s
-from planning.execution import MODE_LABELS
+from planning.execution import MODE_DESCRIPTIONS, MODE_LABELS, in_mode_order
 
 logger = logging.getLogger(__name__)
 
@@ -201,6 +201,15 @@ def per_plan_runs(run: Path) -> list[dict[str, Any]]:
     return found
 
 
+# The plan-execution baselines' lines (colour, line style) in the held-out figure, one per executor mode.
+_EXECUTION_STYLES = {
+    "closed": ("0.35", ":"),
+    "open": ("0.35", "--"),
+    "lift": ("0.35", "-."),
+    "replan": ("0.1", "-"),
+}
+
+
 def heldout_figure(strategies: dict[str, Any], baselines: dict[str, Any], cfg: ExperimentConfig) -> Any:
     """Held-out success against transitions, at the end (left) and at any time (right): each strategy's median
     agent, its agents' range shaded; the plan-execution baselines as horizontal lines."""
@@ -218,14 +227,9 @@ def heldout_figure(strategies: dict[str, Any], baselines: dict[str, Any], cfg: E
             style = _style(k, len(x))
             (line,) = ax.plot(x, c[f"{key}_median"], **style, label=f"{s} (A={len(data['agents'])})")
             ax.fill_between(x, c[f"{key}_min"], c[f"{key}_max"], color=line.get_color(), alpha=0.12, lw=0)
-        for j, (mode, outcome) in enumerate(sorted(execution.items())):
-            ax.axhline(
-                outcome[key],
-                color="0.35",
-                ls=(":", "--", "-.")[j % 3],
-                lw=1.2,
-                label=f"plan executed, {MODE_LABELS[mode]}",
-            )
+        for mode, outcome in in_mode_order(execution):
+            color, ls = _EXECUTION_STYLES.get(mode, ("0.35", ":"))
+            ax.axhline(outcome[key], color=color, ls=ls, lw=1.2, label=f"plan executed, {MODE_LABELS[mode]}")
         ax.set_title(f"held-out success {title}")
         ax.set_xlabel("training transitions per agent (thousands)")
         ax.set_ylim(-0.03, 1.03)
@@ -284,7 +288,7 @@ def _markdown(
             f"{_range(d['final_success_any'])} | {_range(d['best_success'])} |"
         )
     execution = summary["baselines"].get("plan_execution", {})
-    for mode, o in sorted(execution.items()):
+    for mode, o in in_mode_order(execution):
         lines.append(
             f"| plan executed, {MODE_LABELS[mode]} (no learning) | - | 0 | {_pct(o['success_rate'])} | "
             f"{_pct(o['success_any_rate'])} | - |"
@@ -300,14 +304,13 @@ def _baseline_lines(summary: dict[str, Any], cfg: ExperimentConfig) -> list[str]
     lines: list[str] = []
     execution = summary["baselines"].get("plan_execution")
     if execution:
+        modes = [f"- {MODE_LABELS[mode]}: {MODE_DESCRIPTIONS[mode]}" for mode, _ in in_mode_order(execution)]
         lines += [
             "## The plans executed without learning",
             "",
-            "Each held-out configuration's plan run in the same noisy scene by a controller: closed loop, "
-            "the end effector steered towards the plan's next end-effector position from its observed one; "
-            "open loop, the plan's end-effector displacements replayed regardless of what happens; "
-            "(push tasks) closed loop, then lifted: the closed loop until the plan's end, then the end "
-            "effector lifted clear of the box, out of the way of the noisy steps' random displacements.",
+            "Each held-out configuration's plan run in the same noisy scene by a controller:",
+            "",
+            *modes,
             "",
         ]
     paper = summary["baselines"].get("paper_example")
@@ -383,7 +386,7 @@ def reading_lines(summary: dict[str, Any]) -> list[str]:
             f"configurations at the episode's end ({_pct(d['final_success_any']['median'])} at any time) after "
             f"{d['transitions']:,} transitions."
         )
-    for mode, o in sorted(summary["baselines"].get("plan_execution", {}).items()):
+    for mode, o in in_mode_order(summary["baselines"].get("plan_execution", {})):
         lines.append(f"The plans executed {MODE_LABELS[mode]}, without learning: {_pct(o['success_rate'])}.")
     lines.append(f"{HELDOUT_PNG} draws held-out success against transitions per strategy.")
     return lines
