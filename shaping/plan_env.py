@@ -293,6 +293,19 @@ class PlanConditionedEnv(ConfigurationsEnv):
         info.update(sparse_reward=sparse, potential=phi)
         return self._obs(obs)
 
+    def follow(self, plan: Plan, state: Any) -> np.ndarray:
+        """Follow ``plan`` for the rest of the episode (a plan made again mid-episode, by
+        ``planning.execution.ReplanningTracker``): from the next step on the reward is FV-RS of ``plan``
+        and the observation holds its encoding; returns the observation of the current ``state`` (the
+        task's state, as the last observation began) with it. ``plan`` must be of the episode's task."""
+        if self._episode is None:
+            raise RuntimeError("call reset() before follow()")
+        if not isinstance(plan, Plan) or plan.task != self.task:
+            raise ConfigError(f"follow: expected a plan of the {self.task} task, got {plan!r}")
+        self._current = plan
+        self._episode = (RewardShaper(plan, "fv", sigma=self.sigma), encode_plan(plan, self.points))
+        return self._obs(np.asarray(state)[: self.state_dim])
+
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
@@ -385,8 +398,10 @@ class _TrackerWrapper(gym.Wrapper):
             raise ConfigError(
                 f"{type(self).__name__}: expected a plan-conditioned env (fvrs/PushPlan-v0 and the others)"
             )
-        if tracker not in ("closed", "lift"):
-            raise ConfigError(f"{type(self).__name__}: tracker must be closed or lift, got {tracker!r}")
+        if tracker not in ("closed", "lift", "replan"):
+            raise ConfigError(
+                f"{type(self).__name__}: tracker must be closed, lift or replan, got {tracker!r}"
+            )
         self.tracker_mode = tracker
         self._tracker: Any = None
         self._obs: Any = None
@@ -398,8 +413,10 @@ class _TrackerWrapper(gym.Wrapper):
         from planning.execution import make_executor
 
         obs, info = self.env.reset(seed=seed, options=options)
-        plan = self.env.unwrapped.plan  # type: ignore[attr-defined]
-        self._tracker = make_executor(plan, self.tracker_mode) if self._tracks() else None
+        inner: Any = self.env.unwrapped
+        # A replanning tracker's planner calls are seeded from the env's generator, so the seed drives them too.
+        seed = int(inner.np_random.integers(2**31)) if self.tracker_mode == "replan" else 0
+        self._tracker = make_executor(inner.plan, self.tracker_mode, seed=seed) if self._tracks() else None
         self._obs = obs
         return obs, info
 
@@ -460,10 +477,14 @@ class TrackerResidual(_TrackerWrapper):
         return self._observe(obs), reward, terminated, truncated, info
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
-        """``obs`` with the tracker's progress and its action at the coming step, which it computes now."""
-        last = max(len(self._tracker.plan) - 1, 1)
-        progress = min(self._tracker.t, last) / last
+        """``obs`` with the tracker's progress and its action at the coming step, which it computes now (a
+        replanning tracker that made a new plan: the env follows it, and ``obs`` holds its encoding)."""
         self._base = self._tracker_action()
+        inner: Any = self.env.unwrapped
+        if self._tracker.plan is not inner.plan:
+            obs = inner.follow(self._tracker.plan, obs)
+        last = max(len(self._tracker.plan) - 1, 1)
+        progress = min(max(self._tracker.t - 1, 0), last) / last
         extra = np.concatenate([[progress], self._base / self._tracker.max_step]).astype(np.float32)
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra])
 

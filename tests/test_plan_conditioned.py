@@ -277,7 +277,10 @@ def test_experiment_config_keeps_plan_banks_and_single_plans_apart(banks):
 def test_train_on_a_plan_bank_end_to_end_and_resume(banks, tmp_path, capsys):
     _, train_file, test, test_file = banks
     run = tmp_path / "run"
-    strategies = "l2e,l2e[replay=none],l2e[replay=none;residual=tracker],l2e[replay=none;residual=lift],her"
+    strategies = (
+        "l2e,l2e[replay=none],l2e[replay=none;residual=tracker],l2e[replay=none;residual=lift],"
+        "l2e[replay=none;residual=replan],her"
+    )
     args = ("train", "--plans", str(train_file), "--test-plans", str(test_file), "--agents", "1",
             "--strategies", strategies)  # fmt: skip
     code, out, err = fvrs_in_process(
@@ -426,8 +429,42 @@ def test_a_residual_agent_s_zero_action_executes_the_plan_closed_loop(banks, res
     )  # the sum stays in the bounds
     with pytest.raises(ConfigError, match="give replay=none"):
         parse_strategy(f"l2e[residual={residual}]")
-    with pytest.raises(ConfigError, match="residual must be one of none, tracker, lift"):
+    with pytest.raises(ConfigError, match="residual must be one of none, tracker, lift, replan"):
         parse_strategy("l2e[replay=none;residual=open]")
+
+
+def test_a_replanning_residual_agent_s_env_follows_each_new_plan(banks):
+    from learning.runs.agent_task import make_bank_env
+    from learning.runs.strategies import parse_strategy
+    from shaping.plan_set import encode_plan
+
+    cfg = ExperimentConfig(plans="bank.npz", task="push")
+    env = make_bank_env(cfg, parse_strategy("l2e[replay=none;residual=replan]"), banks[0], 300, noise_p=0.5)
+    inner = env.unwrapped
+    zero = np.zeros(3, dtype=np.float32)
+    followed = 0
+    for config in range(3):
+        obs, _ = env.reset(seed=config, options={"config": config})
+        first = inner.plan
+        for _ in range(300):
+            obs, reward, terminated, truncated, info = env.step(zero)
+            tracker = env._tracker
+            assert inner.plan is tracker.plan  # the env follows the tracker's plan, its reward and encoding
+            np.testing.assert_allclose(
+                obs[inner.plan_columns], encode_plan(tracker.plan, inner.points), rtol=1e-6
+            )
+            if terminated or truncated:
+                break
+        followed += inner.plan is not first
+        assert tracker.replans > 0 or inner.plan is first
+    assert followed > 0  # half the steps noisy: some box strays and is planned for again
+    plan = banks[0].plans[0]
+    obs, _ = env.reset(seed=0, options={"config": 1})
+    again = inner.follow(plan, obs)
+    assert inner.plan is plan and again.shape == inner.observation_space.shape
+    np.testing.assert_allclose(again[inner.plan_columns], encode_plan(plan, inner.points), rtol=1e-6)
+    with pytest.raises(ConfigError, match="follow: expected a plan of the push task"):
+        inner.follow("plan.npz", obs)
 
 
 def test_residual_lift_is_refused_for_pick_and_place_in_one_line(banks, tmp_path):

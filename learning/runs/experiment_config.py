@@ -23,7 +23,7 @@ from learning.runs import rundir
 from learning.runs.evaluation import EvalConfig
 from learning.runs.strategies import PLAN_MODES, ShapingConfig, parse_strategy
 from learning.runs.training import TrainConfig
-from planning.execution import LIFT_TASKS
+from planning.execution import LIFT_TASKS, REPLAN_TASKS
 from sim.errors import ConfigError
 
 
@@ -162,6 +162,11 @@ class ExperimentConfig:
                 raise ConfigError(
                     f"{label}: {s} lifts the end effector after the plan's end, which would carry a held "
                     f"{self.task} object off its goal; residual=lift is for {', '.join(LIFT_TASKS)}"
+                )
+            if strategy.residual == "replan" and self.task and self.task not in REPLAN_TASKS:
+                raise ConfigError(
+                    f"{label}: {s} plans again mid-episode, which fvrs does for {', '.join(REPLAN_TASKS)}, not "
+                    f"{self.task}"
                 )
             if mode in ("her", "l2e") and self.algo != "ddpg":
                 raise ConfigError(

@@ -10,7 +10,8 @@ episode's plan, :mod:`learning.agents.plan_replay`; runs with ``--plans`` only) 
 its copies per transition, ``l2e[replay=reward;k=8]`` (the replay's default is ``--plan-replay``), and
 ``l2e[replay=none;residual=tracker]``: the policy's action added to the closed-loop plan tracker's
 (``residual=lift``, push tasks: to the tracker that lifts the end effector clear of the box after the
-plan's end, ``planning.execution.LiftingTracker``), and
+plan's end, ``planning.execution.LiftingTracker``; ``residual=replan``, push and pick-place: to the tracker
+that plans again when the object strays, ``planning.execution.ReplanningTracker``), and
 ``l2e[demos=0.25]``: a quarter of the training rollouts driven by the plan tracker (demonstrations).
 :func:`parse_strategy` turns one into a :class:`Strategy`, for the shaping modes the keyword
 arguments of :class:`shaping.PlanShapingWrapper`.
@@ -31,10 +32,11 @@ PLAN_MODES = ("l2e",)  # the modes of runs on a plan bank (--plans)
 _STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
 _HER_KEYS = ("k",)
 _L2E_KEYS = ("replay", "k", "sigma", "residual", "demos")
-# l2e's residual: the policy's action alone, or added to the plan tracker's (closed loop), or to the tracker that
-# lifts the end effector after the plan's end (push tasks); the tracker's planning.execution mode of each
-RESIDUALS = ("none", "tracker", "lift")
-RESIDUAL_TRACKERS = {"tracker": "closed", "lift": "lift"}
+# l2e's residual: the policy's action alone, or added to the plan tracker's (closed loop), to the tracker that
+# lifts the end effector after the plan's end (push tasks), or to the replanning tracker (push, pick-place);
+# the tracker's planning.execution mode of each
+RESIDUALS = ("none", "tracker", "lift", "replan")
+RESIDUAL_TRACKERS = {"tracker": "closed", "lift": "lift", "replan": "replan"}
 HER_K = 4  # HER's relabelled goals per transition (Andrychowicz et al. 2017: k = 4 worked best for "future")
 HER_K_MAX = 64  # the replay buffer holds (1 + k) rows per transition: bound its size
 
