@@ -158,16 +158,7 @@ class ExperimentConfig:
         for s in self.strategies:
             strategy = parse_strategy(s, self.shaping, self.plan_replay)
             mode = strategy.mode
-            if strategy.residual == "lift" and self.task and self.task not in LIFT_TASKS:
-                raise ConfigError(
-                    f"{label}: {s} lifts the end effector after the plan's end, which would carry a held "
-                    f"{self.task} object off its goal; residual=lift is for {', '.join(LIFT_TASKS)}"
-                )
-            if strategy.residual == "replan" and self.task and self.task not in REPLAN_TASKS:
-                raise ConfigError(
-                    f"{label}: {s} plans again mid-episode, which fvrs does for {', '.join(REPLAN_TASKS)}, not "
-                    f"{self.task}"
-                )
+            self._check_residual_task(label, s, strategy.residual)
             if mode in ("her", "l2e") and self.algo != "ddpg":
                 raise ConfigError(
                     f"{label}: {s} relabels DDPG's replay buffer, so it needs --algo ddpg, got {self.algo}"
@@ -186,6 +177,22 @@ class ExperimentConfig:
                 )
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{label}: expected distinct strategies, got {', '.join(self.strategies)}")
+
+    def _check_residual_task(self, label: str, text: str, residual: str) -> None:
+        """Refuse a residual tracker that the (known) task has not: lift for a held object, replan beyond
+        :data:`planning.execution.REPLAN_TASKS`."""
+        if not self.task:
+            return
+        if residual == "lift" and self.task not in LIFT_TASKS:
+            raise ConfigError(
+                f"{label}: {text} lifts the end effector after the plan's end, which would carry a held "
+                f"{self.task} object off its goal; residual=lift is for {', '.join(LIFT_TASKS)}"
+            )
+        if residual == "replan" and self.task not in REPLAN_TASKS:
+            raise ConfigError(
+                f"{label}: {text} plans again mid-episode, which fvrs does for {', '.join(REPLAN_TASKS)}, not "
+                f"{self.task}"
+            )
 
     def _check_plan_sources(self) -> None:
         if self.plan_replay not in ("none", "uniform", "reward"):
