@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -519,6 +520,7 @@ def make_bank(
     *,
     scenes: Sequence[AnyScene] | None = None,
     family: TaskFamily | None = None,
+    noise_p: float | None = None,
 ) -> PlanBank:
     """Plan ``configs`` random configurations of ``task`` (its family's, or ``family``'s, drawn with
     ``seed``), or the ``scenes`` given instead (then ``configs`` may be left out), on ``workers``
@@ -527,6 +529,8 @@ def make_bank(
     Configuration i is planned with :func:`plan_seed` (``seed``, i). ``progress(done, total, entry)``
     is called in this process as each configuration is done (in the order they finish). A
     configuration the planner cannot solve is recorded with its reason (``PlanBank.failures``).
+    ``noise_p`` sets every scene's probability of a random step (the plans are noise-free either way:
+    it is the noise the bank's envs run with).
     """
     t0 = time.perf_counter()
     _check_seed(seed)
@@ -539,6 +543,14 @@ def make_bank(
         scene_list = sample_scenes(task, configs, seed, family=fam)
     else:
         scene_list = _given_scenes(task, configs, scenes)
+    if noise_p is not None:
+        if (
+            isinstance(noise_p, bool)
+            or not isinstance(noise_p, int | float)
+            or not 0.0 <= float(noise_p) <= 1.0
+        ):
+            raise ConfigError(f"noise: expected a probability in [0, 1], got {noise_p!r}")
+        scene_list = [dataclasses.replace(s, noise_p=float(noise_p)) for s in scene_list]
     jobs = [(i, s, plan_seed(seed, i)) for i, s in enumerate(scene_list)]
     entries: list[BankEntry | None] = [None] * len(jobs)
     count = [0]

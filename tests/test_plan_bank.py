@@ -278,6 +278,21 @@ def test_fvrs_plan_bank_writes_the_bank_and_prints_its_summary(tmp_path, capsys)
     assert temporary_files(out_file.parent) == []
 
 
+def test_fvrs_plan_bank_noise_sets_every_scene_s_noise_and_leaves_the_plans_alone(tmp_path, capsys):
+    out_file = tmp_path / "noisy.npz"
+    code, _, err = fvrs_in_process(capsys, "plan-bank", "push", "--configs", "2", "--seed", "4", "--noise", "0.3",
+                                   "-o", str(out_file), "--workers", "1")  # fmt: skip
+    assert code == 0, err
+    noisy, quiet = PlanBank.load(out_file), make_bank("push", 2, seed=4, workers=1)
+    assert [p.scene.noise_p for p in noisy.plans] == [0.3, 0.3] and quiet.plans[0].scene.noise_p == 0.1
+    for a, b in zip(noisy.plans, quiet.plans, strict=True):
+        np.testing.assert_array_equal(a.states, b.states)  # the plans are noise-free either way
+    code, _, err = fvrs_in_process(capsys, "plan-bank", "push", "--configs", "1", "--noise", "1.5",
+                                   "-o", str(tmp_path / "bad.npz"))  # fmt: skip
+    assert code == 2 and err.count("\n") == 1 and "noise: expected a probability in [0, 1], got 1.5" in err
+    assert not (tmp_path / "bad.npz").exists()
+
+
 def test_fvrs_plan_bank_leaves_no_file_when_it_cannot_write(tmp_path, capsys, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -35,6 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("-o", "--output", required=True, help="bank file to write (.npz)")
     p.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        metavar="FLOAT",
+        help="probability of a random step in every configuration's scene (default: the task's, 0.1)",
+    )
+    p.add_argument(
         "--workers",
         type=count_value,
         default=None,
@@ -58,7 +65,14 @@ def run(args: argparse.Namespace) -> int:
     output = output_file(args.output, "-o")
     _check_writable(output)
     with _progress(args, args.configs) as progress:
-        bank = make_bank(args.task, args.configs, seed=args.seed, workers=args.workers, progress=progress)
+        bank = make_bank(
+            args.task,
+            args.configs,
+            seed=args.seed,
+            workers=args.workers,
+            progress=progress,
+            noise_p=args.noise,
+        )
     lines = bank.summary_lines()
     if not bank.plans:
         raise PlanningError(f"no configuration could be planned, nothing written ({'; '.join(lines[1:])})")
