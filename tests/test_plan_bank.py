@@ -253,6 +253,14 @@ def test_plan_check_executes_a_bank_s_plans_in_the_noisy_env(bank_file, capsys):
     assert f"d_a {expected.d_a:.3f} m is" in out and "the paper's success criterion" in out
     code, _, err = fvrs_in_process(capsys, "plan-check", str(bank_file), "--episodes", "2")
     assert code == 2 and err.count("\n") == 1 and "--execute, which is not given" in err
+    code, out, err = fvrs_in_process(
+        capsys, "plan-check", str(bank_file), "--execute", "open", "--noise", "0"
+    )
+    assert code == 0, err
+    quiet = execute_plans(bank_file, "open", noise_p=0.0)
+    assert f"success at the end {quiet.success_rate:.2f}" in out and quiet.noisy_steps == [0, 0, 0]
+    code, _, err = fvrs_in_process(capsys, "plan-check", str(bank_file), "--execute", "open", "--noise", "2")
+    assert code == 2 and err.count("\n") == 1 and "noise_p" in err
 
 
 def test_fvrs_plan_bank_writes_the_bank_and_prints_its_summary(tmp_path, capsys):

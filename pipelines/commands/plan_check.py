@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=seed_value, default=0, metavar="INT", help="with --execute: the noise's seed"
     )
+    p.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        metavar="FLOAT",
+        help="with --execute: the probability of a random step (default: each plan's scene's)",
+    )
     p.set_defaults(func=run)
 
 
@@ -50,8 +57,9 @@ def run(args: argparse.Namespace) -> int:
     from shaping.theory import fv_bound_line
     from sim.errors import ConfigError
 
-    if args.episodes is not None and args.execute is None:
-        raise ConfigError("--episodes: counts the episodes of --execute, which is not given")
+    for option, value in (("--episodes", args.episodes), ("--noise", args.noise)):
+        if value is not None and args.execute is None:
+            raise ConfigError(f"{option}: a setting of --execute, which is not given")
     if is_bank_file(args.file):
         return _check_bank(args)
     plan = Plan.load(args.file)
@@ -88,7 +96,7 @@ def _execute(args: argparse.Namespace, plans: list, default_episodes: int) -> No
     from planning.execution import execute_plans
 
     episodes = default_episodes if args.episodes is None else args.episodes
-    o = execute_plans(plans, args.execute, episodes_per_config=episodes, seed=args.seed)
+    o = execute_plans(plans, args.execute, episodes_per_config=episodes, seed=args.seed, noise_p=args.noise)
     tolerance = plans[0].scene.goal_tolerance
     print(o.summary())
     print(
