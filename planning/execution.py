@@ -3,7 +3,7 @@
 The paper's plans are approximate: made in a noise-free model, they are not meant to be executed in the
 noisy simulation, and learning to execute them is the point of the plan-conditioned agents
 (``shaping.plan_env``). How far a plan gets without learning is the baseline those agents must beat, so
-this module runs the plans of a bank with two controllers that need no training:
+this module runs the plans of a bank with controllers that need no training:
 
 - **open loop** (``mode="open"``): the plan's end-effector displacements p_{t+1} - p_t at control step
   t, whatever is observed (``planning.replay.replay_open_loop``'s actions, here in the noisy scene);
@@ -225,7 +225,7 @@ class ReplanningTracker(LiftingTracker):
         if plan.task not in REPLAN_TASKS:
             raise ConfigError(f"replan: plans are made again for {', '.join(REPLAN_TASKS)}, not {plan.task}")
         self._held = plan.task not in LIFT_TASKS  # pick-and-place: a grasp flag in the state, no lift
-        PlanTracker.__init__(self, plan, gain)
+        PlanTracker.__init__(self, plan, gain)  # LiftingTracker's own would refuse a held object's plan
         self.lift = 0.0 if self._held else lift_height(plan)
         limit = float(plan.scene.goal_tolerance) if threshold is None else threshold
         if isinstance(limit, bool) or not isinstance(limit, int | float) or not float(limit) > 0.0:
@@ -325,8 +325,8 @@ class PlanExecutionOutcome:
     configuration of the bank, ``episodes_per_config`` rounds): the bank index of its configuration, the
     object's final distance to the goal, success at its end and at any step, its steps, how many of them
     were noisy, the end effector's largest distance from the plan's (time-indexed) path, ``max_t
-    |ee_t - p_{min(t, L-1)}|`` (of the plan tracked at step t), and the plans made again (``"replan"``). The rates and ``d_a`` are those of
-    ``learning.runs.evaluation.EpisodeOutcome``."""
+    |ee_t - p_{min(t, L-1)}|`` (of the plan tracked at step t), and the plans made again (``"replan"``).
+    The rates and ``d_a`` are those of ``learning.runs.evaluation.EpisodeOutcome``."""
 
     mode: str
     configs: list[int]

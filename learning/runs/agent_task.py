@@ -45,7 +45,7 @@ def make_goal_env(scene: Any, **kwargs: Any) -> Any:
 def make_bank_env(cfg: Any, strategy: Any, bank: Any, max_steps: int, **kwargs: Any) -> Any:
     """The env a plan bank run's agent of ``strategy`` acts in, over ``bank`` (a bank file, a PlanBank or a
     list of plans; :mod:`shaping.plan_env`): l2e's plan-conditioned env (FV-RS of each episode's plan; with
-    ``residual=tracker`` or ``lift`` its actions added to the plan tracker's), her's goal-conditioned one, flat
+    ``residual=tracker``, ``lift`` or ``replan`` its actions added to that tracker's), her's goal-conditioned one, flat
     (``[state | goal]``). ``kwargs``: the env's (``order``, ``terminate_on_success``)."""
     import gymnasium as gym
 

@@ -1,8 +1,8 @@
 """A plan bank run's baselines, measured on its held-out bank and kept in the run (``baselines.json``).
 
 - :func:`measure_plan_execution`: pure planning, each held-out configuration's plan run by a
-  controller in the noisy scene, closed and open loop, and for push tasks closed loop then lifted
-  (:func:`planning.execution.execute_plans`),
+  controller in the noisy scene: closed and open loop, closed loop then lifted (push tasks), closed
+  loop with replanning (push, pick-and-place) (:func:`planning.execution.execute_plans`),
   under the test protocol of the agents' tests (one episode per configuration, success at the end
   and at any time); measured once per run (a few seconds to a minute), at the end of
   ``fvrs train --plans``.
@@ -51,7 +51,7 @@ def _write(run: Path, key: str, value: Any) -> None:
 
 def measure_plan_execution(run_dir: str | Path, force: bool = False) -> dict[str, Any]:
     """The held-out bank's plans executed by each executor of the task (``planning.execution.execution_modes``:
-    closed and open loop, and for push tasks closed loop then lifted), kept in :data:`BASELINES_JSON`: a mode
+    closed and open loop, lifted, replanning), kept in :data:`BASELINES_JSON`: a mode
     measured before is measured again only with ``force``. Per mode the success rates at the end and at any
     time, d_a and the distances."""
     run = Path(run_dir)

@@ -90,7 +90,7 @@ class Strategy:
     index_convention: str
     her_k: int = 0  # modes her and l2e: relabelled copies stored of each transition (goals, plans)
     plan_replay: str = ""  # mode l2e: none, uniform or reward (learning.agents.plan_replay)
-    # mode l2e: "tracker" ("lift"): the policy's action corrects the plan tracker's (the lifting tracker's;
+    # mode l2e: "tracker", "lift", "replan": the policy's action corrects that tracker's (RESIDUAL_TRACKERS;
     # shaping.plan_env.TrackerResidual)
     residual: str = "none"
     # mode l2e: the share of training rollouts the plan tracker drives (shaping.plan_env.TrackerDemonstrations)

@@ -24,7 +24,7 @@ from typing import Any
 
 from pipelines.options import count_value
 from pipelines.progress import add_progress_arguments, run_with_progress
-from planning.execution import MODE_LABELS
+from planning.execution import MODE_LABELS, in_mode_order
 
 NAME = "l2e"
 HELP = (
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise ConfigError(f"--per-plan-configs: expected a whole number >= 0, got {args.per_plan_configs}")
     t0 = time.perf_counter()
     execution = measure_plan_execution(run)
-    for mode, o in execution.items():
+    for mode, o in in_mode_order(execution):
         print(f"plans executed {MODE_LABELS[mode]}: {100 * o['success_rate']:.0f} % at the end, "
               f"{100 * o['success_any_rate']:.0f} % at any time")  # fmt: skip
     example = measure_named_example(run, args.example)
