@@ -535,3 +535,16 @@ def test_tracker_demonstrations_store_the_tracker_s_actions_in_a_share_of_the_ro
         parse_strategy("l2e[demos=2]")
     with pytest.raises(ConfigError, match="demos need residual=none"):
         parse_strategy("l2e[replay=none;residual=tracker;demos=0.5]")
+
+
+def test_the_named_example_runs_at_the_noise_of_the_run_s_held_out_bank(tmp_path):
+    from learning.runs.baselines import example_scene
+    from sim import make_scene
+
+    quiet, noisy = tmp_path / "quiet", tmp_path / "noisy"
+    for run, noise in ((quiet, None), (noisy, 0.3)):
+        run.mkdir()
+        make_bank("push", 1, seed=3, workers=1, noise_p=noise).save(run / "test_plans.npz")
+    assert example_scene(quiet, "push", "paper") == make_scene("push", "paper")
+    scene = example_scene(noisy, "push", "paper")
+    assert scene.noise_p == 0.3 and scene.example == make_scene("push", "paper").example

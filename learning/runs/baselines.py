@@ -74,18 +74,32 @@ def measure_plan_execution(run_dir: str | Path, force: bool = False) -> dict[str
     return known
 
 
+def example_scene(run_dir: str | Path, task: str, example: str) -> Any:
+    """``task``'s scene of the named ``example`` at the noise of the run's held-out bank (the scenes' noise
+    probability of its first plan: a bank of ``fvrs plan-bank --noise`` tests at its own noise)."""
+    import dataclasses
+
+    from planning.bank import PlanBank
+    from sim import make_scene
+
+    scene = make_scene(task, example)
+    held_out = PlanBank.load(Path(run_dir) / rundir.TEST_PLANS).plans
+    noise = held_out[0].scene.noise_p if held_out else scene.noise_p
+    return scene if noise == scene.noise_p else dataclasses.replace(scene, noise_p=noise)
+
+
 def measure_named_example(run_dir: str | Path, example: str = "paper", episodes: int = 30) -> dict[str, Any]:
-    """Every trained agent of the run on ``example``'s configuration of its task, planned with the run's seed,
-    in ``episodes`` noisy test episodes that end at the goal (the per-plan runs' protocol); kept in
-    :data:`BASELINES_JSON` under ``paper_example`` (for ``paper``) or ``example_<name>``."""
+    """Every trained agent of the run on ``example``'s configuration of its task (:func:`example_scene`),
+    planned with the run's seed, in ``episodes`` noisy test episodes that end at the goal (the per-plan
+    runs' protocol); kept in :data:`BASELINES_JSON` under ``paper_example`` (for ``paper``) or
+    ``example_<name>``."""
     from learning.runs.policy import load_universal_policy
     from planning.bank import plan_configuration
-    from sim import make_scene
     from sim.errors import ConfigError
 
     run = Path(run_dir)
     cfg = read_run_config(run)
-    scene = make_scene(cfg.task, example)
+    scene = example_scene(run, cfg.task, example)
     plan, reason, plan_s = plan_configuration(scene, cfg.seed)
     if plan is None:
         raise ConfigError(f"{cfg.task} example {example}: the planner cannot solve it ({reason})")
