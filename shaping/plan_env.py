@@ -387,8 +387,9 @@ RESIDUAL_FEATURES: Final = (
 
 class _TrackerWrapper(gym.Wrapper):
     """A wrapper of a :class:`PlanConditionedEnv` that can run the closed-loop tracker of each episode's plan
-    (:class:`planning.execution.PlanTracker`; with ``tracker="lift"`` the one that lifts the end effector
-    after the plan's end, :class:`planning.execution.LiftingTracker`) on the latest observation: :meth:`_tracks` says, at each
+    (:class:`planning.execution.PlanTracker`; ``tracker="lift"``: the one that lifts the end effector
+    after the plan's end, :class:`planning.execution.LiftingTracker`; ``"replan"``: the one that plans
+    again, :class:`planning.execution.ReplanningTracker`) on the latest observation: :meth:`_tracks` says, at each
     reset, whether this episode's tracker runs; :meth:`_tracker_action` is its action, :meth:`_step` steps
     the env and keeps the observation."""
 
@@ -445,8 +446,9 @@ class TrackerResidual(_TrackerWrapper):
     ``scale`` (default :data:`RESIDUAL_SCALE`): at 1 the residuals of a young actor were as large as the
     tracker's steps (0.09 of 0.1 on average after 250 rollouts of the push bank run) and held-out success
     at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge. ``tracker``:
-    ``"closed"`` (:class:`planning.execution.PlanTracker`) or ``"lift"``
-    (:class:`planning.execution.LiftingTracker`, push tasks)."""
+    ``"closed"`` (:class:`planning.execution.PlanTracker`), ``"lift"``
+    (:class:`planning.execution.LiftingTracker`, push tasks) or ``"replan"``
+    (:class:`planning.execution.ReplanningTracker`, whose new plans the env follows)."""
 
     def __init__(self, env: gym.Env, scale: float = RESIDUAL_SCALE, tracker: str = "closed") -> None:
         if not 0 < scale <= 1:
