@@ -380,6 +380,7 @@ class GoalFamilyEnv(ConfigurationsEnv):
 
 
 RESIDUAL_SCALE: Final = 0.25  # the policy's share of the action bounds in TrackerResidual
+RESIDUAL_REWARDS: Final = ("fv", "goal")  # TrackerResidual's rewards: FV-RS of the plan, or the goal's alone
 RESIDUAL_FEATURES: Final = (
     4  # TrackerResidual's observation columns after the env's: progress, tracker action
 )
@@ -448,13 +449,23 @@ class TrackerResidual(_TrackerWrapper):
     at the end fell from the tracker's 26 % to 3 %; a quarter keeps the tracker in charge. ``tracker``:
     ``"closed"`` (:class:`planning.execution.PlanTracker`), ``"lift"``
     (:class:`planning.execution.LiftingTracker`, push tasks) or ``"replan"``
-    (:class:`planning.execution.ReplanningTracker`, whose new plans the env follows)."""
+    (:class:`planning.execution.ReplanningTracker`, whose new plans the env follows). ``reward``:
+    ``"fv"`` (the env's, FV-RS of the plan followed) or ``"goal"`` (the sparse reward alone, 1 in the goal
+    region and 0 elsewhere: the tracker already follows the plan, so the correction is rewarded only for
+    what the task asks)."""
 
-    def __init__(self, env: gym.Env, scale: float = RESIDUAL_SCALE, tracker: str = "closed") -> None:
+    def __init__(
+        self, env: gym.Env, scale: float = RESIDUAL_SCALE, tracker: str = "closed", reward: str = "fv"
+    ) -> None:
         if not 0 < scale <= 1:
             raise ConfigError(f"TrackerResidual: scale must lie in (0, 1], got {scale!r}")
+        if reward not in RESIDUAL_REWARDS:
+            raise ConfigError(
+                f"TrackerResidual: reward must be one of {', '.join(RESIDUAL_REWARDS)}, got {reward!r}"
+            )
         super().__init__(env, tracker)
         self.scale = float(scale)
+        self.reward = reward
         space = env.action_space
         assert isinstance(space, gym.spaces.Box)
         self._low, self._high = space.low, space.high
@@ -476,6 +487,8 @@ class TrackerResidual(_TrackerWrapper):
         total = np.clip(base + self.scale * np.asarray(action, dtype=np.float32), self._low, self._high)
         obs, reward, terminated, truncated, info = self._step(total)
         info["tracker_action"] = base
+        if self.reward == "goal":
+            reward = float(info["sparse_reward"])
         return self._observe(obs), reward, terminated, truncated, info
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:

@@ -467,6 +467,33 @@ def test_a_replanning_residual_agent_s_env_follows_each_new_plan(banks):
         inner.follow("plan.npz", obs)
 
 
+def test_a_residual_agent_with_reward_goal_earns_the_sparse_reward_alone(banks):
+    from learning.runs.agent_task import make_bank_env
+    from learning.runs.strategies import parse_strategy
+
+    cfg = ExperimentConfig(plans="bank.npz", task="push")
+    envs = [
+        make_bank_env(cfg, parse_strategy(f"l2e[replay=none;residual=tracker;reward={r}]"), banks[0], 200)
+        for r in ("fv", "goal")
+    ]
+    for env in envs:
+        env.reset(seed=3, options={"config": 0})
+    zero = np.zeros(3, dtype=np.float32)
+    goal_rewards, shaped = [], 0
+    for _ in range(200):
+        (obs_f, r_f, *_, info_f), (obs_g, r_g, *_, info_g) = (env.step(zero) for env in envs)
+        np.testing.assert_array_equal(obs_f, obs_g)  # the same seed: the same episode, another reward
+        assert r_f == (1.0 if info_f["sparse_reward"] else info_f["potential"])
+        assert r_g == float(info_g["sparse_reward"])
+        goal_rewards.append(r_g)
+        shaped += 0.0 < r_f < 1.0
+    assert shaped > 0 and set(goal_rewards) <= {0.0, 1.0}
+    with pytest.raises(ConfigError, match="reward=goal rewards a residual agent's corrections"):
+        parse_strategy("l2e[replay=none;reward=goal]")
+    with pytest.raises(ConfigError, match="reward must be one of fv, goal, got 'sparse'"):
+        parse_strategy("l2e[replay=none;residual=replan;reward=sparse]")
+
+
 def test_residual_lift_is_refused_for_pick_and_place_in_one_line(banks, tmp_path):
     from learning.runs.experiment_config import ExperimentConfig as Config
 

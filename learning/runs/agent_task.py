@@ -62,7 +62,7 @@ def make_bank_env(cfg: Any, strategy: Any, bank: Any, max_steps: int, **kwargs: 
         from learning.runs.strategies import RESIDUAL_TRACKERS
         from shaping.plan_env import TrackerResidual
 
-        return TrackerResidual(env, tracker=RESIDUAL_TRACKERS[strategy.residual])
+        return TrackerResidual(env, tracker=RESIDUAL_TRACKERS[strategy.residual], reward=strategy.reward)
     return env
 
 

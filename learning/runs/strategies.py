@@ -11,7 +11,8 @@ its copies per transition, ``l2e[replay=reward;k=8]`` (the replay's default is `
 ``l2e[replay=none;residual=tracker]``: the policy's action added to the closed-loop plan tracker's
 (``residual=lift``, push tasks: to the tracker that lifts the end effector clear of the box after the
 plan's end, ``planning.execution.LiftingTracker``; ``residual=replan``, push and pick-place: to the tracker
-that plans again when the object strays, ``planning.execution.ReplanningTracker``), and
+that plans again when the object strays, ``planning.execution.ReplanningTracker``; with ``reward=goal`` the
+residual agent earns the sparse reward alone instead of FV-RS of the plan), and
 ``l2e[demos=0.25]``: a quarter of the training rollouts driven by the plan tracker (demonstrations).
 :func:`parse_strategy` turns one into a :class:`Strategy`, for the shaping modes the keyword
 arguments of :class:`shaping.PlanShapingWrapper`.
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from learning.config.validation import Rule, check_fields
+from shaping.plan_env import RESIDUAL_REWARDS
 from shaping.rewards import SIGMA_MAX, SIGMA_MIN, default_sigma
 from sim.errors import ConfigError
 
@@ -31,7 +33,7 @@ MODES = ("fv", "pb", "none", "her", "l2e")
 PLAN_MODES = ("l2e",)  # the modes of runs on a plan bank (--plans)
 _STRATEGY_KEYS = ("potential", "sigma", "K", "gamma", "index_convention")
 _HER_KEYS = ("k",)
-_L2E_KEYS = ("replay", "k", "sigma", "residual", "demos")
+_L2E_KEYS = ("replay", "k", "sigma", "residual", "reward", "demos")
 # l2e's residual: the policy's action alone, or added to the plan tracker's (closed loop), to the tracker that
 # lifts the end effector after the plan's end (push tasks), or to the replanning tracker (push, pick-place);
 # the tracker's planning.execution mode of each
@@ -93,6 +95,8 @@ class Strategy:
     # mode l2e: "tracker", "lift", "replan": the policy's action corrects that tracker's (RESIDUAL_TRACKERS;
     # shaping.plan_env.TrackerResidual)
     residual: str = "none"
+    # mode l2e with a residual: "fv" (FV-RS of the plan) or "goal" (the sparse reward alone; shaping.plan_env)
+    reward: str = "fv"
     # mode l2e: the share of training rollouts the plan tracker drives (shaping.plan_env.TrackerDemonstrations)
     demos: float = 0.0
 
@@ -141,7 +145,18 @@ def parse_strategy(
         raise ConfigError(f"strategy {text!r}: potential must be gauss or dist, got {values['potential']!r}")
     if values["index_convention"] not in ("paper", "authors"):
         raise ConfigError(f"strategy {text!r}: index_convention must be paper or authors")
-    if name == "l2e" and values["plan_replay"] not in ("none", "uniform", "reward"):
+    if name == "l2e":
+        _check_l2e(text, values)
+    strategy = Strategy(label=text, mode=name, **values)
+    _check_strategy_rules(text, strategy)
+    return strategy
+
+
+def _check_l2e(text: str, values: dict[str, Any]) -> None:
+    """Raise a ConfigError naming the first of l2e strategy ``text``'s parameters ``values`` that do not go
+    together: the replay, residual and reward named, a residual with plan replay or demonstrations, a goal
+    reward without a residual."""
+    if values["plan_replay"] not in ("none", "uniform", "reward"):
         raise ConfigError(
             f"strategy {text!r}: replay must be none, uniform or reward, got {values['plan_replay']!r}"
         )
@@ -154,13 +169,19 @@ def parse_strategy(
             f"strategy {text!r}: a residual agent's stored action corrects its own plan's tracker, so it cannot "
             "be relabelled with other plans: give replay=none"
         )
+    if values.get("reward", "fv") not in RESIDUAL_REWARDS:
+        raise ConfigError(
+            f"strategy {text!r}: reward must be one of {', '.join(RESIDUAL_REWARDS)}, got {values['reward']!r}"
+        )
+    if values.get("reward", "fv") != "fv" and values.get("residual", "none") == "none":
+        raise ConfigError(
+            f"strategy {text!r}: reward=goal rewards a residual agent's corrections of a tracker that follows "
+            "the plan; without a residual the plan is the agent's only guide: give residual=tracker, lift or replan"
+        )
     if values.get("residual", "none") != "none" and values.get("demos", 0.0) > 0:
         raise ConfigError(
             f"strategy {text!r}: a residual agent's actions correct the tracker's; demos need residual=none"
         )
-    strategy = Strategy(label=text, mode=name, **values)
-    _check_strategy_rules(text, strategy)
-    return strategy
 
 
 def _strategy_parameters(text: str, name: str, params: str, keys: tuple[str, ...]) -> dict[str, Any]:
@@ -177,8 +198,8 @@ def _strategy_parameters(text: str, name: str, params: str, keys: tuple[str, ...
             values["her_k"] = _her_k(text, val.strip())
         elif key == "replay":
             values["plan_replay"] = val.strip()
-        elif key == "residual":
-            values["residual"] = val.strip()
+        elif key in ("residual", "reward"):
+            values[key] = val.strip()
         elif key == "demos":
             values["demos"] = _share(text, val.strip())
         elif key in ("potential", "index_convention"):
