@@ -156,29 +156,30 @@ def _check_l2e(text: str, values: dict[str, Any]) -> None:
     """Raise a ConfigError naming the first of l2e strategy ``text``'s parameters ``values`` that do not go
     together: the replay, residual and reward named, a residual with plan replay or demonstrations, a goal
     reward without a residual."""
+    residual, reward = values.get("residual", "none"), values.get("reward", "fv")
     if values["plan_replay"] not in ("none", "uniform", "reward"):
         raise ConfigError(
             f"strategy {text!r}: replay must be none, uniform or reward, got {values['plan_replay']!r}"
         )
-    if values.get("residual", "none") not in RESIDUALS:
+    if residual not in RESIDUALS:
         raise ConfigError(
-            f"strategy {text!r}: residual must be one of {', '.join(RESIDUALS)}, got {values['residual']!r}"
+            f"strategy {text!r}: residual must be one of {', '.join(RESIDUALS)}, got {residual!r}"
         )
-    if values.get("residual", "none") != "none" and values["plan_replay"] != "none":
+    if residual != "none" and values["plan_replay"] != "none":
         raise ConfigError(
             f"strategy {text!r}: a residual agent's stored action corrects its own plan's tracker, so it cannot "
             "be relabelled with other plans: give replay=none"
         )
-    if values.get("reward", "fv") not in RESIDUAL_REWARDS:
+    if reward not in RESIDUAL_REWARDS:
         raise ConfigError(
-            f"strategy {text!r}: reward must be one of {', '.join(RESIDUAL_REWARDS)}, got {values['reward']!r}"
+            f"strategy {text!r}: reward must be one of {', '.join(RESIDUAL_REWARDS)}, got {reward!r}"
         )
-    if values.get("reward", "fv") != "fv" and values.get("residual", "none") == "none":
+    if reward != "fv" and residual == "none":
         raise ConfigError(
             f"strategy {text!r}: reward=goal rewards a residual agent's corrections of a tracker that follows "
             "the plan; without a residual the plan is the agent's only guide: give residual=tracker, lift or replan"
         )
-    if values.get("residual", "none") != "none" and values.get("demos", 0.0) > 0:
+    if residual != "none" and values.get("demos", 0.0) > 0:
         raise ConfigError(
             f"strategy {text!r}: a residual agent's actions correct the tracker's; demos need residual=none"
         )
