@@ -43,6 +43,24 @@ def test_every_job_kind_is_a_task_of_fvrs():
     assert executors._task("peer") is run_peer_task
 
 
+def test_a_peer_job_trains_on_the_threads_bench_peers_was_given(tmp_path, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    import torch
+
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.peers import run_peer_task
+    from learning.runs.training import TrainConfig, TrainingInterrupted
+    from pipelines.benchmarks.peers import _peer_job
+
+    job = _peer_job(tmp_path, ("td3-fv", 0), {"seed": 3}, TrainConfig(), EvalConfig(), threads=2)
+    assert job.args["threads"] == 2
+    calls: list[int] = []
+    monkeypatch.setattr(torch, "set_num_threads", calls.append)
+    with pytest.raises(TrainingInterrupted, match="not started"):
+        run_peer_task(**job.args, should_stop=lambda: True)
+    assert calls == [2]
+
+
 def _seed_with_a_short_first_rollout() -> int:
     """A seed whose peer agent 0 first rolls out at most 100 steps (no gradient step before its first
     checkpoint, which then comes within seconds)."""

@@ -310,6 +310,7 @@ def test_fvrs_run_supplies_fvrs_agents_plan_and_protocol_and_contradicting_it_is
         (["--example", "nope"], "unknown push example 'nope'"),
         (["--workers", "-1"], "--workers"),
         (["--max-retries", "-1"], "--max-retries: expected 0 or more, got -1"),
+        (["--threads", "0"], "--threads: expected 1 or more, got 0"),
         (["--executor", "dask"], "--executor: invalid choice: 'dask'"),
         (
             ["--address", "10.0.0.1:6379"],

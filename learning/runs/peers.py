@@ -925,8 +925,10 @@ def run_peer_task(
     checkpoint_dir: str,
     result_file: str,
     should_stop: Callable[[], bool] | None = None,
+    threads: int = 1,
 ) -> dict[str, Any]:
-    """The executors' task of one SB3 peer agent (:mod:`learning.runs.executors`, job kind ``peer``).
+    """The executors' task of one SB3 peer agent (:mod:`learning.runs.executors`, job kind ``peer``), on
+    ``threads`` torch threads (the executors' workers start with one).
 
     :func:`train_peer` of plain data: ``plan`` is the plan file, ``train`` and ``evaluation`` the
     fields of a :class:`~learning.runs.training.TrainConfig` and an
@@ -934,8 +936,11 @@ def run_peer_task(
     ``checkpoint_dir`` if one is there, writes the outcome to ``result_file`` and returns it. While
     it trains, :data:`PROGRESS_FILE` in ``checkpoint_dir`` holds its tests (:func:`read_peer_progress`).
     """
+    import torch
+
     from planning.plan import Plan
 
+    torch.set_num_threads(threads)
     if should_stop is not None and should_stop():
         raise TrainingInterrupted(f"{checkpoint_dir}: not started (stopping)")
     progress = _ProgressWriter(Path(checkpoint_dir) / PROGRESS_FILE, checkpointed_tests(checkpoint_dir))

@@ -95,6 +95,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, default=0, help="agents trained in parallel (default 0: all cores)")
     p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="INT",
+        help="torch threads of each SB3 agent (default 1: one agent per core); the zoo's peers, with their "
+        "batches of 1,024 to 2,048, train about 1.9x faster on 2 threads; keep workers x threads within the cores",
+    )
+    p.add_argument(
         "--executor",
         choices=["local", "ray"],
         default="local",
@@ -247,7 +255,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 OPTIONS = Path("peers") / "options.json"  # the options a comparison was started with, for --resume
 # What each call of a comparison gives anew (not stored for --resume): where it takes fvrs's agents from
 # (--fvrs-run, checked against the comparison) and where and how its agents train.
-CALLER_OPTIONS = "--fvrs-run, --workers, --executor, --address, --max-retries"
+CALLER_OPTIONS = "--fvrs-run, --workers, --threads, --executor, --address, --max-retries"
 
 
 def _resumed_args(args: argparse.Namespace) -> argparse.Namespace:
@@ -337,6 +345,8 @@ def _check_executor(args: argparse.Namespace) -> None:
 
     if args.workers < 0:
         raise ConfigError(f"--workers: expected 0 (all cores) or more, got {args.workers}")
+    if args.threads < 1:
+        raise ConfigError(f"--threads: expected 1 or more, got {args.threads}")
     if args.max_retries < 0:
         raise ConfigError(f"--max-retries: expected 0 or more, got {args.max_retries}")
     if args.address and args.executor != "ray":
@@ -583,7 +593,7 @@ def _train_peers(
     if done:
         print(f"  {len(done)} peer agent(s) already finished, kept", flush=True)
     lines = _PeerLines(out, train.rollouts)
-    jobs = [_peer_job(out, key, opts, train, evaluation) for key in keys if key not in done]
+    jobs = [_peer_job(out, key, opts, train, evaluation, args.threads) for key in keys if key not in done]
     for job in jobs:
         # a checkpoint of another format is refused before anything trains, as fvrs's agents' broken ones are
         checkpointed_tests(job.args["checkpoint_dir"])
@@ -613,8 +623,11 @@ def _peer_path(out: Path, method: str, index: int, suffix: str) -> Path:
     return (out / "peers" / method / f"{index:03d}{suffix}").absolute()
 
 
-def _peer_job(out: Path, key: tuple[str, int], opts: dict[str, Any], train: Any, evaluation: Any) -> Any:
-    """The executor's job (:class:`learning.runs.executors.Job`, plain data) that trains SB3 agent ``key``."""
+def _peer_job(
+    out: Path, key: tuple[str, int], opts: dict[str, Any], train: Any, evaluation: Any, threads: int = 1
+) -> Any:
+    """The executor's job (:class:`learning.runs.executors.Job`, plain data) that trains SB3 agent ``key`` on
+    ``threads`` torch threads."""
     from learning.runs import executors, rundir
 
     method, index = key
@@ -628,6 +641,7 @@ def _peer_job(out: Path, key: tuple[str, int], opts: dict[str, Any], train: Any,
         "evaluation": dataclasses.asdict(evaluation),
         "checkpoint_dir": str(_peer_path(out, method, index, ".ckpt")),
         "result_file": result,
+        "threads": threads,
     }
     return executors.Job(key, "peer", args, done=result)
 
