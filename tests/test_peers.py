@@ -22,7 +22,7 @@ from learning.runs.peers import (  # noqa: E402
     peer_seeds,
     train_peer,
 )
-from learning.runs.training import TrainConfig  # noqa: E402
+from learning.runs.training import TrainConfig, TrainingInterrupted  # noqa: E402
 from planning.handmade import straight_plan  # noqa: E402
 from sim.scene import make_scene  # noqa: E402
 from tests.cli_helpers import fvrs_in_process  # noqa: E402
@@ -226,6 +226,61 @@ def test_bench_peers_runs_end_to_end_and_writes_the_table_figure_and_json(compar
     assert json.loads((out / "peers" / "td3-her" / "000.json").read_text())["rollouts"] == 1
     # Atomic writes leave no temporary files (sim.atomic_file names them ".<stem>.<random><suffix>").
     assert not [p for p in out.rglob(".*") if p.suffix in (".json", ".png", ".md")]
+
+
+@pytest.mark.slow
+def test_fvrs_report_writes_a_stopped_comparison_with_its_unfinished_agent(comparison, tmp_path, capsys):
+    import shutil
+
+    from planning.plan import Plan
+
+    out, _, _ = comparison
+    stopped = tmp_path / "stopped"
+    shutil.copytree(out, stopped)
+    options = json.loads((stopped / "peers" / "options.json").read_text())
+    options["options"]["rollouts"] = 3  # as if started with --rollouts 3 and stopped during the second
+    (stopped / "peers" / "options.json").write_text(json.dumps(options))
+    (stopped / "peers" / "td3-fv" / "000.json").unlink()
+    ckpt = stopped / "peers" / "td3-fv" / "000.ckpt"
+    seed = options["options"]["seed"]
+    with pytest.raises(TrainingInterrupted):  # stopped right after its checkpoint after the first rollout
+        train_peer(
+            "td3-fv", Plan.load(stopped / "plan.npz"), seed=seed, train=TrainConfig(rollouts=3),
+            evaluation=EvalConfig(every=1, episodes=1), checkpoint_dir=ckpt,
+            should_stop=lambda: (ckpt / "current.json").is_file(),
+        )  # fmt: skip
+    for p in ("report.md", "summary.json"):
+        (stopped / p).unlink()
+
+    code, stdout, err = fvrs_in_process(capsys, "report", str(stopped))
+    assert code == 0, err
+    assert f"report: {stopped / 'report.md'}" in stdout
+    report = (stopped / "report.md").read_text()
+    assert "**Not finished**: SB3 TD3 fv #0 after 1 rollouts." in report
+    assert "| SB3 TD3 fv | 1 | 3 | 0 |" in report  # its table row: 1 agent, budget 3, not successful
+    summary = json.loads((stopped / "summary.json").read_text())
+    assert set(summary["methods"]) == {"fvrs DDPG fv", "SB3 TD3+HER", "SB3 TD3 fv"}
+    fv = summary["methods"]["SB3 TD3 fv"]
+    assert fv["settings"]["replay_buffer"] == "ReplayBuffer" and fv["median_transitions"] >= 1
+    assert summary["methods"]["SB3 TD3+HER"]["agents"] == 1  # finished, kept
+
+    code, _, err = fvrs_in_process(
+        capsys, "report", str(stopped), "--finished-only", "-o", str(tmp_path / "f")
+    )
+    assert code == 0, err
+    assert set(json.loads((tmp_path / "f" / "summary.json").read_text())["methods"]) == {
+        "fvrs DDPG fv",
+        "SB3 TD3+HER",
+    }
+    assert "Not finished" not in (tmp_path / "f" / "report.md").read_text()
+
+    (stopped / "peers" / "options.json").write_text("{not json")
+    code, _, err = fvrs_in_process(capsys, "report", str(stopped))
+    assert (
+        code == 2
+        and "options.json: unreadable or malformed JSON" in err
+        and len(err.strip().splitlines()) == 1
+    )
 
 
 @pytest.mark.slow

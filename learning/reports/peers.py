@@ -145,6 +145,7 @@ def _markdown(
         "",
         about.get("scene", ""),
         "",
+        *_unfinished_lines(methods),
         "## Protocol (the same for every method)",
         "",
         f"Training rollouts of random length, uniform on {p['min_rollout_steps']}..{p['max_rollout_steps']} steps, "
@@ -203,6 +204,23 @@ def _markdown(
             + ", ".join(f"{k} {v}" for k, v in about.get("versions", {}).items()),
         ]
     return "\n".join(lines) + "\n"
+
+
+def _unfinished_lines(methods: dict[str, MethodRecord]) -> list[str]:
+    """A paragraph naming the agents that have not finished (still training, or stopped), if any."""
+    unfinished = [
+        f"{name} #{r.index} after {r.rollouts} rollouts"
+        for name, m in methods.items()
+        for r in m.agents
+        if not r.finished
+    ]
+    if not unfinished:
+        return []
+    return [
+        f"**Not finished**: {', '.join(unfinished)}. Their rows hold their tests so far (an SB3 agent's up to "
+        "its last checkpoint); each may still become consistently successful within the rollout budget.",
+        "",
+    ]
 
 
 def _n(v: float | None) -> str:

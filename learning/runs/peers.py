@@ -466,20 +466,68 @@ def checkpointed_tests(directory: str | Path) -> list[EvalRecord]:
     A checkpoint that is not of this fvrs's format (an older fvrs's, with SB3's pickles) is a
     CheckpointError, as :meth:`PeerCheckpoint.load` would give, so a caller can refuse it before
     anything trains."""
+    checkpointed = _checkpointed_result(Path(directory))
+    return [] if checkpointed is None else checkpointed.history
+
+
+def _checkpointed_result(directory: Path) -> TrainResult | None:
+    """The protocol's result so far of the peer whose checkpoint is in ``directory`` (None without one): its
+    tests, rollouts, transitions and wall time at its last test; a CheckpointError naming the file when the
+    checkpoint is not of this fvrs's format or its loop is malformed."""
     from learning.runs import checkpoint
 
-    folder = _current_checkpoint(Path(directory))
+    folder = _current_checkpoint(directory)
     if folder is None:
-        return []
+        return None
     path = folder / PeerCheckpoint.STATE
     st = checkpoint.load(path, agent=str(directory))
-    _check_format(path, st, Path(directory))
+    _check_format(path, st, directory)
     try:
-        return [EvalRecord.from_dict(h) for h in st["loop"]["history"]]
+        loop = st["loop"]
+        return TrainResult(
+            history=[EvalRecord.from_dict(h) for h in loop["history"]],
+            rollouts=int(loop["rollouts"]),
+            transitions=int(loop["transitions"]),
+            rollouts_to_success=loop["rollouts_to_success"],
+            transitions_to_success=loop["transitions_to_success"],
+            wall_s=float(loop["wall_s"]),
+        )
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(
-            f"{path}: loop.history: expected the agent's tests ({type(e).__name__}: {_one_line(e)})"
+            f"{path}: loop: expected the agent's tests and counts ({type(e).__name__}: {_one_line(e)})"
         ) from None
+
+
+def stopped_peer(
+    method: str,
+    plan: Any,
+    checkpoint_dir: str | Path,
+    *,
+    index: int = 0,
+    seed: int = 0,
+    train: TrainConfig | None = None,
+    evaluation: EvalConfig | None = None,
+    settings: PeerSettings | None = None,
+) -> PeerOutcome | None:
+    """Agent ``index`` of peer ``method`` as far as it has trained, read from its checkpoint in
+    ``checkpoint_dir`` (written after each test by :func:`train_peer` with the same arguments, while it
+    trains or after it was stopped): its tests, rollouts, transitions and wall time up to its last test,
+    and the settings it trains with (its model built as :func:`train_peer` builds it, not trained). None
+    when there is no checkpoint (the agent has not tested yet, or has finished)."""
+    so_far = _checkpointed_result(Path(checkpoint_dir))
+    if so_far is None:
+        return None
+    peer = check_method(method)
+    train = train or TrainConfig()
+    evaluation = evaluation or EvalConfig()
+    settings = settings or PeerSettings()
+    seeds = peer_seeds(seed, index)
+    model, train_env, test_env, sigma, source = _peer_model(peer, plan, train, evaluation, settings, seeds)
+    try:
+        return PeerOutcome(method, index, so_far, peer_settings(model, settings, sigma, source), seeds)
+    finally:
+        train_env.close()
+        test_env.close()
 
 
 def _one_line(e: BaseException) -> str:

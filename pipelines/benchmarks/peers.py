@@ -199,20 +199,58 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     unrecorded = resuming and not has_invocation_records(out / "peers")
     methods = _train_methods(args, out, opts, peers, experiment, train, evaluation)
 
-    from learning.reports.peers import method_row, write_comparison
     from learning.reports.report import outcome_line
-    from learning.runs.provenance import library_versions, machine
 
     records = read_invocations(out / "peers")
     # this call's planning (before its record started) added to the earlier calls'
     wall = wall_time_s(records[:-1]) + time.perf_counter() - t0
     when = invocations_note(records) + ("; earlier calls not recorded, not counted" if unrecorded else "")
+    paths, rows, agent_s = _write_comparison(
+        out, out, plan, opts, peers, args.fvrs_run, methods, train, evaluation, wall, when
+    )
+    print(
+        f"{plan.task} {plan.scene.example.name}: {wall:.0f} s {when}; SB3 agents' training summed: {agent_s:.0f} s"
+    )
+    for name, row in rows.items():
+        print(outcome_line(name, row) + f", {row['median_transitions']:.0f} transitions per agent (median)")
+    print(f"report: {paths['report']}")
+    return {
+        "task": plan.task,
+        "example": plan.scene.example.name,
+        "agents": opts["agents"],
+        "rollouts": opts["rollouts"],
+        "wall_s": round(wall, 1),
+        "out": str(out),
+        "report": str(paths["report"]),
+        "figure": str(paths["top_quartile"]),
+        "methods": rows,
+    }
+
+
+def _write_comparison(
+    out: Path,
+    report_dir: Path,
+    plan: Any,
+    opts: dict[str, Any],
+    peers: list[str],
+    fvrs_run: str | None,
+    methods: dict[str, Any],
+    train: Any,
+    evaluation: Any,
+    wall: float,
+    when: str,
+) -> tuple[dict[str, Path], dict[str, dict[str, Any]], float]:
+    """Write the report of comparison ``out`` (its ``methods``, ``wall`` seconds counted as ``when`` says) into
+    ``report_dir``; its paths, table rows and the SB3 agents' training time summed."""
+    from learning.reports.peers import method_row, write_comparison
+    from learning.runs.provenance import library_versions, machine
+
     agent_s = sum(r.wall_s for name, m in methods.items() if name in PEER_LABELS.values() for r in m.agents)
     about = {
         "task": plan.task,
         "example": plan.scene.example.name,
         "scene": _scene_line(plan),
-        "command": _command(opts, peers, args.fvrs_run, out),
+        "command": _command(opts, peers, fvrs_run, out),
         "wall_s": round(wall, 1),
         "invocations": when,
         "peers_train_s": round(agent_s, 1),
@@ -231,25 +269,81 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "stable-baselines3": importlib.metadata.version("stable-baselines3"),
         },
     }
-    paths = write_comparison(out, methods, about)
-    rows = {name: method_row(m) for name, m in methods.items()}
-    print(
-        f"{plan.task} {plan.scene.example.name}: {wall:.0f} s {when}; SB3 agents' training summed: {agent_s:.0f} s"
+    paths = write_comparison(report_dir, methods, about)
+    return paths, {name: method_row(m) for name, m in methods.items()}, agent_s
+
+
+def write_stored_report(
+    run_dir: str | Path, out_dir: str | Path | None = None, include_running: bool = True
+) -> dict[str, Path]:
+    """Write the report of the comparison in ``run_dir`` (``fvrs bench peers --out``) as it stands, into
+    ``out_dir`` (default ``run_dir``): its finished agents and, with ``include_running``, those still
+    training or stopped, fvrs's from their metrics and the SB3 ones from their checkpoints (their tests up
+    to the last); ``fvrs report RUN_DIR``. Returns the written paths; a ConfigError when ``run_dir`` holds no
+    comparison."""
+    from learning.reports.peers import MethodRecord
+    from learning.reports.results import AgentResult
+    from learning.runs import rundir
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.peers import stopped_peer
+    from learning.runs.provenance import invocations_note, read_invocations, wall_time_s
+    from learning.runs.training import TrainConfig
+    from planning.plan import Plan
+    from sim.errors import ConfigError
+
+    out = Path(run_dir)
+    if not (out / OPTIONS).is_file() or not (out / rundir.PLAN).is_file():
+        raise ConfigError(f"{out}: not a comparison of fvrs bench peers (no {OPTIONS} and {rundir.PLAN})")
+    resumed = _resumed_args(argparse.Namespace(out=str(out), fvrs_run=None, peers=PEERS_DEFAULT))
+    peers = _peer_methods(resumed.peers)
+    fvrs_cfg = _read_fvrs_run(resumed.fvrs_run) if resumed.fvrs_run else None
+    opts = _resolve(resumed, fvrs_cfg)
+    if fvrs_cfg is None:
+        train = TrainConfig(rollouts=opts["rollouts"])
+        evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
+        fvrs_dir, source = out / "fvrs", "fvrs/"
+    else:
+        train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
+        evaluation = fvrs_cfg.eval
+        fvrs_dir, source = Path(resumed.fvrs_run), str(resumed.fvrs_run)
+    plan = Plan.load(out / rundir.PLAN)
+    methods = _fvrs_methods(fvrs_dir, source, include_running) if (fvrs_dir / rundir.CONFIG).is_file() else {}
+    for m in peers:
+        agents, settings = [], {}
+        for i in range(opts["agents"]):
+            kept = _peer_path(out, m, i, ".json")
+            if kept.is_file():
+                d = _finished_peer(kept)
+                agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d))
+            elif include_running:
+                so_far = stopped_peer(
+                    m, plan, _peer_path(out, m, i, ".ckpt"), index=i, seed=opts["seed"], train=train,
+                    evaluation=evaluation,
+                )  # fmt: skip
+                if so_far is None:
+                    continue
+                d = so_far.to_dict()
+                agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d, finished=False))
+            else:
+                continue
+            settings = d["settings"]
+        if agents:
+            methods[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
+    records = read_invocations(out / "peers")
+    paths, _, _ = _write_comparison(
+        out,
+        Path(out_dir) if out_dir is not None else out,
+        plan,
+        opts,
+        peers,
+        resumed.fvrs_run,
+        methods,
+        train,
+        evaluation,
+        wall_time_s(records),
+        invocations_note(records),
     )
-    for name, row in rows.items():
-        print(outcome_line(name, row) + f", {row['median_transitions']:.0f} transitions per agent (median)")
-    print(f"report: {paths['report']}")
-    return {
-        "task": plan.task,
-        "example": plan.scene.example.name,
-        "agents": opts["agents"],
-        "rollouts": opts["rollouts"],
-        "wall_s": round(wall, 1),
-        "out": str(out),
-        "report": str(paths["report"]),
-        "figure": str(paths["top_quartile"]),
-        "methods": rows,
-    }
+    return paths
 
 
 OPTIONS = Path("peers") / "options.json"  # the options a comparison was started with, for --resume
@@ -553,7 +647,7 @@ def _train_fvrs(cfg: Any, args: argparse.Namespace) -> Path:
     return Path(run_dir)
 
 
-def _fvrs_methods(run_dir: Path, source: str) -> dict[str, Any]:
+def _fvrs_methods(run_dir: Path, source: str, include_running: bool = False) -> dict[str, Any]:
     from learning.reports.peers import MethodRecord
     from learning.reports.results import load_results
     from learning.runs.experiment_config import read_run_config
@@ -564,7 +658,7 @@ def _fvrs_methods(run_dir: Path, source: str) -> dict[str, Any]:
         k: v for k, v in dataclasses.asdict(learner).items() if k != "device" and not isinstance(v, dict)
     }
     out = {}
-    for strategy, agents in load_results(run_dir).items():
+    for strategy, agents in load_results(run_dir, include_running=include_running).items():
         out[f"fvrs {cfg.algo.upper()} {strategy}"] = MethodRecord(
             agents, cfg.train.rollouts, {"strategy": strategy, **settings}, source
         )

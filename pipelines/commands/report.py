@@ -14,9 +14,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "per strategy), top_quartile.png (the top quartile's d_a vs rollouts), summary.json and report.md "
         "(rollouts-to-success per strategy: median, quartiles, fraction successful) for RUN_DIR; for a plan bank "
         "run (fvrs train --plans), heldout_success.png (held-out success against transitions, at the end and at "
-        "any time, beside the plans executed without learning), summary.json and report.md.",
+        "any time, beside the plans executed without learning), summary.json and report.md; for a comparison of "
+        "fvrs bench peers (its --out), its report.md, figures and summary.json as it stands, with the agents "
+        "still training or stopped (their tests so far).",
     )
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by fvrs train / fvrs run")
+    p.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a run directory written by fvrs train / fvrs run, or a comparison of fvrs bench peers",
+    )
     p.add_argument("-o", "--out", metavar="DIR", default=None, help="where to write (default: RUN_DIR)")
     p.add_argument(
         "--finished-only",
@@ -31,17 +37,22 @@ def run(args: argparse.Namespace) -> int:
     from learning.reports.universal import write_universal_report
     from learning.runs import rundir
     from learning.runs.experiment_config import stored_run_config
+    from pipelines.benchmarks import peers
     from sim.errors import ConfigError
 
     run_dir = Path(args.run_dir)
-    if not (run_dir / rundir.CONFIG).is_file():
+    comparison = (run_dir / peers.OPTIONS).is_file()
+    if not comparison and not (run_dir / rundir.CONFIG).is_file():
         raise ConfigError(f"{run_dir}: not a run directory (no {rundir.CONFIG})")
     out = Path(args.out) if args.out is not None else run_dir
     if out.exists() and not out.is_dir():
         raise ConfigError(f"-o {out}: is a file; give a directory for the report's files")
     try:
         # a plan bank run's agents are universal: held-out success, not one plan's rollouts to success
-        write = write_universal_report if stored_run_config(run_dir).plans else write_report
+        if comparison:
+            write = peers.write_stored_report
+        else:
+            write = write_universal_report if stored_run_config(run_dir).plans else write_report
         paths = write(run_dir, out, include_running=not args.finished_only)
     except OSError as e:  # a read-only run directory, a full disk: nothing half-written (atomic writes)
         where = "-o " + str(out) if args.out is not None else str(out)
