@@ -100,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=1,
         metavar="INT",
         help="torch threads of each SB3 agent (default 1: one agent per core); the zoo's peers, with their "
-        "batches of 1,024 to 2,048, train about 1.9x faster on 2 threads; keep workers x threads within the cores",
+        "minibatches of 1,024 to 2,048 rows, train faster on more; keep workers x threads within the cores",
     )
     p.add_argument(
         "--executor",
