@@ -147,8 +147,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from learning.runs import rundir
-    from learning.runs.evaluation import EvalConfig
-    from learning.runs.training import TrainConfig
     from planning.plan import Plan
 
     torch.set_num_threads(1)  # one agent per core, as fvrs's workers
@@ -163,9 +161,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     resuming = bool(args.resume) and (out / rundir.PLAN).is_file()
     if not args.resume:
         _check_out(out)
+    train, evaluation = _protocol(opts, fvrs_cfg)
     if fvrs_cfg is None:
-        train = TrainConfig(rollouts=opts["rollouts"])
-        evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
         # Validated before planning.
         experiment = _experiment_config(opts, out, train, evaluation, args)
         # fvrs's run continues where it stopped (a run directory written before the stop).
@@ -173,8 +170,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         plan = Plan.load(out / rundir.PLAN) if resuming else _plan(opts, out)
     else:
         experiment = None
-        train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
-        evaluation = fvrs_cfg.eval
         plan = Plan.load(Path(args.fvrs_run) / rundir.PLAN)
         if resuming and not np.array_equal(Plan.load(out / rundir.PLAN).states, plan.states):
             raise ConfigError(
@@ -281,13 +276,9 @@ def write_stored_report(
     training or stopped, fvrs's from their metrics and the SB3 ones from their checkpoints (their tests up
     to the last); ``fvrs report RUN_DIR``. Returns the written paths; a ConfigError when ``run_dir`` holds no
     comparison."""
-    from learning.reports.peers import MethodRecord
-    from learning.reports.results import AgentResult
     from learning.runs import rundir
-    from learning.runs.evaluation import EvalConfig
     from learning.runs.peers import stopped_peer
     from learning.runs.provenance import invocations_note, read_invocations, wall_time_s
-    from learning.runs.training import TrainConfig
     from planning.plan import Plan
     from sim.errors import ConfigError
 
@@ -298,37 +289,27 @@ def write_stored_report(
     peers = _peer_methods(resumed.peers)
     fvrs_cfg = _read_fvrs_run(resumed.fvrs_run) if resumed.fvrs_run else None
     opts = _resolve(resumed, fvrs_cfg)
-    if fvrs_cfg is None:
-        train = TrainConfig(rollouts=opts["rollouts"])
-        evaluation = EvalConfig(every=opts["eval_every"], episodes=opts["test_episodes"])
-        fvrs_dir, source = out / "fvrs", "fvrs/"
-    else:
-        train = dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"])
-        evaluation = fvrs_cfg.eval
-        fvrs_dir, source = Path(resumed.fvrs_run), str(resumed.fvrs_run)
+    train, evaluation = _protocol(opts, fvrs_cfg)
+    fvrs_dir, source = (
+        (out / "fvrs", "fvrs/") if fvrs_cfg is None else (Path(resumed.fvrs_run), resumed.fvrs_run)
+    )
     plan = Plan.load(out / rundir.PLAN)
     methods = _fvrs_methods(fvrs_dir, source, include_running) if (fvrs_dir / rundir.CONFIG).is_file() else {}
     for m in peers:
-        agents, settings = [], {}
+        agents: dict[int, tuple[dict[str, Any], bool]] = {}  # index: (result, finished)
         for i in range(opts["agents"]):
             kept = _peer_path(out, m, i, ".json")
             if kept.is_file():
-                d = _finished_peer(kept)
-                agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d))
+                agents[i] = (_finished_peer(kept), True)
             elif include_running:
                 so_far = stopped_peer(
                     m, plan, _peer_path(out, m, i, ".ckpt"), index=i, seed=opts["seed"], train=train,
                     evaluation=evaluation,
                 )  # fmt: skip
-                if so_far is None:
-                    continue
-                d = so_far.to_dict()
-                agents.append(AgentResult.from_dict(PEER_LABELS[m], i, d, finished=False))
-            else:
-                continue
-            settings = d["settings"]
+                if so_far is not None:
+                    agents[i] = (so_far.to_dict(), False)
         if agents:
-            methods[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
+            methods[PEER_LABELS[m]] = _peer_record(m, agents, train.rollouts)
     records = read_invocations(out / "peers")
     paths, _, _ = _write_comparison(
         out,
@@ -522,6 +503,20 @@ def _resolve(args: argparse.Namespace, fvrs_cfg: Any) -> dict[str, Any]:
     return {k: run_values[k] if v is None or k in PROTOCOL_OPTIONS else v for k, v in given.items()}
 
 
+def _protocol(opts: dict[str, Any], fvrs_cfg: Any) -> tuple[Any, Any]:
+    """The comparison's training and test settings (:class:`~learning.runs.training.TrainConfig`,
+    :class:`~learning.runs.evaluation.EvalConfig`): from the resolved options ``opts``, or those of
+    ``--fvrs-run``'s run (``fvrs_cfg``) with the rollout budget of ``opts``."""
+    from learning.runs.evaluation import EvalConfig
+    from learning.runs.training import TrainConfig
+
+    if fvrs_cfg is None:
+        return TrainConfig(rollouts=opts["rollouts"]), EvalConfig(
+            every=opts["eval_every"], episodes=opts["test_episodes"]
+        )
+    return dataclasses.replace(fvrs_cfg.train, rollouts=opts["rollouts"]), fvrs_cfg.eval
+
+
 def _shown(v: Any) -> str:
     return ",".join(v) if isinstance(v, list) else str(v)
 
@@ -670,8 +665,6 @@ def _train_peers(
 ) -> dict[str, Any]:
     """Train the SB3 agents of ``methods`` that have no result in ``out`` yet, on the executor of
     ``--executor`` (:func:`learning.runs.executors.run_jobs`, as fvrs's agents); their records."""
-    from learning.reports.peers import MethodRecord
-    from learning.reports.results import AgentResult
     from learning.runs import executors
     from learning.runs.experiment import AgentFailedError
     from learning.runs.peers import checkpointed_tests
@@ -703,12 +696,24 @@ def _train_peers(
     if failures:
         (m, i), msg = next(iter(failures.items()))
         raise AgentFailedError(f"{len(failures)} peer agent(s) failed, e.g. {m} #{i}: {msg}", "")
-    records = {}
-    for m in methods:
-        agents = [AgentResult.from_dict(PEER_LABELS[m], i, done[(m, i)]) for i in range(opts["agents"])]
-        settings = done[(m, opts["agents"] - 1)]["settings"]
-        records[PEER_LABELS[m]] = MethodRecord(agents, train.rollouts, settings, f"peers/{m}/")
-    return records
+    return {
+        PEER_LABELS[m]: _peer_record(
+            m, {i: (done[(m, i)], True) for i in range(opts["agents"])}, train.rollouts
+        )
+        for m in methods
+    }
+
+
+def _peer_record(method: str, agents: dict[int, tuple[dict[str, Any], bool]], rollouts: int) -> Any:
+    """The report's :class:`~learning.reports.peers.MethodRecord` of peer ``method``: ``agents`` maps each
+    agent's index to its result (:meth:`learning.runs.peers.PeerOutcome.to_dict`) and whether it finished;
+    the settings are the last agent's."""
+    from learning.reports.peers import MethodRecord
+    from learning.reports.results import AgentResult
+
+    results = [AgentResult.from_dict(PEER_LABELS[method], i, d, finished=f) for i, (d, f) in agents.items()]
+    settings = agents[max(agents)][0]["settings"]
+    return MethodRecord(results, rollouts, settings, f"peers/{method}/")
 
 
 def _peer_path(out: Path, method: str, index: int, suffix: str) -> Path:

@@ -48,10 +48,10 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"-o {out}: is a file; give a directory for the report's files")
     try:
-        # a plan bank run's agents are universal: held-out success, not one plan's rollouts to success
         if comparison:
             write = peers.write_stored_report
         else:
+            # a plan bank run's agents are universal: held-out success, not one plan's rollouts to success
             write = write_universal_report if stored_run_config(run_dir).plans else write_report
         paths = write(run_dir, out, include_running=not args.finished_only)
     except OSError as e:  # a read-only run directory, a full disk: nothing half-written (atomic writes)
